@@ -1,0 +1,56 @@
+"""What every command shares: the console, the ``--debug`` switch and error → exit-code mapping."""
+
+from __future__ import annotations
+
+import functools
+from collections.abc import Callable
+from typing import Any, TypeVar
+
+import typer
+from rich.console import Console
+
+from costmap_data.errors import CostmapDataError
+
+console = Console(stderr=True, highlight=False)
+"""Progress, tables and messages go to stderr; stdout stays free for machine-readable output."""
+
+out = Console(highlight=False)
+"""Standard output, for results a user may pipe (``info --json``, tables)."""
+
+STATE: dict[str, bool] = {"debug": False}
+
+F = TypeVar("F", bound=Callable[..., Any])
+
+
+def fail(err: CostmapDataError) -> typer.Exit:
+    """Print ``ERROR: …`` for ``err`` and return the Exit to raise with its exit code."""
+    console.print(f"[bold red]ERROR:[/bold red] {err.message}", soft_wrap=True)
+    return typer.Exit(code=err.exit_code)
+
+
+def command(fn: F) -> F:
+    """Wrap a CLI command: project errors become one-paragraph messages and non-zero exit codes.
+
+    With ``--debug`` the traceback is shown instead. Unexpected exceptions are never hidden: they propagate.
+    """
+
+    @functools.wraps(fn)
+    def wrapper(*args: Any, **kwargs: Any) -> Any:
+        try:
+            return fn(*args, **kwargs)
+        except CostmapDataError as err:
+            if STATE["debug"]:
+                raise
+            raise fail(err) from err
+
+    return wrapper  # type: ignore[return-value]
+
+
+def parse_size(text: str, what: str = "size") -> tuple[int, int]:
+    """Parse ``WIDTHxHEIGHT`` (e.g. ``640x512``) into ``(width, height)``."""
+    from costmap_data.errors import ConfigError
+
+    parts = text.lower().split("x")
+    if len(parts) != 2 or not all(p.isdigit() and int(p) > 0 for p in parts):
+        raise ConfigError(f"{what} {text!r} is not WIDTHxHEIGHT with positive integers (e.g. 640x512)")
+    return int(parts[0]), int(parts[1])
