@@ -1,0 +1,1 @@
+"""Evaluation: the paper's score, breakdowns, reprojection of image-plane maps, ablation, figures, report."""
