@@ -1,0 +1,17 @@
+"""Errors of the geometry package."""
+
+from __future__ import annotations
+
+from costmap_data.errors import CostmapDataError, LabelError
+
+
+class GeometryError(CostmapDataError):
+    """An array given to a geometry function has the wrong shape or holds impossible values."""
+
+
+class CameraFileError(LabelError):
+    """A camera calibration (ROS camera_info YAML) is missing a field, has wrong sizes or impossible values."""
+
+
+class RigError(LabelError):
+    """Extrinsics are malformed or physically impossible (camera under the ground, looking away from it)."""
