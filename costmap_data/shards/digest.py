@@ -1,0 +1,90 @@
+"""Value kinds of shard datasets and the content digest stored with each of them.
+
+A dataset is one of three kinds:
+
+* ``fixed``: a numeric or bool numpy array, first axis = frame;
+* ``bytes``: variable-length bytes per frame (``h5py.vlen_dtype(np.uint8)``), e.g. encoded JPEG images;
+* ``str``: variable-length UTF-8 text per frame.
+
+The digest of a dataset is sha256 over its logical content in frame order: for ``fixed`` the little-endian C-order
+bytes of the array in the dataset's dtype (bool as one byte 0/1); for ``bytes`` and ``str`` each element as its
+length (8-byte little-endian) followed by its bytes (UTF-8 for ``str``). It does not depend on chunking or
+compression, so it is computed while writing and re-computed by ``validate`` from what reads back.
+"""
+
+from __future__ import annotations
+
+import hashlib
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+FIXED = "fixed"
+BYTES = "bytes"
+STR = "str"
+
+
+def kind_of_dtype(dtype: np.dtype) -> str:
+    """The kind of an h5py dataset dtype."""
+    import h5py
+
+    if h5py.check_string_dtype(dtype) is not None:
+        return STR
+    if h5py.check_vlen_dtype(dtype) is not None:
+        return BYTES
+    return FIXED
+
+
+def dtype_name(dtype: np.dtype) -> str:
+    """Stable dtype name used in descriptions and JSON Schemas: ``int64``, ``float16``, ``bool``, ``vlen-uint8``,
+    ``str``."""
+    import h5py
+
+    if h5py.check_string_dtype(dtype) is not None:
+        return "str"
+    base = h5py.check_vlen_dtype(dtype)
+    if base is not None:
+        return f"vlen-{np.dtype(base).name}"
+    return np.dtype(dtype).name
+
+
+def canonical_fixed(arr: np.ndarray) -> np.ndarray:
+    """``arr`` as C-contiguous little-endian (no copy when it already is)."""
+    if arr.dtype.byteorder == ">":
+        arr = arr.astype(arr.dtype.newbyteorder("<"))
+    return np.ascontiguousarray(arr)
+
+
+def update_digest(h: Any, kind: str, values: Any) -> None:
+    """Feed a block of rows of one dataset into hashlib object ``h`` (see the module docstring)."""
+    if kind == FIXED:
+        h.update(memoryview(canonical_fixed(np.asarray(values))).cast("B"))
+        return
+    for v in values:
+        b = as_bytes(v, kind)
+        h.update(len(b).to_bytes(8, "little"))
+        h.update(b)
+
+
+def as_bytes(v: Any, kind: str) -> bytes:
+    """One variable-length element as bytes (str -> UTF-8, uint8 array -> its bytes)."""
+    if isinstance(v, str):
+        return v.encode("utf-8")
+    if isinstance(v, bytes | bytearray | memoryview):
+        return bytes(v)
+    return np.asarray(v, dtype=np.uint8).tobytes()
+
+
+def digest_of(kind: str, values: Any) -> str:
+    """Hex sha256 of one block holding a whole dataset."""
+    h = hashlib.sha256()
+    update_digest(h, kind, values)
+    return h.hexdigest()
+
+
+def payload_bytes(kind: str, values: Sequence[Any] | np.ndarray) -> int:
+    """Uncompressed payload of a block of rows (bytes)."""
+    if kind == FIXED:
+        return int(np.asarray(values).nbytes)
+    return int(sum(len(as_bytes(v, kind)) for v in values))

@@ -1,0 +1,153 @@
+"""Shard file names, the known schemas and the storage policy (chunking, compression) of every shard.
+
+File names are path templates (``SHARD.format(index=3) == "shard-00003.h5"``). A shard's root carries:
+
+``schema``            str, e.g. ``"costmap-data/labeled"`` (a key of :data:`SCHEMAS`)
+``schema_version``    str ``"MAJOR.MINOR"`` (e.g. ``"1.0"``; both parts integers). The reader also accepts a
+                      2-integer array. A new *minor* adds optional content old readers may ignore; a new *major*
+                      changes the meaning or layout and old readers refuse it.
+``producer``          str ``"costmap-data <version>"``; ``producer_version`` the bare version string
+``config``            str, the resolved stage config as canonical JSON
+``inputs``            str, JSON list of ``{"path", "sha256", "size"}`` of the files it was made from
+``frames``            int, the length of the first axis of every root dataset (0 when the root has none)
+``created_ns``        int, wall-clock time of writing (ns since the epoch)
+``complete``          bool ``True``, written last, just before the atomic rename
+
+Numbered shard sets (:class:`~costmap_data.shards.writer.ShardSetWriter`) add ``shard_index``, ``shard_count``,
+``frame_offset`` (index of this shard's first frame within the set), ``set_frames`` and ``set_id`` (one random id
+per set, so shards of two different writes are never mixed). Every dataset carries ``sha256`` (the digest of its
+logical content, see :func:`costmap_data.shards.digest.update_digest`) and ``nbytes`` (its uncompressed payload).
+Groups (``series.h5``, truth) carry ``frames`` too: the common first-axis length of their datasets.
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass
+from enum import Enum
+from typing import Any
+
+FRAMES = "frames-{index:05d}.h5"
+"""raw-frames shards of one run: ``DATA/raw/<run>/frames-00000.h5`` …"""
+SERIES = "series.h5"
+"""raw sensor series of one run (single file, one group per sensor)."""
+POSES = "poses.h5"
+"""synced poses of one run (single file, one row per camera frame)."""
+SHARD = "shard-{index:05d}.h5"
+"""labeled shards of one run: ``DATA/labeled/<run>/shard-00000.h5`` …"""
+TRUTH = "{run}.h5"
+"""synthetic ground truth of one run: ``OUT/truth/<run>.h5``."""
+
+RAW_FRAMES = "costmap-data/raw-frames"
+RAW_SERIES = "costmap-data/raw-series"
+SYNCED = "costmap-data/synced"
+LABELED = "costmap-data/labeled"
+TRUTH_SCHEMA = "costmap-data/truth"
+
+SCHEMAS: dict[str, tuple[int, int]] = {
+    RAW_FRAMES: (1, 0),
+    RAW_SERIES: (1, 0),
+    SYNCED: (1, 0),
+    LABELED: (1, 0),
+    TRUTH_SCHEMA: (1, 0),
+}
+"""Schema name -> (major, minor) this version of the package writes and reads."""
+
+SCHEMA_FILES: dict[str, str] = {name: name.split("/", 1)[1] + ".schema.json" for name in SCHEMAS}
+"""Schema name -> JSON Schema file name inside the ``costmap_data/schemas`` package folder."""
+
+TMP_SUFFIX = ".tmp"
+"""Temporaries are ``.<final name>.<random>.tmp`` (see :func:`costmap_data.io.atomic_path`)."""
+
+
+def format_version(version: tuple[int, int]) -> str:
+    """``(1, 0)`` -> ``"1.0"``."""
+    return f"{int(version[0])}.{int(version[1])}"
+
+
+_VERSION_RE = re.compile(r"^\s*(\d+)\.(\d+)\s*$")
+
+
+def parse_version(value: Any) -> tuple[int, int] | None:
+    """Parse a stored ``schema_version`` (``"1.0"``, ``b"1.0"`` or ``[1, 0]``); ``None`` when malformed."""
+    if isinstance(value, bytes):
+        value = value.decode("utf-8", "replace")
+    if isinstance(value, str):
+        m = _VERSION_RE.match(value)
+        return (int(m.group(1)), int(m.group(2))) if m else None
+    try:
+        parts = [int(v) for v in value]
+    except (TypeError, ValueError):
+        return None
+    return (parts[0], parts[1]) if len(parts) == 2 else None
+
+
+def pattern_regex(pattern: str) -> re.Pattern[str]:
+    """Regex matching the final names of a template such as ``"shard-{index:05d}.h5"`` (group ``index``).
+
+    Only ``{index}`` / ``{index:0Nd}`` fields are supported; a template without a field matches itself.
+    """
+    out = []
+    pos = 0
+    for m in re.finditer(r"\{index(?::0?(\d+)d)?\}", pattern):
+        out.append(re.escape(pattern[pos : m.start()]))
+        width = m.group(1)
+        out.append(rf"(?P<index>\d{{{width},}})" if width else r"(?P<index>\d+)")
+        pos = m.end()
+    out.append(re.escape(pattern[pos:]))
+    return re.compile("^" + "".join(out) + "$")
+
+
+class Codec(str, Enum):
+    """Compression of fixed-size datasets (variable-length bytes are stored as they come)."""
+
+    none = "none"
+    lz4 = "lz4"
+    zstd = "zstd"
+    gzip = "gzip"
+
+
+@dataclass(frozen=True)
+class StoragePolicy:
+    """How the writers chunk and compress datasets. The defaults are chosen in BENCHMARKS.md (## shards).
+
+    ``chunk_bytes``: target uncompressed bytes of one chunk; a chunk holds ``max(1, chunk_bytes // row_bytes)``
+    frames, capped at ``max_chunk_frames``. ``vlen_chunk_frames``: frames per chunk of variable-length datasets
+    (a chunk holds only heap references, the bytes live in the file's global heap, uncompressed).
+    """
+
+    codec: Codec = Codec.zstd
+    level: int = 3
+    shuffle: bool = True
+    chunk_bytes: int = 64 << 10
+    max_chunk_frames: int = 4096
+    vlen_chunk_frames: int = 64
+
+    def filter_kwargs(self) -> dict[str, Any]:
+        """Keyword arguments for ``h5py.Group.create_dataset`` implementing the codec."""
+        kwargs: dict[str, Any] = {}
+        if self.codec is Codec.zstd:
+            import hdf5plugin
+
+            kwargs.update(hdf5plugin.Zstd(clevel=self.level))
+        elif self.codec is Codec.lz4:
+            import hdf5plugin
+
+            kwargs.update(hdf5plugin.LZ4())
+        elif self.codec is Codec.gzip:
+            kwargs.update(compression="gzip", compression_opts=self.level)
+        if self.shuffle and self.codec is not Codec.none:
+            kwargs["shuffle"] = True
+        return kwargs
+
+    def chunk_frames(self, row_bytes: int) -> int:
+        """Frames per chunk for rows of ``row_bytes`` uncompressed bytes."""
+        return int(max(1, min(self.max_chunk_frames, self.chunk_bytes // max(1, row_bytes))))
+
+
+DEFAULT_POLICY = StoragePolicy()
+
+READ_CACHE_BYTES = 16 << 20
+"""Chunk cache per open dataset for readers (``rdcc_nbytes``): holds several multi-frame chunks."""
+READ_CACHE_SLOTS = 10007
+"""Hash slots of the chunk cache (a prime ~100× the chunks that fit)."""

@@ -1,0 +1,614 @@
+"""Writers of versioned HDF5 shards: numbered per-frame shard sets and single files. Every write is atomic.
+
+:class:`ShardSetWriter` takes frames one by one (:meth:`~ShardSetWriter.append`) or in batches
+(:meth:`~ShardSetWriter.append_batch`) and splits them into numbered files (``shard-00000.h5``, …) bounded by
+``max_shard_bytes`` of uncompressed payload and optionally ``max_shard_frames``. Every shard of the set is
+written under a temporary name (``.<name>.<random>.tmp``) and all of them are renamed into place by
+:meth:`~ShardSetWriter.close`, after their ``complete`` marker is set; a process killed at any moment leaves only
+temporaries, which no reader accepts and the next writer of the same set removes.
+
+:func:`write_file` writes one whole file (``series.h5``, ``poses.h5``, truth) from arrays in memory.
+
+Value kinds (see :mod:`costmap_data.shards.digest`): numpy arrays / numbers / bools -> fixed-size datasets whose
+dtype and trailing shape come from the first frame; ``bytes`` -> ``h5py.vlen_dtype(np.uint8)``; ``str`` ->
+variable-length UTF-8.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import tempfile
+import time
+import uuid
+from collections.abc import Mapping, Sequence
+from dataclasses import asdict, dataclass
+from functools import lru_cache
+from pathlib import Path
+from types import TracebackType
+from typing import Any
+
+import numpy as np
+
+from costmap_data import __version__
+from costmap_data.config import StageConfig
+from costmap_data.errors import ShardError
+from costmap_data.io import atomic_path, sha256_tree
+from costmap_data.shards import digest as dg
+from costmap_data.shards.layout import DEFAULT_POLICY, SCHEMAS, TMP_SUFFIX, StoragePolicy, format_version, pattern_regex
+
+RESERVED_ATTRS = frozenset(
+    {
+        "schema", "schema_version", "producer", "producer_version", "config", "inputs", "frames", "created_ns",
+        "complete", "shard_index", "shard_count", "frame_offset", "set_frames", "set_id",
+    }
+)  # fmt: skip
+"""Root attributes the writers own; caller ``attrs`` must not use these names."""
+
+DATASET_ATTRS = frozenset({"sha256", "nbytes"})
+"""Dataset attributes the writers own."""
+
+
+@dataclass(frozen=True)
+class InputRecord:
+    """One input a shard was made from: its path (as given), sha256 of its content and its size in bytes.
+
+    For a folder input (a rosbag2 directory) ``sha256`` is :func:`costmap_data.io.sha256_tree` and ``size`` the
+    sum of its files' sizes.
+    """
+
+    path: str
+    sha256: str
+    size: int
+
+    @classmethod
+    def of(cls, path: Path | str) -> InputRecord:
+        """Hash ``path`` (cached per process by path, size and mtime, so a bag is hashed once per run)."""
+        p = Path(path)
+        if not p.exists():
+            raise ShardError("input not found", path=p, hint="pass existing input files to the shard writer")
+        if p.is_file():
+            st = p.stat()
+            size, mtime = st.st_size, st.st_mtime_ns
+        else:
+            files = [f for f in p.rglob("*") if f.is_file()]
+            size = sum(f.stat().st_size for f in files)
+            mtime = max((f.stat().st_mtime_ns for f in files), default=0)
+        return cls(str(path), _hash_cached(str(p.resolve()), size, mtime), size)
+
+
+@lru_cache(maxsize=256)
+def _hash_cached(path: str, size: int, mtime_ns: int) -> str:
+    return sha256_tree(Path(path))
+
+
+def _records(inputs: Sequence[InputRecord | Path | str]) -> list[InputRecord]:
+    return [i if isinstance(i, InputRecord) else InputRecord.of(i) for i in inputs]
+
+
+def config_json(config: StageConfig | Mapping[str, Any]) -> str:
+    """The resolved config as canonical JSON (sorted keys)."""
+    if isinstance(config, StageConfig):
+        return config.to_json()
+    return json.dumps(dict(config), sort_keys=True, default=str)
+
+
+def _attr_value(name: str, value: Any) -> Any:
+    """A caller attribute as HDF5 can store it: scalars and numeric arrays as they are, anything else as JSON."""
+    if isinstance(value, str | bytes | bool | int | float | np.generic):
+        return value
+    if isinstance(value, np.ndarray) and value.dtype.kind in "biuf":
+        return value
+    if (
+        isinstance(value, list | tuple)
+        and value
+        and all(isinstance(v, int | float) and not isinstance(v, bool) for v in value)
+    ):
+        return np.asarray(value)
+    try:
+        return json.dumps(value, sort_keys=True)
+    except TypeError as err:
+        raise ShardError(f"attribute {name!r} of type {type(value).__name__} cannot be stored: {err}") from err
+
+
+def base_attrs(
+    schema: str,
+    config: StageConfig | Mapping[str, Any],
+    inputs: Sequence[InputRecord | Path | str],
+    attrs: Mapping[str, Any] | None,
+) -> dict[str, Any]:
+    """The contract attributes of a shard root (without ``frames``/``complete``) plus the caller's ``attrs``."""
+    if schema not in SCHEMAS:
+        raise ShardError(f"unknown schema {schema!r}; known: {', '.join(sorted(SCHEMAS))}")
+    out: dict[str, Any] = {
+        "schema": schema,
+        "schema_version": format_version(SCHEMAS[schema]),
+        "producer": f"costmap-data {__version__}",
+        "producer_version": __version__,
+        "config": config_json(config),
+        "inputs": json.dumps([asdict(r) for r in _records(inputs)]),
+        "created_ns": time.time_ns(),
+    }
+    for key, value in (attrs or {}).items():
+        if key in RESERVED_ATTRS:
+            raise ShardError(f"attribute {key!r} is reserved for the shard contract; choose another name")
+        out[key] = _attr_value(key, value)
+    return out
+
+
+# --------------------------------------------------------------------------------------------------- columns
+@dataclass
+class _Column:
+    """The layout of one per-frame dataset: kind, dtype and trailing shape, fixed by the first frame."""
+
+    name: str
+    kind: str
+    dtype: np.dtype
+    trail: tuple[int, ...]
+
+    @property
+    def row_bytes(self) -> int:
+        return int(np.prod(self.trail, dtype=np.int64)) * self.dtype.itemsize if self.kind == dg.FIXED else 0
+
+    def h5_dtype(self) -> Any:
+        import h5py
+
+        if self.kind == dg.BYTES:
+            return h5py.vlen_dtype(np.uint8)
+        if self.kind == dg.STR:
+            return h5py.string_dtype("utf-8")
+        return self.dtype
+
+
+def _is_bytes(v: Any) -> bool:
+    return isinstance(v, bytes | bytearray | memoryview)
+
+
+def _kind_of_value(name: str, value: Any) -> tuple[str, np.ndarray | None]:
+    if _is_bytes(value):
+        return dg.BYTES, None
+    if isinstance(value, str):
+        return dg.STR, None
+    arr = np.asarray(value)
+    if arr.dtype.kind not in "biufc":
+        raise ShardError(
+            f"dataset {name!r}: values of dtype {arr.dtype} cannot be stored",
+            hint="pass numeric/bool arrays, bytes (encoded data) or str",
+        )
+    return dg.FIXED, arr
+
+
+def _column_from_batch(name: str, values: Any) -> tuple[_Column, Any, int]:
+    """Infer a column from a batch; returns it, the normalised values and the row count."""
+    if isinstance(values, list | tuple) and values and (_is_bytes(values[0]) or isinstance(values[0], str)):
+        kind = dg.BYTES if _is_bytes(values[0]) else dg.STR
+        return _Column(name, kind, np.dtype(object), ()), list(values), len(values)
+    kind, arr = _kind_of_value(name, values)
+    if kind != dg.FIXED or arr is None or arr.ndim == 0:
+        raise ShardError(f"dataset {name!r}: a batch needs a leading frame axis (an array or a list)")
+    if 0 in arr.shape[1:]:
+        raise ShardError(f"dataset {name!r}: per-frame shape {arr.shape[1:]} has a zero-size axis")
+    return _Column(name, dg.FIXED, arr.dtype, tuple(arr.shape[1:])), arr, int(arr.shape[0])
+
+
+def _normalise(col: _Column, values: Any) -> tuple[Any, int]:
+    """Check a batch against its column; returns values in the column's form and the row count."""
+    if col.kind == dg.FIXED:
+        arr = np.asarray(values)
+        if arr.ndim == 0 or tuple(arr.shape[1:]) != col.trail:
+            raise ShardError(
+                f"dataset {col.name!r}: frame shape {tuple(arr.shape[1:]) if arr.ndim else ()} differs from the "
+                f"first frame's {col.trail}",
+                hint="every frame of a dataset must have the same shape; store variable-size data as bytes",
+            )
+        if arr.dtype != col.dtype:
+            if not np.can_cast(arr.dtype, col.dtype, casting="same_kind"):
+                raise ShardError(f"dataset {col.name!r}: dtype {arr.dtype} does not fit the first frame's {col.dtype}")
+            arr = arr.astype(col.dtype)
+        return arr, int(arr.shape[0])
+    want = _is_bytes if col.kind == dg.BYTES else (lambda v: isinstance(v, str))
+    vals = list(values)
+    for v in vals:
+        if not want(v):
+            raise ShardError(f"dataset {col.name!r}: expected {col.kind} per frame, got {type(v).__name__}")
+    return vals, len(vals)
+
+
+def _write_rows(ds: Any, a: int, col: _Column, values: Any) -> None:
+    """Write rows ``a : a + len(values)`` of ``ds`` (vlen bytes through write_direct: h5py's slice assignment
+    mistakes equal-length elements for a 2-D array)."""
+    n = len(values)
+    if n == 0:
+        return
+    if col.kind == dg.FIXED:
+        ds[a : a + n] = values
+        return
+    out = np.empty(n, dtype=ds.dtype if col.kind == dg.BYTES else object)
+    for i, v in enumerate(values):
+        out[i] = np.frombuffer(bytes(v), dtype=np.uint8) if col.kind == dg.BYTES else v
+    if col.kind == dg.BYTES:
+        ds.write_direct(out, dest_sel=np.s_[a : a + n])
+    else:
+        ds[a : a + n] = out
+
+
+def _row_bytes(cols: Mapping[str, _Column], batch: Mapping[str, Any], n: int) -> np.ndarray:
+    per_row = np.full(n, sum(c.row_bytes for c in cols.values()), dtype=np.int64)
+    for name, col in cols.items():
+        if col.kind != dg.FIXED:
+            per_row += np.fromiter((len(dg.as_bytes(v, col.kind)) for v in batch[name]), np.int64, count=n)
+    return per_row
+
+
+def _create(group: Any, col: _Column, policy: StoragePolicy, n: int) -> Any:
+    """Create a dataset of ``n`` rows, resizable along the frame axis, chunked and filtered by ``policy``."""
+    if col.kind == dg.FIXED:
+        chunks = (policy.chunk_frames(col.row_bytes),) + col.trail
+        kwargs = policy.filter_kwargs()
+    else:
+        chunks = (policy.vlen_chunk_frames,)
+        kwargs = {}
+    return group.create_dataset(
+        col.name,
+        shape=(n,) + col.trail,
+        dtype=col.h5_dtype(),
+        maxshape=(None,) + col.trail,
+        chunks=chunks,
+        **kwargs,
+    )
+
+
+def _new_temp(final: Path) -> Path:
+    """A temporary beside ``final`` named like :func:`costmap_data.io.atomic_path`'s (``.<name>.*.tmp``)."""
+    fd, name = tempfile.mkstemp(prefix=f".{final.name}.", suffix=TMP_SUFFIX, dir=final.parent)
+    os.close(fd)
+    return Path(name)
+
+
+def _fsync(path: Path) -> None:
+    with open(path, "rb+") as fh:
+        os.fsync(fh.fileno())
+
+
+def _finish_datasets(
+    group: Any, cols: Mapping[str, _Column], digests: Mapping[str, Any], nbytes: Mapping[str, int]
+) -> None:
+    for name in cols:
+        group[name].attrs["sha256"] = digests[name].hexdigest()
+        group[name].attrs["nbytes"] = int(nbytes[name])
+
+
+@dataclass
+class _Open:
+    """The shard being written: its temporary, open h5py file, frame count and digests."""
+
+    tmp: Path
+    final: Path
+    index: int
+    frame_offset: int
+    h5: Any = None
+    frames: int = 0
+    written: int = 0
+    payload: int = 0
+    digests: dict[str, Any] | None = None
+    nbytes: dict[str, int] | None = None
+
+
+class ShardSetWriter:
+    """Write per-frame datasets (first axis = frame) into numbered shards ``folder/pattern``.
+
+    ``pattern`` is a template with an ``{index}`` field (:data:`~costmap_data.shards.layout.SHARD`,
+    :data:`~costmap_data.shards.layout.FRAMES`). ``inputs`` are :class:`InputRecord` or paths (hashed here).
+    A shard closes when adding a frame would pass ``max_shard_bytes`` of uncompressed payload or
+    ``max_shard_frames`` frames (a single frame larger than the bound gets a shard of its own). Use as a context
+    manager: on an exception every temporary is removed and nothing that reads as a shard is left.
+    ``close()`` also removes shards of an earlier write of the same set whose index is past the new count.
+    """
+
+    def __init__(
+        self,
+        folder: Path,
+        pattern: str,
+        schema: str,
+        *,
+        config: StageConfig | Mapping[str, Any],
+        inputs: Sequence[InputRecord | Path | str],
+        max_shard_bytes: int = 256 << 20,
+        max_shard_frames: int | None = None,
+        attrs: Mapping[str, Any] | None = None,
+        policy: StoragePolicy = DEFAULT_POLICY,
+        buffer_bytes: int = 8 << 20,
+    ) -> None:
+        if "{index" not in pattern:
+            raise ShardError(f"shard name pattern {pattern!r} has no {{index}} field")
+        if max_shard_bytes <= 0 or (max_shard_frames is not None and max_shard_frames <= 0):
+            raise ShardError("max_shard_bytes and max_shard_frames must be positive")
+        self.folder = Path(folder)
+        self.pattern = pattern
+        self.schema = schema
+        self.max_shard_bytes = int(max_shard_bytes)
+        self.max_shard_frames = int(max_shard_frames) if max_shard_frames else None
+        self.policy = policy
+        self.buffer_bytes = int(buffer_bytes)
+        self._attrs = base_attrs(schema, config, inputs, attrs)
+        self._attrs["set_id"] = uuid.uuid4().hex
+        self._cols: dict[str, _Column] | None = None
+        self._pending: list[tuple[dict[str, Any], int]] = []
+        self._pending_bytes = 0
+        self._cur: _Open | None = None
+        self._done: list[_Open] = []
+        self._frames = 0
+        self._closed = False
+        self.folder.mkdir(parents=True, exist_ok=True)
+        remove_temporaries(self.folder, pattern)
+
+    # ------------------------------------------------------------------ public
+    @property
+    def frames(self) -> int:
+        """Frames appended so far."""
+        return self._frames
+
+    def append(self, frame: Mapping[str, Any]) -> None:
+        """Append one frame: ``{name: array | number | bool | bytes | str}``; the same names every time."""
+        batch: dict[str, Any] = {}
+        for name, value in frame.items():
+            kind, arr = _kind_of_value(name, value)
+            batch[name] = [value] if kind != dg.FIXED else np.asarray(arr)[None]
+        self.append_batch(batch)
+
+    def append_batch(self, batch: Mapping[str, Any]) -> None:
+        """Append frames given as arrays with a leading frame axis and/or lists of bytes/str of equal length."""
+        self._check_open()
+        if not batch:
+            raise ShardError("a frame needs at least one dataset")
+        if self._cols is None:
+            cols, norm, counts = {}, {}, set()
+            for name, values in batch.items():
+                col, vals, n = _column_from_batch(name, values)
+                cols[name], norm[name] = col, vals
+                counts.add(n)
+            if counts == {0}:
+                return
+            self._cols = cols
+        else:
+            if set(batch) != set(self._cols):
+                missing, extra = sorted(set(self._cols) - set(batch)), sorted(set(batch) - set(self._cols))
+                raise ShardError(f"frame datasets differ from the first frame's: missing {missing}, unexpected {extra}")
+            norm, counts = {}, set()
+            for name, values in batch.items():
+                norm[name], n = _normalise(self._cols[name], values)
+                counts.add(n)
+        if len(counts) != 1:
+            raise ShardError(f"batch datasets have different frame counts {sorted(counts)}")
+        n = counts.pop()
+        if n:
+            self._add(norm, n)
+
+    def close(self) -> list[Path]:
+        """Finish the last shard, mark every shard complete and rename them into place; returns their paths."""
+        self._check_open()
+        self._closed = True
+        try:
+            self._flush()
+            if self._cur is not None and self._cur.frames:
+                self._finish_current()
+            count = len(self._done)
+            for shard in self._done:
+                import h5py
+
+                with h5py.File(shard.tmp, "r+") as h5:
+                    h5.attrs["shard_count"] = count
+                    h5.attrs["set_frames"] = self._frames
+                    h5.attrs["complete"] = True
+                _fsync(shard.tmp)
+        except BaseException:
+            self._abort()
+            raise
+        paths = []
+        for shard in self._done:
+            os.replace(shard.tmp, shard.final)
+            paths.append(shard.final)
+        rx = pattern_regex(self.pattern)
+        for old in self.folder.iterdir():
+            m = rx.match(old.name)
+            if m and int(m.group("index")) >= len(paths):
+                old.unlink()
+        return paths
+
+    def abort(self) -> None:
+        """Drop everything written so far (temporaries removed, nothing renamed)."""
+        if not self._closed:
+            self._closed = True
+            self._abort()
+
+    def __enter__(self) -> ShardSetWriter:
+        return self
+
+    def __exit__(
+        self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
+    ) -> None:
+        if exc_type is not None:
+            self.abort()
+        elif not self._closed:
+            self.close()
+
+    # ------------------------------------------------------------------ internals
+    def _check_open(self) -> None:
+        if self._closed:
+            raise ShardError("shard writer is already closed")
+
+    def _abort(self) -> None:
+        shards = self._done + ([self._cur] if self._cur is not None else [])
+        for shard in shards:
+            if shard.h5 is not None:
+                try:
+                    shard.h5.close()
+                except (OSError, RuntimeError, ValueError):  # the file is being thrown away anyway
+                    pass
+                shard.h5 = None
+            shard.tmp.unlink(missing_ok=True)
+        self._done, self._cur, self._pending = [], None, []
+
+    def _add(self, batch: dict[str, Any], n: int) -> None:
+        assert self._cols is not None
+        rb = _row_bytes(self._cols, batch, n)
+        start = 0
+        while start < n:
+            cur = self._cur
+            if (
+                cur is not None
+                and cur.frames
+                and (
+                    (self.max_shard_frames and cur.frames + 1 > self.max_shard_frames)
+                    or cur.payload + int(rb[start]) > self.max_shard_bytes
+                )
+            ):
+                self._flush()
+                self._finish_current()
+                cur = None
+            if cur is None:
+                cur = self._start_shard()
+            room = np.cumsum(rb[start:]) <= self.max_shard_bytes - cur.payload
+            fit = int(np.count_nonzero(room))
+            if self.max_shard_frames:
+                fit = min(fit, self.max_shard_frames - cur.frames)
+            fit = max(1, min(fit, n - start))
+            piece = {k: v[start : start + fit] for k, v in batch.items()}
+            size = int(rb[start : start + fit].sum())
+            self._pending.append((piece, fit))
+            self._pending_bytes += size
+            cur.frames += fit
+            cur.payload += size
+            self._frames += fit
+            start += fit
+            if self._pending_bytes >= self.buffer_bytes:
+                self._flush()
+
+    def _start_shard(self) -> _Open:
+        index = len(self._done)
+        final = self.folder / self.pattern.format(index=index)
+        self._cur = _Open(tmp=_new_temp(final), final=final, index=index, frame_offset=self._frames)
+        return self._cur
+
+    def _flush(self) -> None:
+        cur, cols = self._cur, self._cols
+        if not self._pending or cur is None or cols is None:
+            return
+        import h5py
+
+        if cur.h5 is None:
+            cur.h5 = h5py.File(cur.tmp, "w", libver=("v110", "latest"))
+            for key, value in self._attrs.items():
+                cur.h5.attrs[key] = value
+            cur.h5.attrs["shard_index"] = cur.index
+            cur.h5.attrs["frame_offset"] = cur.frame_offset
+            for col in cols.values():
+                _create(cur.h5, col, self.policy, 0)
+            cur.digests = {name: hashlib.sha256() for name in cols}
+            cur.nbytes = dict.fromkeys(cols, 0)
+        assert cur.digests is not None and cur.nbytes is not None
+        n = sum(k for _, k in self._pending)
+        a, b = cur.written, cur.written + n
+        for name, col in cols.items():
+            parts = [piece[name] for piece, _ in self._pending]
+            values = np.concatenate(parts) if col.kind == dg.FIXED else [v for p in parts for v in p]
+            ds = cur.h5[name]
+            ds.resize(b, axis=0)
+            _write_rows(ds, a, col, values)
+            dg.update_digest(cur.digests[name], col.kind, values)
+            cur.nbytes[name] += dg.payload_bytes(col.kind, values)
+        cur.written = b
+        self._pending, self._pending_bytes = [], 0
+
+    def _finish_current(self) -> None:
+        cur = self._cur
+        if cur is None or cur.h5 is None or self._cols is None:
+            return
+        assert cur.digests is not None and cur.nbytes is not None
+        _finish_datasets(cur.h5, self._cols, cur.digests, cur.nbytes)
+        cur.h5.attrs["frames"] = cur.written
+        cur.h5.close()
+        cur.h5 = None
+        self._done.append(cur)
+        self._cur = None
+
+
+def remove_temporaries(folder: Path, pattern: str) -> list[Path]:
+    """Remove leftover temporaries (``.<name>.*.tmp``) of shards named by ``pattern`` in ``folder``."""
+    rx = pattern_regex(pattern)
+    removed = []
+    for p in Path(folder).glob(".*" + TMP_SUFFIX):
+        stem = p.name[1:].rsplit(".", 2)[0]
+        if rx.match(stem):
+            p.unlink(missing_ok=True)
+            removed.append(p)
+    return removed
+
+
+# --------------------------------------------------------------------------------------------------- one file
+def _write_group(group: Any, data: Mapping[str, Any], policy: StoragePolicy, frames: int | None, where: str) -> int:
+    """Write whole datasets into ``group``; returns their common first-axis length (checked)."""
+    cols: dict[str, _Column] = {}
+    norm: dict[str, Any] = {}
+    lengths: dict[str, int] = {}
+    for name, values in data.items():
+        if isinstance(values, list | tuple) and not values:
+            raise ShardError(f"{where}dataset {name!r} is an empty list: pass a typed empty array instead")
+        col, vals, n = _column_from_batch(name, values)
+        cols[name], norm[name], lengths[name] = col, vals, n
+    found = set(lengths.values())
+    if frames is not None and found - {frames}:
+        raise ShardError(f"{where}datasets must have {frames} rows (frames): got {lengths}")
+    if len(found) > 1:
+        raise ShardError(f"{where}datasets have different first-axis lengths: {lengths}")
+    for name, col in cols.items():
+        ds = _create(group, col, policy, lengths[name])
+        _write_rows(ds, 0, col, norm[name])
+        ds.attrs["sha256"] = dg.digest_of(col.kind, norm[name])
+        ds.attrs["nbytes"] = dg.payload_bytes(col.kind, norm[name])
+    return found.pop() if found else (frames or 0)
+
+
+def write_file(
+    path: Path,
+    schema: str,
+    *,
+    config: StageConfig | Mapping[str, Any],
+    inputs: Sequence[InputRecord | Path | str],
+    datasets: Mapping[str, Any] | None = None,
+    groups: Mapping[str, Mapping[str, Any]] | None = None,
+    attrs: Mapping[str, Any] | None = None,
+    group_attrs: Mapping[str, Mapping[str, Any]] | None = None,
+    frames: int | None = None,
+    policy: StoragePolicy = DEFAULT_POLICY,
+) -> Path:
+    """Write a single-file shard atomically and return ``path``.
+
+    ``datasets`` are root datasets sharing a first axis of length ``frames`` (inferred when ``None``);
+    ``groups`` map group name -> datasets (each group's datasets share a first axis; the group gets attr
+    ``frames``); ``group_attrs`` add attributes to groups (e.g. ``topic``, ``frame_id``).
+    """
+    import h5py
+
+    path = Path(path)
+    root_attrs = base_attrs(schema, config, inputs, attrs)
+    for gname in group_attrs or {}:
+        if gname not in (groups or {}):
+            raise ShardError(f"group_attrs names group {gname!r} that is not in groups")
+    with atomic_path(path) as tmp:
+        with h5py.File(tmp, "w", libver=("v110", "latest")) as h5:
+            for key, value in root_attrs.items():
+                h5.attrs[key] = value
+            n = _write_group(h5, datasets or {}, policy, frames, "")
+            h5.attrs["frames"] = n
+            for gname, gdata in (groups or {}).items():
+                g = h5.create_group(gname)
+                g.attrs["frames"] = _write_group(g, gdata, policy, None, f"group {gname!r}: ")
+                for key, value in (group_attrs or {}).get(gname, {}).items():
+                    if key == "frames":
+                        raise ShardError(f"group {gname!r}: attribute 'frames' is reserved")
+                    g.attrs[key] = _attr_value(key, value)
+            h5.attrs["complete"] = True
+        _fsync(tmp)
+    return path

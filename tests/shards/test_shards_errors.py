@@ -1,0 +1,121 @@
+"""The reader refuses files it cannot read with the documented texts, naming the file."""
+
+from __future__ import annotations
+
+import pickle
+from pathlib import Path
+
+import h5py
+import numpy as np
+import pytest
+
+from costmap_data.errors import SchemaError, ShardError
+from costmap_data.shards.layout import LABELED, RAW_FRAMES, SHARD
+from costmap_data.shards.reader import list_shards, open_shard
+from costmap_data.shards.writer import ShardSetWriter
+
+
+def _shard(folder: Path) -> Path:
+    with ShardSetWriter(folder, SHARD, LABELED, config={}, inputs=[]) as w:
+        w.append_batch({"stamp_ns": np.arange(3), "image": [b"a", b"bb", b"ccc"]})
+    return folder / "shard-00000.h5"
+
+
+def _set_attr(path: Path, key: str, value: object) -> None:
+    with h5py.File(path, "r+") as h5:
+        if value is None:
+            del h5.attrs[key]
+        else:
+            h5.attrs[key] = value
+
+
+def test_newer_major_version_says_upgrade(tmp_path: Path) -> None:
+    p = _shard(tmp_path)
+    _set_attr(p, "schema_version", "2.0")
+    with pytest.raises(SchemaError) as info:
+        open_shard(p)
+    msg = str(info.value)
+    assert msg.startswith(f"{p}:")
+    assert "written by a newer costmap-data (schema 2.0); upgrade costmap-data" in msg
+    assert info.value.exit_code == 3
+
+
+def test_newer_minor_version_is_read(tmp_path: Path) -> None:
+    p = _shard(tmp_path)
+    _set_attr(p, "schema_version", "1.7")
+    assert open_shard(p).schema_version == (1, 7)
+    _set_attr(p, "schema_version", np.array([1, 2]))
+    assert open_shard(p).schema_version == (1, 2)
+
+
+def test_older_major_version_says_rerun(tmp_path: Path) -> None:
+    p = _shard(tmp_path)
+    _set_attr(p, "schema_version", "0.3")
+    with pytest.raises(SchemaError, match=r"written by an older costmap-data \(schema 0\.3\); re-run the stage"):
+        open_shard(p)
+
+
+def test_unknown_and_wrong_kind_of_schema(tmp_path: Path) -> None:
+    p = _shard(tmp_path)
+    with pytest.raises(SchemaError) as info:
+        open_shard(p, RAW_FRAMES)
+    assert "schema 'costmap-data/labeled' is not supported; expected 'costmap-data/raw-frames'" in str(info.value)
+    _set_attr(p, "schema", "someone-else/points")
+    with pytest.raises(SchemaError) as info:
+        open_shard(p)
+    assert str(p) in str(info.value)
+    assert "schema 'someone-else/points' is not supported; expected one of costmap-data/labeled" in str(info.value)
+
+
+def test_missing_schema_attribute(tmp_path: Path) -> None:
+    p = tmp_path / "plain.h5"
+    with h5py.File(p, "w") as h5:
+        h5["x"] = np.arange(3)
+    with pytest.raises(ShardError) as info:
+        open_shard(p)
+    assert not isinstance(info.value, SchemaError)
+    assert str(info.value).startswith(f"{p}: not a costmap-data shard (no 'schema' attribute)")
+
+
+def test_malformed_version_and_missing_marker(tmp_path: Path) -> None:
+    p = _shard(tmp_path)
+    _set_attr(p, "schema_version", "one")
+    with pytest.raises(ShardError, match="malformed or missing schema_version 'one'"):
+        open_shard(p)
+    _set_attr(p, "schema_version", "1.0")
+    _set_attr(p, "complete", None)
+    with pytest.raises(ShardError, match="incomplete shard \\(no 'complete' marker\\)"):
+        open_shard(p)
+    assert list_shards(tmp_path, SHARD) == []
+    with pytest.raises(ShardError, match="incomplete or unreadable"):
+        list_shards(tmp_path, SHARD, strict=True)
+
+
+@pytest.mark.parametrize("cut", [0, 100, 0.5])
+def test_truncated_file_names_the_file(tmp_path: Path, cut: float) -> None:
+    p = _shard(tmp_path)
+    data = p.read_bytes()
+    p.write_bytes(data[: int(cut * len(data)) if isinstance(cut, float) else cut])
+    with pytest.raises(ShardError) as info:
+        open_shard(p)
+    assert str(info.value).startswith(f"{p}: truncated or not an HDF5 file: re-run the stage that wrote it")
+    assert list_shards(tmp_path, SHARD) == []
+
+
+def test_garbage_and_missing_file(tmp_path: Path) -> None:
+    p = tmp_path / "shard-00000.h5"
+    p.write_bytes(b"\x89HDF not really" * 100)
+    with pytest.raises(ShardError, match="truncated or not an HDF5 file"):
+        open_shard(p)
+    with pytest.raises(ShardError, match="shard not found"):
+        open_shard(tmp_path / "nope.h5")
+
+
+def test_shard_pickles_without_a_handle_and_reopens(tmp_path: Path) -> None:
+    s = open_shard(_shard(tmp_path))
+    assert s.read("image", 1) == b"bb"
+    clone = pickle.loads(pickle.dumps(s))  # noqa: S301 - our own object, the DataLoader-worker path
+    assert clone._file is None
+    assert clone.read("image") == [b"a", b"bb", b"ccc"] and clone.frames == 3
+    with pytest.raises(ShardError, match="no dataset 'nope'"):
+        clone["nope"]
