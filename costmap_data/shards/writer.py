@@ -37,6 +37,7 @@ from costmap_data.errors import ShardError
 from costmap_data.io import atomic_path, sha256_tree
 from costmap_data.shards import digest as dg
 from costmap_data.shards.layout import DEFAULT_POLICY, SCHEMAS, TMP_SUFFIX, StoragePolicy, format_version, pattern_regex
+from costmap_data.stage import config_json
 
 RESERVED_ATTRS = frozenset(
     {
@@ -85,13 +86,6 @@ def _hash_cached(path: str, size: int, mtime_ns: int) -> str:
 
 def _records(inputs: Sequence[InputRecord | Path | str]) -> list[InputRecord]:
     return [i if isinstance(i, InputRecord) else InputRecord.of(i) for i in inputs]
-
-
-def config_json(config: StageConfig | Mapping[str, Any]) -> str:
-    """The resolved config as canonical JSON (sorted keys)."""
-    if isinstance(config, StageConfig):
-        return config.to_json()
-    return json.dumps(dict(config), sort_keys=True, default=str)
 
 
 def _attr_value(name: str, value: Any) -> Any:
