@@ -1,0 +1,215 @@
+"""Camera − pose time offset: estimated by aligning image-to-image rotation with the pose track's yaw.
+
+What is observable. The camera stamps are the only clock that can disagree with the poses, and only the images
+show when the camera really fired. Between consecutive frames the dominant image motion of a driving camera is
+horizontal and proportional to the change of yaw (a yaw of ``Δψ`` shifts distant scenery by ``≈ fx · Δψ``
+pixels); so the horizontal shift ``u_k`` between frames ``k`` and ``k+1`` measured by phase correlation
+(downscaled grey images, Hanning window) is compared with the pose track's yaw change over the same interval,
+evaluated at the *corrected* stamps ``t − τ``:
+
+    u_k ≈ s · (ψ(t_{k+1} − τ) − ψ(t_k − τ)) + b
+
+``s`` (pixels per radian; sign and focal length need not be known) and ``b`` are solved in closed form for each
+candidate ``τ`` on a grid (``step_ms`` over ``±search_ms``); the best ``τ`` is refined by a parabola through the
+three grid points around the minimum of the residual sum of squares, after one pass that drops outlier pairs
+(residuals above 3.5 robust σ). The uncertainty is the Gauss–Newton standard error
+``σ_τ = σ_res / sqrt(Σ (s · ∂Δψ/∂τ)²)`` with ``∂Δψ/∂τ = −(ω(t_{k+1} − τ) − ω(t_k − τ))``.
+
+Convention: the camera clock runs ahead of the pose clock by ``τ`` (``camera_offset_ns``): an image stamped
+``t`` was taken at pose time ``t − τ``, and the synced stamp is ``t − τ``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from costmap_data.errors import SyncError
+
+F64 = NDArray[np.float64]
+I64 = NDArray[np.int64]
+
+
+class OffsetError(SyncError):
+    """The camera time offset cannot be estimated from the data."""
+
+
+@dataclass(frozen=True)
+class OffsetEstimate:
+    """``offset_ns`` ± ``sigma_ns`` (camera − pose clock), the fit's ``r2``, ``scale`` px/rad, pairs used."""
+
+    offset_ns: int
+    sigma_ns: float
+    r2: float
+    scale: float
+    pairs: int
+    curve_ns: I64
+    curve_r2: F64
+
+    def as_dict(self) -> dict[str, float | int]:
+        """Summary for reports (ms units)."""
+        return {"offset_ms": self.offset_ns / 1e6, "sigma_ms": self.sigma_ns / 1e6, "r2": self.r2,
+                "scale_px_per_rad": self.scale, "pairs": self.pairs}
+
+
+def decode_gray(data: bytes | NDArray[np.uint8], reduce: int = 4) -> F64:
+    """Decode encoded image bytes (JPEG/PNG) to a float32 grey image reduced by ``reduce`` (1, 2, 4 or 8)."""
+    import cv2
+
+    flags = {1: cv2.IMREAD_GRAYSCALE, 2: cv2.IMREAD_REDUCED_GRAYSCALE_2, 4: cv2.IMREAD_REDUCED_GRAYSCALE_4,
+             8: cv2.IMREAD_REDUCED_GRAYSCALE_8}
+    if reduce not in flags:
+        raise SyncError(f"image reduction must be 1, 2, 4 or 8, got {reduce}")
+    img = cv2.imdecode(np.frombuffer(bytes(data), dtype=np.uint8), flags[reduce])
+    if img is None:
+        raise SyncError("an image of the run cannot be decoded (not a JPEG or PNG?)")
+    return img.astype(np.float32)
+
+
+def horizontal_shifts(images: Iterable[F64]) -> tuple[F64, F64]:
+    """Horizontal (u) shift in pixels and phase-correlation response between each consecutive pair of images.
+
+    ``images``: grey float arrays of one size. Returns ``(shift (K-1,), response (K-1,))``; a positive shift
+    means the content moved right (+u) from image ``k`` to ``k+1``.
+    """
+    import cv2
+
+    shifts: list[float] = []
+    resp: list[float] = []
+    prev = None
+    window = None
+    for img in images:
+        cur = np.ascontiguousarray(img, dtype=np.float32)
+        if window is None:
+            window = cv2.createHanningWindow((cur.shape[1], cur.shape[0]), cv2.CV_32F)
+        if prev is not None:
+            if prev.shape != cur.shape:
+                raise SyncError(f"images change size within a run ({prev.shape} then {cur.shape})")
+            (du, _dv), r = cv2.phaseCorrelate(prev, cur, window)
+            shifts.append(du)
+            resp.append(r)
+        prev = cur
+    return np.asarray(shifts, dtype=np.float64), np.asarray(resp, dtype=np.float64)
+
+
+def _hermite(t: F64, y: F64, dy: F64, tq: F64) -> tuple[F64, F64]:
+    """Cubic Hermite value and derivative of samples ``(t, y, dy)`` at ``tq`` (clamped to the range)."""
+    tq = np.clip(tq, t[0], t[-1])
+    i = np.clip(np.searchsorted(t, tq, side="right") - 1, 0, len(t) - 2)
+    h = t[i + 1] - t[i]
+    s = (tq - t[i]) / h
+    s2, s3 = s * s, s * s * s
+    m0, m1 = dy[i] * h, dy[i + 1] * h
+    val = (2 * s3 - 3 * s2 + 1) * y[i] + (s3 - 2 * s2 + s) * m0 + (-2 * s3 + 3 * s2) * y[i + 1] + (s3 - s2) * m1
+    der = ((6 * s2 - 6 * s) * y[i] + (3 * s2 - 4 * s + 1) * m0 + (-6 * s2 + 6 * s) * y[i + 1]
+           + (3 * s2 - 2 * s) * m1) / h
+    return val, der
+
+
+def _r2_curve(x: F64, y: F64) -> tuple[F64, F64, F64]:
+    """Per row of ``x`` (G, K): r², slope and intercept of the least-squares line ``y ≈ s x + b``."""
+    xm = x - x.mean(axis=1, keepdims=True)
+    ym = y - y.mean()
+    sxx = np.sum(xm * xm, axis=1)
+    sxy = xm @ ym
+    syy = float(ym @ ym)
+    slope = np.where(sxx > 0, sxy / np.where(sxx > 0, sxx, 1.0), 0.0)
+    r2 = np.where((sxx > 0) & (syy > 0), sxy * sxy / np.where(sxx * syy > 0, sxx * syy, 1.0), 0.0)
+    intercept = y.mean() - slope * x.mean(axis=1)
+    return r2, slope, intercept
+
+
+def estimate_offset(
+    frame_ns: I64,
+    shift_px: F64,
+    pose_ns: I64,
+    pose_yaw: F64,
+    pose_yaw_rate: F64 | None = None,
+    *,
+    search_ms: float = 200.0,
+    step_ms: float = 1.0,
+    min_r2: float = 0.3,
+) -> OffsetEstimate:
+    """Camera − pose offset from image shifts between consecutive frames and the pose yaw (module docstring).
+
+    ``frame_ns`` (K,) raw camera stamps; ``shift_px`` (K-1,) horizontal shifts between frames k and k+1;
+    ``pose_ns`` (N,) with the unwrapped yaw ``pose_yaw`` (N,) rad and optionally its rate (N,) rad/s.
+    """
+    from costmap_data.sync.interp import finite_difference
+
+    frame_ns = np.asarray(frame_ns, dtype=np.int64)
+    shift_px = np.asarray(shift_px, dtype=np.float64)
+    if len(shift_px) != len(frame_ns) - 1:
+        raise SyncError(f"need one shift per consecutive frame pair: {len(frame_ns)} frames, "
+                        f"{len(shift_px)} shifts")
+    base = int(pose_ns[0])
+    tp = (np.asarray(pose_ns, dtype=np.int64) - base) * 1e-9
+    yaw = np.asarray(pose_yaw, dtype=np.float64)
+    rate = finite_difference(pose_ns, yaw[:, None])[:, 0] if pose_yaw_rate is None else np.asarray(pose_yaw_rate)
+    tf = (frame_ns - base) * 1e-9
+    dt = np.diff(tf)
+    med = float(np.median(dt)) if len(dt) else 0.0
+    search = search_ms * 1e-3
+    ok = (dt > 0.5 * med) & (dt < 1.5 * med) & np.isfinite(shift_px)
+    ok &= (tf[:-1] - search >= tp[0]) & (tf[1:] + search <= tp[-1])
+    if ok.sum() < 20:
+        raise OffsetError(f"only {int(ok.sum())} consecutive frame pairs lie within the pose track's range "
+                          f"(±{search_ms:g} ms search); need at least 20",
+                          hint="use a longer run or a smaller offset search range")
+    taus = np.arange(-search, search + 0.5 * step_ms * 1e-3, step_ms * 1e-3)
+
+    def fit(mask: NDArray[np.bool_]) -> tuple[int, F64, F64, F64]:
+        t0 = tf[:-1][mask][None, :] - taus[:, None]
+        t1 = tf[1:][mask][None, :] - taus[:, None]
+        x = _hermite(tp, yaw, rate, t1)[0] - _hermite(tp, yaw, rate, t0)[0]
+        r2, slope, icpt = _r2_curve(x, shift_px[mask])
+        return int(np.argmax(r2)), r2, slope, icpt
+
+    best, r2, slope, icpt = fit(ok)
+    # one outlier pass at the coarse optimum
+    t0 = tf[:-1] - taus[best]
+    t1 = tf[1:] - taus[best]
+    dpsi = _hermite(tp, yaw, rate, t1)[0] - _hermite(tp, yaw, rate, t0)[0]
+    res = shift_px - (slope[best] * dpsi + icpt[best])
+    mad = float(np.median(np.abs(res[ok] - np.median(res[ok])))) * 1.4826
+    keep = ok & (np.abs(res) <= 3.5 * max(mad, 1e-9))
+    if keep.sum() >= 20:
+        best, r2, slope, icpt = fit(keep)
+    else:
+        keep = ok
+    if r2[best] < min_r2:
+        raise OffsetError(f"image motion does not follow the pose yaw (best r² = {r2[best]:.2f} < {min_r2:g}): "
+                          "the camera offset cannot be estimated from these frames",
+                          hint="give --camera-offset-ms instead, or use a run with turning")
+    if best == 0 or best == len(taus) - 1:
+        raise OffsetError(f"the offset estimate lies at the edge of the ±{search_ms:g} ms search range",
+                          hint="widen the search range (offset_search_ms) or check the camera stamps")
+    # parabola through the SSE ∝ (1 − r²) at the three grid points around the minimum
+    e0, e1, e2 = 1 - r2[best - 1], 1 - r2[best], 1 - r2[best + 1]
+    curv = e0 - 2 * e1 + e2
+    frac = 0.5 * (e0 - e2) / curv if curv > 0 else 0.0
+    tau = float(taus[best] + np.clip(frac, -1.0, 1.0) * step_ms * 1e-3)
+    # Gauss-Newton standard error at the refined optimum
+    a0, a1 = tf[:-1][keep] - tau, tf[1:][keep] - tau
+    y0, w0 = _hermite(tp, yaw, rate, a0)
+    y1, w1 = _hermite(tp, yaw, rate, a1)
+    x = y1 - y0
+    s = float(slope[best])
+    b = float(shift_px[keep].mean() - s * x.mean())
+    resid = shift_px[keep] - (s * x + b)
+    dof = max(len(resid) - 3, 1)
+    jac = -s * (w1 - w0)
+    jac = jac - jac.mean()  # the intercept absorbs the mean
+    sigma = float(np.sqrt(np.sum(resid**2) / dof / max(np.sum(jac**2), 1e-300)))
+    return OffsetEstimate(
+        offset_ns=int(round(tau * 1e9)),
+        sigma_ns=sigma * 1e9,
+        r2=float(r2[best]),
+        scale=s,
+        pairs=int(keep.sum()),
+        curve_ns=np.round(taus * 1e9).astype(np.int64),
+        curve_r2=r2,
+    )
