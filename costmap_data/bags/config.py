@@ -1,0 +1,105 @@
+"""Typed configs of the bag commands (``info``, ``extract``) and the topic-role overrides they share."""
+
+from __future__ import annotations
+
+import os
+from enum import Enum
+from pathlib import Path
+
+from pydantic import Field, field_validator
+
+from costmap_data.config import StageConfig
+from costmap_data.errors import ConfigError
+
+
+class ImageCheck(str, Enum):
+    """How CompressedImage bytes are validated before they are kept as-is.
+
+    ``decode``: the structure is parsed (size from the JPEG SOF / PNG IHDR header) *and* the image is decoded
+    once with OpenCV (reduced size for JPEG); ``header``: only the structure is parsed (markers, size, end of
+    image), which is several times faster but misses damage inside the entropy-coded data.
+    """
+
+    decode = "decode"
+    header = "header"
+
+
+class TopicRoles(StageConfig):
+    """Topic chosen for each role; ``None`` = auto-detect from the message types."""
+
+    camera: str | None = Field(None, description="Camera topic (sensor_msgs/CompressedImage or Image).")
+    camera_info: str | None = Field(None, description="Camera calibration topic (sensor_msgs/CameraInfo).")
+    imu: str | None = Field(None, description="IMU topic (sensor_msgs/Imu).")
+    gps: str | None = Field(None, description="GPS fix topic (sensor_msgs/NavSatFix).")
+    odom: str | None = Field(None, description="State-estimate topic (nav_msgs/Odometry).")
+    chassis: str | None = Field(None, description="Chassis topic (autorally_msgs/chassisState or similar).")
+
+
+def _check_typestore(value: str) -> str:
+    from rosbags.typesys import Stores
+
+    names = sorted(s.value for s in Stores)
+    if value != "auto" and value not in names:
+        raise ValueError(f"unknown typestore {value!r}; use 'auto' or one of {', '.join(names)}")
+    return value
+
+
+class InfoConfig(StageConfig):
+    """Config of ``costmap-data info``."""
+
+    typestore: str = Field(
+        "auto",
+        description="Type store for logs without embedded definitions (rosbags Stores name, e.g. ros2_humble); "
+        "'auto' = ros1_noetic for ROS1, ros2_humble for ROS2.",
+    )
+    topics: TopicRoles = Field(default_factory=TopicRoles, description="Topic-role overrides.")
+    gap_factor: float = Field(
+        5.0, gt=1.0, description="A gap is a pause between messages longer than this many median periods."
+    )
+
+    @field_validator("typestore")
+    @classmethod
+    def _typestore(cls, value: str) -> str:
+        return _check_typestore(value)
+
+
+class ExtractConfig(InfoConfig):
+    """Config of the ``extract`` stage (everything that changes its output; workers do not)."""
+
+    use_log_time: bool = Field(
+        False, description="Use the log (receive) time as the frame/sample stamp instead of the header stamp."
+    )
+    image_check: ImageCheck = Field(ImageCheck.decode, description="Validation of CompressedImage bytes.")
+    max_shard_bytes: int = Field(
+        1 << 30, gt=0, description="Upper bound on the bytes of one frames-*.h5 shard."
+    )
+
+
+def default_workers() -> int:
+    """Worker processes when none is given: the cores this process may use."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # pragma: no cover - not on Linux
+        return max(1, os.cpu_count() or 1)
+
+
+def read_topic_map(path: Path) -> dict[str, str]:
+    """Read a topic-map YAML file ``{role: topic}`` (roles: camera, camera_info, imu, gps, odom, chassis)."""
+    import yaml
+
+    if not path.is_file():
+        raise ConfigError("topic-map file not found", path=path, hint="pass a YAML file such as 'imu: /imu/data'")
+    try:
+        data = yaml.safe_load(path.read_text(encoding="utf-8"))
+    except (yaml.YAMLError, UnicodeDecodeError) as err:
+        raise ConfigError(f"cannot parse topic-map YAML: {err}", path=path) from err
+    data = {} if data is None else data
+    roles = set(TopicRoles.model_fields)
+    if not isinstance(data, dict) or not all(isinstance(v, str) for v in data.values()):
+        raise ConfigError("topic map must be a mapping of role to topic name", path=path)
+    if unknown := sorted(set(data) - roles):
+        raise ConfigError(
+            f"unknown role(s) {', '.join(map(str, unknown))} in topic map", path=path,
+            hint=f"roles are {', '.join(sorted(roles))}",
+        )
+    return {str(k): v for k, v in data.items()}

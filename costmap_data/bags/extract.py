@@ -1,0 +1,323 @@
+"""The ``extract`` stage: logs -> ``DATA/raw/<run>/`` (frames-*.h5, series.h5, extract_report.json, stage.json).
+
+One run per log (see :mod:`costmap_data.bags.discover` for run ids). Each run is written into a temporary
+folder ``DATA/raw/.<run>.<random>.tmp`` and renamed into place only when complete, so a failed or killed run
+leaves nothing that looks like output; a run whose inputs and config are unchanged is skipped (``stage.json``).
+Runs go to a process pool (``workers``); each run's output depends only on its log and the config, never on the
+worker count. A log that cannot be read fails its run with a one-line reason; the other runs are still written.
+
+``extract_report.json``::
+
+    {"source": PATH, "topics": {TOPIC: {"type": T, "messages": N, "extracted": M, "dropped": K,
+     "reasons": {REASON: COUNT}}}, "time_range_ns": [first, last] | null, "warnings": [...]}
+
+``messages`` is what the log's index/metadata says the topic holds (independent of extraction);
+``messages == extracted + dropped`` always: a topic without a role is dropped as ``unused_topic``, messages the
+metadata promises but the reader does not yield are ``not_yielded`` (and a warning).
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import tempfile
+import threading
+from collections import Counter
+from collections.abc import Callable, Sequence
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from costmap_data.bags.config import ExtractConfig
+from costmap_data.bags.detect import choose_roles
+from costmap_data.bags.discover import BagSource, discover
+from costmap_data.errors import CostmapDataError
+
+REPORT = "extract_report.json"
+STAGE = "extract"
+SERIES_ROLES = ("imu", "gps", "odom", "chassis", "camera_info")
+
+ProgressFn = Callable[[str, int, int], None]
+"""``progress(run_id, done, total)``: messages of the role topics read so far, of ``total``."""
+
+
+@dataclass
+class RunResult:
+    """Outcome of one run: ``status`` is "done", "skipped" (up to date) or "failed" (``error`` says why)."""
+
+    run_id: str
+    source: str
+    status: str
+    error: str = ""
+    frames: int = 0
+    series: dict[str, int] = field(default_factory=dict)
+    warnings: list[str] = field(default_factory=list)
+    out_dir: str = ""
+
+
+@dataclass
+class ExtractResult:
+    """Outcome of the stage: one :class:`RunResult` per discovered log, sorted by run id."""
+
+    runs: list[RunResult]
+
+    @property
+    def failed(self) -> dict[str, str]:
+        """run id -> reason, for the runs that failed."""
+        return {r.run_id: r.error for r in self.runs if r.status == "failed"}
+
+
+def _decode_errors() -> tuple[type[BaseException], ...]:
+    import struct
+
+    from rosbags.serde import SerdeError
+    from rosbags.typesys import TypesysError
+
+    return (SerdeError, TypesysError, struct.error, ValueError, IndexError, KeyError, TypeError,
+            AttributeError, UnicodeDecodeError)
+
+
+def extract_bag(source: BagSource, raw_dir: Path, config: ExtractConfig,
+                progress: ProgressFn | None = None) -> RunResult:
+    """Extract one log into ``raw_dir/<run_id>``; failures of the log are returned, not raised."""
+    from costmap_data.stage import StageRun
+
+    final = raw_dir / source.run_id
+    inputs = list(source.paths)
+    if StageRun(final, STAGE, config, inputs).up_to_date:
+        return RunResult(source.run_id, source.label, "skipped", out_dir=str(final))
+    for old in raw_dir.glob(f".{source.run_id}.*.tmp"):
+        shutil.rmtree(old, ignore_errors=True)  # left by a killed earlier run of this log
+    tmp = Path(tempfile.mkdtemp(prefix=f".{source.run_id}.", suffix=".tmp", dir=raw_dir))
+    umask = os.umask(0)
+    os.umask(umask)
+    tmp.chmod(0o777 & ~umask)
+    try:
+        result = _extract_into(source, tmp, config, progress)
+        run = StageRun(tmp, STAGE, config, inputs)
+        outputs = sorted(p for p in tmp.iterdir() if not p.name.startswith("."))
+        run.mark_item(source.run_id, outputs)
+        run.complete({"frames": result.frames, "series": result.series})
+        _swap(tmp, final)
+    except CostmapDataError as err:
+        return RunResult(source.run_id, source.label, "failed", error=err.message)
+    finally:
+        if tmp.exists():
+            shutil.rmtree(tmp, ignore_errors=True)
+    result.out_dir = str(final)
+    return result
+
+
+def _swap(tmp: Path, final: Path) -> None:
+    """Put the finished folder ``tmp`` at ``final`` (an older output is moved aside, then removed)."""
+    old = None
+    if final.exists():
+        old = final.with_name(f".{final.name}.old-{os.getpid()}.tmp")
+        final.rename(old)
+    tmp.rename(final)
+    if old is not None:
+        shutil.rmtree(old, ignore_errors=True)
+
+
+def _extract_into(source: BagSource, out: Path, config: ExtractConfig, progress: ProgressFn | None) -> RunResult:
+    from costmap_data.bags.frames import FrameSink
+    from costmap_data.bags.reader import open_bag
+    from costmap_data.bags.series import Collector
+    from costmap_data.io import atomic_write_json
+    from costmap_data.shards.layout import FRAMES, RAW_FRAMES, RAW_SERIES, SERIES
+    from costmap_data.shards.writer import InputRecord, ShardSetWriter, write_file
+
+    decode_errors = _decode_errors()
+    records = [InputRecord.of(p) for p in source.paths]
+    warnings: list[str] = []
+    with open_bag(source, config.typestore) as reader:
+        warnings.extend(reader.warnings)
+        roles = choose_roles(reader.topics, config.topics, label=source.label)
+        role_of = {c.topic: r for r, c in roles.items() if c.topic is not None}
+        sink: FrameSink | None = None
+        collectors: dict[str, Collector] = {}
+        cam = roles["camera"]
+        if cam.topic is not None and cam.msgtype is not None:
+            def make_writer(folder: Path, attrs: dict[str, Any]) -> ShardSetWriter:
+                return ShardSetWriter(folder, FRAMES, RAW_FRAMES, config=config, inputs=records,
+                                      max_shard_bytes=config.max_shard_bytes, attrs=attrs)
+
+            sink = FrameSink(out, cam.topic, cam.msgtype, config.use_log_time,
+                             config.image_check.value == "decode", make_writer,
+                             threads=min(4, os.cpu_count() or 1))
+        for role in SERIES_ROLES:
+            c = roles[role]
+            if c.topic is not None and c.msgtype is not None:
+                collectors[c.topic] = Collector(role, c.topic, c.msgtype, config.use_log_time)
+        read: Counter[str] = Counter()
+        undecodable: Counter[str] = Counter()
+        first_error: dict[str, str] = {}
+        total = sum(reader.topics[t].count for t in role_of)
+        done = 0
+        try:
+            for msg in reader.messages(set(role_of)) if role_of else ():
+                read[msg.topic] += 1
+                done += 1
+                if progress is not None and done % 256 == 0:
+                    progress(source.run_id, done, total)
+                to_sink = sink is not None and msg.topic == sink.topic
+                try:
+                    decoded = reader.deserialize(msg.data, msg.msgtype)
+                    if not to_sink:
+                        collectors[msg.topic].add(decoded, msg.log_time_ns)
+                except decode_errors as err:
+                    undecodable[msg.topic] += 1
+                    first_error.setdefault(msg.topic, f"{type(err).__name__}: {err}")
+                    continue
+                if to_sink:
+                    assert sink is not None
+                    sink.add(decoded, msg.log_time_ns)
+            if sink is not None:
+                sink.close()
+        except BaseException:
+            if sink is not None:
+                sink.abort()
+            raise
+        if progress is not None:
+            progress(source.run_id, done, max(total, done))
+
+        groups: dict[str, dict[str, Any]] = {}
+        group_attrs: dict[str, dict[str, Any]] = {}
+        report_topics: dict[str, dict[str, Any]] = {}
+        stamps: list[int] = []
+        for topic, meta in reader.topics.items():
+            entry: dict[str, Any] = {"type": meta.msgtype, "messages": meta.count, "extracted": 0,
+                                     "dropped": 0, "reasons": {}}
+            report_topics[topic] = entry
+            if topic not in role_of:
+                if meta.count:
+                    entry["dropped"], entry["reasons"] = meta.count, {"unused_topic": meta.count}
+                continue
+            reasons: Counter[str] = Counter()
+            if undecodable[topic]:
+                reasons["undecodable"] = undecodable[topic]
+                warnings.append(
+                    f"{topic}: {undecodable[topic]} message(s) could not be decoded ({first_error[topic]}); "
+                    "pass --typestore matching the log's ROS distribution"
+                )
+            if sink is not None and topic == sink.topic:
+                reasons.update(sink.dropped)
+                entry["extracted"] = sink.kept
+                stamps.extend([min(sink.stamps), max(sink.stamps)] if sink.stamps else [])
+                if sink.chooser.warning:
+                    warnings.append(sink.chooser.warning)
+                for why, detail in sink.first_error.items():
+                    warnings.append(f"{topic}: {sink.dropped[why]} frame(s) dropped as {why} (first: {detail})")
+                _order_warnings(warnings, topic, sink.out_of_order, sink.duplicates)
+            else:
+                col = collectors[topic]
+                arrays, attrs, order = col.finish()
+                reasons.update(col.dropped)
+                if order.duplicates:
+                    reasons["duplicate_stamp"] += order.duplicates
+                entry["extracted"] = int(order.keep.size)
+                if col.chooser.warning:
+                    warnings.append(col.chooser.warning)
+                _order_warnings(warnings, topic, order.out_of_order, order.duplicates)
+                if order.keep.size:
+                    groups[col.role], group_attrs[col.role] = arrays, attrs
+                    stamps.extend([int(arrays["stamp_ns"][0]), int(arrays["stamp_ns"][-1])])
+            missing = meta.count - read[topic]
+            if missing > 0:
+                reasons["not_yielded"] = missing
+                warnings.append(
+                    f"{topic}: the log's metadata promises {meta.count} messages but the reader yielded "
+                    f"{read[topic]} (e.g. a QoS or type mismatch between metadata and storage)"
+                )
+            elif missing < 0:
+                warnings.append(f"{topic}: the reader yielded {read[topic]} messages, the metadata says {meta.count}")
+                entry["messages"] = read[topic]
+            entry["reasons"] = dict(sorted(reasons.items()))
+            entry["dropped"] = entry["messages"] - entry["extracted"]
+    for role, choice in roles.items():
+        if choice.topic is None:
+            warnings.append(f"no {role} topic found (types {', '.join(_role_types(role))}); "
+                            f"pass --{role.replace('_', '-')}-topic if the log has one")
+    if not any(m.count for m in reader.topics.values()):
+        warnings.append("the log holds no messages")
+
+    write_file(out / SERIES, RAW_SERIES, config=config, inputs=records, groups=groups, group_attrs=group_attrs,
+               attrs={"source": source.label, "run": source.run_id})
+    report = {
+        "source": source.label,
+        "topics": report_topics,
+        "time_range_ns": [min(stamps), max(stamps)] if stamps else None,
+        "warnings": warnings,
+    }
+    atomic_write_json(out / REPORT, report)
+    return RunResult(source.run_id, source.label, "done", frames=sink.kept if sink else 0,
+                     series={g: int(a["stamp_ns"].size) for g, a in groups.items()}, warnings=warnings)
+
+
+def _role_types(role: str) -> tuple[str, ...]:
+    from costmap_data.bags.detect import ROLE_TYPES
+
+    return ROLE_TYPES[role]
+
+
+def _order_warnings(warnings: list[str], topic: str, out_of_order: int, duplicates: int) -> None:
+    if out_of_order:
+        warnings.append(f"{topic}: {out_of_order} message(s) out of stamp order: sorted by stamp")
+    if duplicates:
+        warnings.append(f"{topic}: {duplicates} duplicate stamp(s): dropped (the first logged is kept)")
+
+
+# ---------------------------------------------------------------------------------------------- the stage
+def _worker(source: BagSource, raw_dir: Path, config_json: str, queue: Any) -> RunResult:
+    config = ExtractConfig.model_validate_json(config_json)
+
+    def progress(run_id: str, done: int, total: int) -> None:
+        queue.put((run_id, done, total))
+
+    return extract_bag(source, raw_dir, config, progress if queue is not None else None)
+
+
+def extract(inputs: Sequence[Path], out: Path, config: ExtractConfig, *, workers: int = 1,
+            progress: ProgressFn | None = None, sources: Sequence[BagSource] | None = None) -> ExtractResult:
+    """Extract every log found in ``inputs`` into ``out/raw/<run>/``; returns one result per log.
+
+    Raises :class:`~costmap_data.errors.InputError` when an input does not exist (before any work); logs that
+    fail are reported in the result (``ExtractResult.failed``), the others are written.
+    """
+    sources = list(sources) if sources is not None else discover(inputs)
+    raw_dir = Path(out) / "raw"
+    raw_dir.mkdir(parents=True, exist_ok=True)
+    if workers <= 1 or len(sources) <= 1:
+        return ExtractResult([extract_bag(s, raw_dir, config, progress) for s in sources])
+    import multiprocessing
+
+    with multiprocessing.Manager() as manager:
+        queue = manager.Queue() if progress is not None else None
+        stop = threading.Event()
+        pump = threading.Thread(target=_pump, args=(queue, progress, stop), daemon=True) if queue else None
+        if pump is not None:
+            pump.start()
+        try:
+            with ProcessPoolExecutor(max_workers=min(workers, len(sources))) as pool:
+                futures = [pool.submit(_worker, s, raw_dir, config.to_json(), queue) for s in sources]
+                results = [f.result() for f in futures]
+        finally:
+            stop.set()
+            if pump is not None:
+                pump.join()
+    return ExtractResult(results)
+
+
+def _pump(queue: Any, progress: ProgressFn, stop: threading.Event) -> None:
+    """Forward progress events from the worker processes to ``progress`` (in the calling process)."""
+    import queue as queue_mod
+
+    while True:
+        try:
+            run_id, done, total = queue.get(timeout=0.1)
+        except queue_mod.Empty:
+            if stop.is_set():
+                return
+            continue
+        progress(run_id, done, total)

@@ -1,0 +1,191 @@
+"""Camera frames of one log -> ``frames-*.h5`` (schema costmap-data/raw-frames), sorted by stamp, deduplicated.
+
+Frames stream into the shard writer in log order, with image checks/conversions running in a thread pool
+(OpenCV releases the GIL) and results taken in order, so the output does not depend on thread timing. A
+duplicate of the previous stamp is dropped on the fly. If the stamps turn out not to be increasing, the written
+shards are moved aside and rewritten once in stamp order (of equal stamps the first logged is kept).
+"""
+
+from __future__ import annotations
+
+import shutil
+from collections import Counter, deque
+from collections.abc import Callable
+from concurrent.futures import Future, ThreadPoolExecutor
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from costmap_data.bags.images import FrameError, FrameInfo, inspect_compressed, raw_to_png
+from costmap_data.bags.series import StampChooser, header_stamp_ns, order_stamps
+
+COMPRESSED = "sensor_msgs/msg/CompressedImage"
+BATCH = 32
+"""Frames handed to the shard writer at once."""
+IN_FLIGHT = 16
+"""Image checks queued in the thread pool at most."""
+
+
+def process_image(msgtype: str, msg: Any, decode: bool) -> tuple[bytes, FrameInfo]:
+    """Encoded bytes to keep and their info: CompressedImage bytes as logged, raw Image as PNG."""
+    if msgtype == COMPRESSED:
+        data = msg.data.tobytes() if isinstance(msg.data, np.ndarray) else bytes(msg.data)
+        return data, inspect_compressed(data, decode=decode)
+    return raw_to_png(str(msg.encoding), int(msg.width), int(msg.height), int(msg.step),
+                      bool(msg.is_bigendian), msg.data)
+
+
+@dataclass
+class FrameSink:
+    """Receives the camera topic's decoded messages and writes the raw-frames shard set into ``folder``."""
+
+    folder: Path
+    topic: str
+    msgtype: str
+    use_log_time: bool
+    decode: bool
+    make_writer: Callable[[Path, dict[str, Any]], Any]
+    threads: int = 2
+    dropped: Counter[str] = field(default_factory=Counter)
+    first_error: dict[str, str] = field(default_factory=dict)
+    out_of_order: int = 0
+    duplicates: int = 0
+    kept: int = 0
+    frame_id: str = ""
+
+    def __post_init__(self) -> None:
+        self.chooser = StampChooser(self.topic, self.use_log_time)
+        self.pool = ThreadPoolExecutor(max_workers=max(1, self.threads)) if self.threads > 1 else None
+        self.queue: deque[tuple[Future[tuple[bytes, FrameInfo]] | tuple[bytes, FrameInfo] | FrameError,
+                                int, int, int]] = deque()
+        self.batch: list[tuple[int, int, int, bytes, FrameInfo]] = []
+        self.stamps: list[int] = []
+        self.writer: Any = None
+        self.last: int | None = None
+        self.sorted = True
+
+    def add(self, msg: Any, log_ns: int) -> None:
+        """Queue one decoded camera message."""
+        header = header_stamp_ns(msg) or 0
+        stamp = self.chooser.choose(header, log_ns)
+        if stamp is None:
+            self.dropped["zero_header_stamp"] += 1
+            return
+        if not self.frame_id:
+            self.frame_id = str(msg.header.frame_id)
+        job: Future[tuple[bytes, FrameInfo]] | tuple[bytes, FrameInfo] | FrameError
+        if self.pool is not None:
+            job = self.pool.submit(process_image, self.msgtype, msg, self.decode)
+        else:
+            try:
+                job = process_image(self.msgtype, msg, self.decode)
+            except FrameError as err:
+                job = err
+        self.queue.append((job, stamp, header, log_ns))
+        while len(self.queue) > IN_FLIGHT:
+            self._take()
+
+    def _take(self) -> None:
+        job, stamp, header, log_ns = self.queue.popleft()
+        try:
+            if isinstance(job, FrameError):
+                raise job
+            data, info = job.result() if isinstance(job, Future) else job
+        except FrameError as err:
+            self.dropped[err.reason] += 1
+            self.first_error.setdefault(err.reason, err.detail)
+            return
+        if self.sorted and self.last is not None and stamp <= self.last:
+            if stamp == self.last:
+                self.duplicates += 1
+                self.dropped["duplicate_stamp"] += 1
+                return
+            self.sorted = False
+        self.last = stamp if self.last is None else max(self.last, stamp)
+        self.batch.append((stamp, header, log_ns, data, info))
+        self.stamps.append(stamp)
+        if len(self.batch) >= BATCH:
+            self._flush()
+
+    def _flush(self) -> None:
+        if not self.batch:
+            return
+        if self.writer is None:
+            self.writer = self.make_writer(self.folder, {"topic": self.topic, "msgtype": self.msgtype,
+                                                         "frame_id": self.frame_id})
+        rows = self.batch
+        self.writer.append_batch({
+            "stamp_ns": np.array([r[0] for r in rows], np.int64),
+            "header_stamp_ns": np.array([r[1] for r in rows], np.int64),
+            "log_time_ns": np.array([r[2] for r in rows], np.int64),
+            "image": [r[3] for r in rows],
+            "image_format": [r[4].image_format for r in rows],
+            "width": np.array([r[4].width for r in rows], np.int32),
+            "height": np.array([r[4].height for r in rows], np.int32),
+        })
+        self.batch = []
+
+    def close(self) -> list[Path]:
+        """Finish: write the last frames, re-sort if needed; returns the shard paths."""
+        try:
+            while self.queue:
+                self._take()
+            self._flush()
+        finally:
+            if self.pool is not None:
+                self.pool.shutdown(wait=True)
+        if self.writer is None:
+            return []
+        paths = self.writer.close()
+        if self.sorted:
+            self.kept = len(self.stamps)
+            return paths
+        return self._resort(paths)
+
+    def abort(self) -> None:
+        """Drop everything (on an error)."""
+        if self.pool is not None:
+            self.pool.shutdown(wait=True, cancel_futures=True)
+        if self.writer is not None:
+            self.writer.abort()
+
+    def _resort(self, paths: list[Path]) -> list[Path]:
+        from costmap_data.shards.reader import open_shard
+
+        order = order_stamps(np.asarray(self.stamps, np.int64))
+        self.out_of_order = order.out_of_order
+        self.duplicates += order.duplicates
+        if order.duplicates:
+            self.dropped["duplicate_stamp"] += order.duplicates
+        aside = self.folder / ".unsorted"
+        aside.mkdir()
+        moved = [p.rename(aside / p.name) for p in paths]
+        shards = [open_shard(p) for p in moved]
+        starts = np.cumsum([0] + [s.frames for s in shards])
+        names = ("stamp_ns", "header_stamp_ns", "log_time_ns", "image", "image_format", "width", "height")
+        writer = self.make_writer(self.folder, {"topic": self.topic, "msgtype": self.msgtype,
+                                                "frame_id": self.frame_id})
+        try:
+            keep = order.keep
+            for a in range(0, keep.size, BATCH):
+                batch: dict[str, list[Any]] = {n: [] for n in names}
+                for idx in keep[a:a + BATCH]:
+                    k = int(np.searchsorted(starts, idx, side="right") - 1)
+                    row = int(idx - starts[k])
+                    for n in names:
+                        batch[n].append(shards[k].read(n, row))
+                writer.append_batch({
+                    n: (batch[n] if n in ("image", "image_format") else np.asarray(batch[n])) for n in names
+                })
+            out = writer.close()
+        except BaseException:
+            writer.abort()
+            raise
+        finally:
+            for s in shards:
+                s.close()
+            shutil.rmtree(aside, ignore_errors=True)
+        self.kept = int(keep.size)
+        return out

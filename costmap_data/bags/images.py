@@ -1,0 +1,187 @@
+"""Camera frames: keep CompressedImage bytes exactly, convert raw Image to a lossless PNG.
+
+- :func:`inspect_compressed` reads the format and size from the bytes themselves (JPEG SOF marker, PNG IHDR
+  chunk) without decoding, checks the structure (start/end markers, a scan after the frame header) and, with
+  ``decode=True``, decodes once with OpenCV (JPEG at 1/8 scale: the entropy-coded data is still read in full).
+- :func:`raw_to_png` converts a ``sensor_msgs/Image`` buffer (row stride ``step``, either byte order) to PNG:
+  rgb8/bgr8/rgba8/bgra8/mono8/mono16 (and their ``8UC*``/``16UC1`` aliases) and the four ``bayer_*8`` mosaics
+  (debayered to BGR). PNG is lossless; mono16 stays 16-bit.
+
+Both raise :class:`FrameError` with a short reason code (``FrameError.reason``) used in the extract report.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+_SOF_MARKERS = frozenset({0xC0, 0xC1, 0xC2, 0xC3, 0xC5, 0xC6, 0xC7, 0xC9, 0xCA, 0xCB, 0xCD, 0xCE, 0xCF})
+_STANDALONE = frozenset({0x01, *range(0xD0, 0xD8)})
+
+BAYER_TO_CV2: dict[str, int] = {
+    "bayer_rggb8": cv2.COLOR_BayerBG2BGR,
+    "bayer_bggr8": cv2.COLOR_BayerRG2BGR,
+    "bayer_gbrg8": cv2.COLOR_BayerGR2BGR,
+    "bayer_grbg8": cv2.COLOR_BayerGB2BGR,
+}
+"""ROS Bayer encodings (named by the top-left 2×2 block, row by row) -> OpenCV codes. OpenCV's classic names
+describe the 2nd and 3rd pixel of the *second* row, so ROS ``rggb`` is OpenCV ``BayerBG`` (checked in the tests
+against mosaics of known colours)."""
+
+_ALIASES = {"8UC1": "mono8", "8UC3": "bgr8", "8UC4": "bgra8", "16UC1": "mono16"}
+_LAYOUT: dict[str, tuple[int, str]] = {  # encoding -> (channels, dtype)
+    "mono8": (1, "u1"), "mono16": (1, "u2"), "bgr8": (3, "u1"), "rgb8": (3, "u1"),
+    "bgra8": (4, "u1"), "rgba8": (4, "u1"), **{k: (1, "u1") for k in BAYER_TO_CV2},
+}
+SUPPORTED_ENCODINGS = tuple(sorted([*_LAYOUT, *_ALIASES]))
+
+
+class FrameError(ValueError):
+    """One frame cannot be kept; ``reason`` is a short code (``corrupt_image``, ``unsupported_encoding`` …)."""
+
+    def __init__(self, reason: str, detail: str) -> None:
+        self.reason = reason
+        self.detail = detail
+        super().__init__(f"{reason}: {detail}")
+
+
+@dataclass(frozen=True)
+class FrameInfo:
+    """What the image bytes say about themselves."""
+
+    image_format: str  # "jpeg" | "png"
+    width: int
+    height: int
+
+
+def jpeg_size(data: bytes | memoryview) -> tuple[int, int]:
+    """(width, height) from a JPEG's SOF marker; checks SOI, marker structure, a scan (SOS) and EOI."""
+    buf = bytes(data[:2])
+    if buf != b"\xff\xd8":
+        raise FrameError("corrupt_image", "JPEG does not start with the SOI marker")
+    mv = memoryview(data)
+    n = len(mv)
+    pos = 2
+    size: tuple[int, int] | None = None
+    while pos + 4 <= n:
+        if mv[pos] != 0xFF:
+            raise FrameError("corrupt_image", f"JPEG marker expected at byte {pos}")
+        marker = mv[pos + 1]
+        if marker == 0xFF:  # fill byte
+            pos += 1
+            continue
+        if marker in _STANDALONE:
+            pos += 2
+            continue
+        length = (mv[pos + 2] << 8) | mv[pos + 3]
+        if length < 2 or pos + 2 + length > n:
+            raise FrameError("corrupt_image", f"JPEG segment at byte {pos} runs past the end")
+        if marker in _SOF_MARKERS:
+            if length < 8:
+                raise FrameError("corrupt_image", "JPEG frame header is too short")
+            height = (mv[pos + 5] << 8) | mv[pos + 6]
+            width = (mv[pos + 7] << 8) | mv[pos + 8]
+            size = (width, height)
+        if marker == 0xDA:  # start of scan: entropy-coded data follows
+            if size is None or size[0] == 0 or size[1] == 0:
+                raise FrameError("corrupt_image", "JPEG has no frame size before its scan")
+            tail = bytes(mv[max(pos, n - 64):]).rstrip(b"\x00")
+            if not tail.endswith(b"\xff\xd9"):
+                raise FrameError("corrupt_image", "JPEG is truncated (no EOI marker at the end)")
+            return size
+        pos += 2 + length
+    raise FrameError("corrupt_image", "JPEG ends before its image data")
+
+
+def png_size(data: bytes | memoryview) -> tuple[int, int]:
+    """(width, height) from a PNG's IHDR chunk; checks the signature and the final IEND chunk."""
+    head = bytes(data[:24])
+    if len(head) < 24 or head[:8] != PNG_SIGNATURE or head[12:16] != b"IHDR":
+        raise FrameError("corrupt_image", "PNG signature or IHDR chunk missing")
+    width = int.from_bytes(head[16:20], "big")
+    height = int.from_bytes(head[20:24], "big")
+    if width == 0 or height == 0:
+        raise FrameError("corrupt_image", "PNG has a zero size")
+    if bytes(data[-12:])[4:8] != b"IEND":
+        raise FrameError("corrupt_image", "PNG is truncated (no IEND chunk at the end)")
+    return width, height
+
+
+def inspect_compressed(data: bytes | memoryview, *, decode: bool = True) -> FrameInfo:
+    """Format and size of CompressedImage bytes (JPEG or PNG, recognised by their magic, not the format field).
+
+    With ``decode`` the bytes are also decoded once by OpenCV and the decoded size must match the header.
+    """
+    head = bytes(data[:8])
+    if head[:2] == b"\xff\xd8":
+        width, height = jpeg_size(data)
+        info = FrameInfo("jpeg", width, height)
+        flag, scale = cv2.IMREAD_REDUCED_GRAYSCALE_8, 8
+    elif head == PNG_SIGNATURE:
+        width, height = png_size(data)
+        info = FrameInfo("png", width, height)
+        flag, scale = cv2.IMREAD_UNCHANGED, 1
+    else:
+        raise FrameError("unsupported_format", "bytes are neither JPEG nor PNG (e.g. compressedDepth or raw)")
+    if decode:
+        img = cv2.imdecode(np.frombuffer(data, np.uint8), flag)
+        if img is None:
+            raise FrameError("corrupt_image", f"{info.image_format.upper()} does not decode")
+        expect = (-(-height // scale), -(-width // scale))
+        if img.shape[:2] != expect:
+            raise FrameError(
+                "corrupt_image", f"decoded size {img.shape[1]}x{img.shape[0]} does not match the header"
+            )
+    return info
+
+
+def raw_to_array(
+    encoding: str, width: int, height: int, step: int, is_bigendian: bool, data: bytes | memoryview
+) -> np.ndarray:
+    """A raw ``sensor_msgs/Image`` as the array OpenCV writes: BGR / BGRA ``uint8``, mono ``uint8``/``uint16``.
+
+    Bayer mosaics are debayered to BGR (H, W, 3); rgb/rgba are reordered to BGR/BGRA.
+    """
+    enc = _ALIASES.get(encoding, encoding.lower() if encoding.lower() in _LAYOUT else encoding)
+    if enc not in _LAYOUT:
+        raise FrameError("unsupported_encoding", f"encoding {encoding!r} (supported: {', '.join(SUPPORTED_ENCODINGS)})")
+    channels, dtype = _LAYOUT[enc]
+    itemsize = 2 if dtype == "u2" else 1
+    row = width * channels * itemsize
+    if width <= 0 or height <= 0 or step < row or len(data) < step * (height - 1) + row:
+        raise FrameError(
+            "corrupt_image", f"{width}x{height} {encoding} with step {step} does not fit in {len(data)} bytes"
+        )
+    buf = np.frombuffer(data, np.uint8)
+    rows = np.lib.stride_tricks.as_strided(buf, shape=(height, row), strides=(step, 1))
+    if dtype == "u2":
+        arr = np.ascontiguousarray(rows).view(">u2" if is_bigendian else "<u2").astype(np.uint16)
+    else:
+        arr = np.ascontiguousarray(rows)
+    arr = arr.reshape(height, width, channels) if channels > 1 else arr.reshape(height, width)
+    if enc in BAYER_TO_CV2:
+        return cv2.cvtColor(arr, BAYER_TO_CV2[enc])
+    if enc == "rgb8":
+        return cv2.cvtColor(arr, cv2.COLOR_RGB2BGR)
+    if enc == "rgba8":
+        return cv2.cvtColor(arr, cv2.COLOR_RGBA2BGRA)
+    return arr
+
+
+def encode_png(arr: np.ndarray, level: int = 1) -> bytes:
+    """Lossless PNG of an OpenCV-ordered array (level 1: fast, still lossless)."""
+    ok, buf = cv2.imencode(".png", arr, [cv2.IMWRITE_PNG_COMPRESSION, level])
+    if not ok:  # pragma: no cover - OpenCV fails only on unsupported arrays
+        raise FrameError("encode_failed", f"OpenCV could not encode a {arr.shape} {arr.dtype} array as PNG")
+    return buf.tobytes()
+
+
+def raw_to_png(
+    encoding: str, width: int, height: int, step: int, is_bigendian: bool, data: bytes | memoryview
+) -> tuple[bytes, FrameInfo]:
+    """PNG bytes and info for a raw ``sensor_msgs/Image`` (see :func:`raw_to_array`)."""
+    arr = raw_to_array(encoding, width, height, step, is_bigendian, data)
+    return encode_png(arr), FrameInfo("png", width, height)

@@ -1,0 +1,313 @@
+"""One reading interface over every kind of log, with errors that say what is wrong and what to do.
+
+:func:`open_bag` opens a :class:`~costmap_data.bags.discover.BagSource` and yields a :class:`BagReader`:
+
+- ROS1 bags, rosbag2 folders and bare rosbag2 storage files go through rosbags' ``AnyReader`` (with a default
+  type store for logs that embed no definitions). Bare files compressed per file (``*.db3.zstd``) are
+  decompressed into a temporary folder first; per-message zstd compression without ``metadata.yaml`` is
+  recognised by the zstd frame magic (a CDR message never starts with it) and undone message by message.
+- ROS1-profile MCAP files (which rosbags does not read) go through the ``mcap`` library; their embedded ROS1
+  definitions are registered into a rosbags type store, so messages decode to the same classes.
+
+Every failure of the underlying libraries becomes a :class:`BagReadError` naming the file and what to do.
+"""
+
+from __future__ import annotations
+
+import shutil
+import struct
+import tempfile
+from collections.abc import Callable, Collection, Iterator
+from contextlib import ExitStack, contextmanager
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, BinaryIO
+
+from costmap_data.bags.discover import BagKind, BagSource, mcap_profile
+from costmap_data.errors import BagError
+
+ZSTD_MAGIC = b"\x28\xb5\x2f\xfd"
+
+CHASSIS_STATE_MSG = """\
+std_msgs/Header header
+float64 steering
+float64 throttle
+float64 frontBrake
+string steeringCommander
+string throttleCommander
+string frontBrakeCommander
+bool autonomousEnabled
+bool runstopMotionEnabled
+"""
+"""``autorally_msgs/msg/chassisState`` (AutoRally's chassis report), added to every default type store."""
+
+EXTRA_TYPES = {"autorally_msgs/msg/chassisState": CHASSIS_STATE_MSG}
+
+
+class BagReadError(BagError):
+    """A log cannot be opened or read (truncated, empty, corrupt, unsupported format, not ROS)."""
+
+
+@dataclass(frozen=True)
+class TopicMeta:
+    """A topic as the log's metadata or index describes it. ``count`` is what the log says it holds."""
+
+    topic: str
+    msgtype: str
+    count: int
+
+
+@dataclass(frozen=True)
+class RawMessage:
+    """One serialised message: ``log_time_ns`` is the recorder's receive time (int ns since the epoch)."""
+
+    topic: str
+    msgtype: str
+    log_time_ns: int
+    data: bytes | memoryview
+
+
+@dataclass
+class BagReader:
+    """An open log. ``topics`` maps topic name -> :class:`TopicMeta`; ``warnings`` are notes for the report."""
+
+    source: BagSource
+    topics: dict[str, TopicMeta]
+    is_ros1: bool
+    iterate: Callable[[Collection[str] | None], Iterator[RawMessage]]
+    decode: Callable[[bytes | memoryview, str], Any]
+    warnings: list[str] = field(default_factory=list)
+
+    def messages(self, topics: Collection[str] | None = None) -> Iterator[RawMessage]:
+        """Messages of ``topics`` (all when ``None``) in log-time order; read errors become BagReadError."""
+        try:
+            yield from self.iterate(topics)
+        except _READ_ERRORS as err:
+            raise explain(self.source, err) from err
+
+    def deserialize(self, data: bytes | memoryview, msgtype: str) -> Any:
+        """Decode one message to rosbags' message class (raises the library's error when it cannot)."""
+        return self.decode(data, msgtype)
+
+
+def _read_errors() -> tuple[type[BaseException], ...]:
+    import apsw
+    from rosbags.highlevel import AnyReaderError
+    from rosbags.rosbag1 import ReaderError as Reader1Error
+    from rosbags.rosbag2 import ReaderError as Reader2Error
+    from rosbags.typesys import TypesysError
+
+    errors: list[type[BaseException]] = [
+        AnyReaderError, Reader1Error, Reader2Error, TypesysError, apsw.Error, OSError, EOFError, ValueError,
+        KeyError, IndexError, struct.error, UnicodeDecodeError,
+    ]
+    try:
+        from mcap.exceptions import McapError
+
+        errors.append(McapError)
+    except ImportError:  # pragma: no cover - old mcap
+        pass
+    return tuple(errors)
+
+
+_READ_ERRORS = _read_errors()
+
+
+def explain(source: BagSource, err: BaseException) -> BagReadError:
+    """Turn a library error into one clear sentence about ``source`` with what to do."""
+    text = " ".join(str(a) for a in err.args) if err.args else type(err).__name__
+    low = text.lower()
+    if "seems to be empty" in low or "empty file" in low:
+        msg, hint = "the file is empty (0 bytes)", "the recording never started or was not copied; copy it again"
+    elif "index looks damaged" in low or "header could not be read" in low or "unexpected end" in low:
+        msg = f"the bag is truncated or its index is damaged ({text})"
+        hint = "copy the file again, or repair a copy with `rosbag reindex` (ROS1) / `ros2 bag reindex` (ROS2)"
+    elif "hash mismatch" in low:
+        msg = f"a message definition does not match the checksum recorded with it, e.g. an empty definition ({text})"
+        hint = "the messages cannot be decoded safely; re-record the bag or repair its connection headers"
+    elif "serialization format" in low:
+        msg = f"unsupported serialization format ({text}); only 'cdr' (ROS 2) and ROS1 are readable"
+        hint = "record with a standard rmw middleware or convert the bag with `ros2 bag convert`"
+    elif "metadata" in low and "missing" in low:
+        msg, hint = f"the rosbag2 metadata is incomplete ({text})", "run `ros2 bag reindex` on the folder"
+    elif "database disk image is malformed" in low or "not a database" in low:
+        msg, hint = f"the SQLite storage file is corrupt ({text})", "copy it again; a cut-off copy cannot be read"
+    else:
+        msg = f"cannot be read: {type(err).__name__}: {text}"
+        hint = "check that it is a complete ROS1 bag, rosbag2 recording or ROS MCAP file; copy it again if cut off"
+    return BagReadError(msg, path=source.root, hint=hint)
+
+
+def default_typestore_name(typestore: str, is_ros1: bool) -> str:
+    """Resolve ``"auto"`` to ``ros1_noetic`` / ``ros2_humble``."""
+    if typestore != "auto":
+        return typestore
+    return "ros1_noetic" if is_ros1 else "ros2_humble"
+
+
+def make_typestore(name: str) -> Any:
+    """A rosbags type store (``Stores`` value ``name``) plus the project's extra types (AutoRally chassis)."""
+    from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+
+    store = get_typestore(Stores(name))
+    types: dict[str, Any] = {}
+    for msgtype, text in EXTRA_TYPES.items():
+        if msgtype not in store.fielddefs:
+            types.update(get_types_from_msg(text, msgtype))
+    store.register(types)
+    return store
+
+
+def _not_ros(source: BagSource) -> BagReadError:
+    path = source.paths[0]
+    profile = mcap_profile(path) if path.is_file() else None
+    if profile is not None:
+        what = f"MCAP profile {profile!r}, expected 'ros1' or 'ros2'"
+    elif path.is_file() and path.stat().st_size == 0:
+        what = "an empty file"
+    else:
+        what = "expected a ROS1 .bag, a rosbag2 folder (metadata.yaml) or a ROS .db3/.mcap file"
+    return BagReadError(
+        f"not a ROS bag ({what})", path=source.root,
+        hint="it was not written by a ROS recorder; convert it to a ROS bag or leave it out of the inputs",
+    )
+
+
+@contextmanager
+def open_bag(source: BagSource, typestore: str = "auto") -> Iterator[BagReader]:
+    """Open ``source`` for reading; raise :class:`BagReadError` when it cannot be read."""
+    if source.kind is BagKind.not_ros:
+        raise _not_ros(source)
+    with ExitStack() as stack:
+        try:
+            if source.kind is BagKind.mcap_ros1:
+                reader = _open_mcap_ros1(source, typestore, stack)
+            else:
+                reader = _open_rosbags(source, typestore, stack)
+        except _READ_ERRORS as err:
+            raise explain(source, err) from err
+        yield reader
+
+
+def _storage_paths(source: BagSource, stack: ExitStack) -> list[Path]:
+    """Files for rosbags; ``*.zstd`` bare files are decompressed into a temporary folder first."""
+    if source.kind is not BagKind.rosbag2_files or not any(p.name.endswith(".zstd") for p in source.paths):
+        return list(source.paths)
+    from backports import zstd  # rosbags' own dependency on Python < 3.14
+
+    tmp = Path(stack.enter_context(tempfile.TemporaryDirectory(prefix="costmap-bag-")))
+    out = []
+    for path in source.paths:
+        target = tmp / path.name.removesuffix(".zstd")
+        if path.name.endswith(".zstd"):
+            with open(path, "rb") as raw, zstd.open(raw, "rb") as infile, open(target, "wb") as outfile:
+                shutil.copyfileobj(infile, outfile, 1 << 20)
+        else:
+            shutil.copyfile(path, target)
+        out.append(target)
+    return out
+
+
+def _open_rosbags(source: BagSource, typestore: str, stack: ExitStack) -> BagReader:
+    from rosbags.highlevel import AnyReader
+
+    is_ros1 = source.kind is BagKind.ros1
+    default = make_typestore(default_typestore_name(typestore, is_ros1))
+    paths = _storage_paths(source, stack)
+    if is_ros1 and any(p.is_file() and p.stat().st_size == 0 for p in paths):
+        raise BagReadError("the file is empty (0 bytes)", path=source.root,
+                           hint="the recording never started or was not copied; copy it again")
+    reader = AnyReader(paths, default_typestore=default)
+    stack.enter_context(reader)
+    topics: dict[str, TopicMeta] = {}
+    for conn in reader.connections:
+        prev = topics.get(conn.topic)
+        topics[conn.topic] = TopicMeta(conn.topic, conn.msgtype, conn.msgcount + (prev.count if prev else 0))
+    bare = source.kind is BagKind.rosbag2_files
+
+    def iterate(wanted: Collection[str] | None) -> Iterator[RawMessage]:
+        conns = [c for c in reader.connections if wanted is None or c.topic in wanted]
+        if not conns:
+            return
+        for conn, stamp, data in reader.messages(connections=conns):
+            if bare and data[:4] == ZSTD_MAGIC:
+                from backports import zstd
+
+                data = zstd.decompress(data)
+            yield RawMessage(conn.topic, conn.msgtype, int(stamp), data)
+
+    own = reader.typestore
+
+    def decode(data: bytes | memoryview, msgtype: str) -> Any:
+        store = own if msgtype in own.fielddefs else default
+        if is_ros1:
+            return store.deserialize_ros1(data, msgtype)
+        return store.deserialize_cdr(data, msgtype)
+
+    warnings = [source.note] if source.note else []
+    if any(p.name.endswith(".zstd") for p in source.paths):
+        warnings.append("storage files are zstd-compressed per file: decompressed to a temporary folder to read")
+    return BagReader(source, dict(sorted(topics.items())), is_ros1, iterate, decode, warnings)
+
+
+def _ros2_name(name: str) -> str:
+    """``sensor_msgs/Imu`` -> ``sensor_msgs/msg/Imu`` (rosbags' names, used for both ROS versions)."""
+    parts = name.split("/")
+    return f"{parts[0]}/msg/{parts[-1]}" if len(parts) == 2 else name
+
+
+def _open_mcap_ros1(source: BagSource, typestore: str, stack: ExitStack) -> BagReader:
+    from mcap.reader import make_reader
+    from rosbags.typesys import get_types_from_msg
+
+    path = source.paths[0]
+    fh: BinaryIO = stack.enter_context(open(path, "rb"))
+    mreader = make_reader(fh)
+    summary = mreader.get_summary()
+    store = make_typestore(default_typestore_name(typestore, True))
+    schemas: dict[int, str] = {}
+    channels: dict[int, tuple[str, str]] = {}
+    counts: dict[int, int] = {}
+    if summary is not None:
+        types: dict[str, Any] = {}
+        for sid, schema in summary.schemas.items():
+            name = _ros2_name(schema.name)
+            schemas[sid] = name
+            if schema.encoding == "ros1msg" and schema.data:
+                types.update(get_types_from_msg(schema.data.decode("utf-8"), name))
+        store.register(types)
+        for cid, ch in summary.channels.items():
+            if ch.message_encoding != "ros1":
+                raise BagReadError(
+                    f"channel {ch.topic!r} has message encoding {ch.message_encoding!r}; a ROS1 MCAP needs 'ros1'",
+                    path=source.root, hint="convert the file with a ROS tool (e.g. `mcap convert`)",
+                )
+            channels[cid] = (ch.topic, schemas.get(ch.schema_id, ""))
+        if summary.statistics is not None:
+            counts = dict(summary.statistics.channel_message_counts)
+    if summary is None or summary.statistics is None:  # no summary section: count by scanning
+        counts = {}
+        for schema, channel, _message in make_reader(open(path, "rb")).iter_messages():  # noqa: SIM115
+            counts[channel.id] = counts.get(channel.id, 0) + 1
+            if channel.id not in channels:
+                name = _ros2_name(schema.name) if schema else ""
+                if schema is not None and schema.data and name not in store.fielddefs:
+                    store.register(get_types_from_msg(schema.data.decode("utf-8"), name))
+                channels[channel.id] = (channel.topic, name)
+    topics: dict[str, TopicMeta] = {}
+    for cid, (topic, msgtype) in channels.items():
+        prev = topics.get(topic)
+        topics[topic] = TopicMeta(topic, msgtype, counts.get(cid, 0) + (prev.count if prev else 0))
+
+    def iterate(wanted: Collection[str] | None) -> Iterator[RawMessage]:
+        with open(path, "rb") as stream:
+            it = make_reader(stream).iter_messages(topics=list(wanted) if wanted is not None else None)
+            for schema, channel, message in it:
+                name = _ros2_name(schema.name) if schema else channels.get(channel.id, ("", ""))[1]
+                yield RawMessage(channel.topic, name, int(message.log_time), message.data)
+
+    def decode(data: bytes | memoryview, msgtype: str) -> Any:
+        return store.deserialize_ros1(data, msgtype)
+
+    return BagReader(source, dict(sorted(topics.items())), True, iterate, decode,
+                     ["ROS1-profile MCAP: read with the mcap library"])

@@ -1,0 +1,228 @@
+"""Sensor messages -> rows of the raw-series groups (imu, gps, odom, chassis, camera_info), and stamp handling.
+
+Every role topic is collected by a :class:`Collector`: each decoded message becomes one row (a dict of numbers
+and small arrays) with its header stamp and log time. :meth:`Collector.finish` picks the stamp, sorts by it
+(stable, so equal stamps keep log order), drops duplicate stamps (the first logged is kept) and returns arrays
+plus the counts for the report. Field names follow ``docs/ARCHITECTURE.md`` (raw-series).
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+
+def header_stamp_ns(msg: Any) -> int | None:
+    """``header.stamp`` in int ns, or ``None`` when the message has no header."""
+    header = getattr(msg, "header", None)
+    if header is None:
+        return None
+    stamp = header.stamp
+    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
+
+
+def _xyz(v: Any) -> list[float]:
+    return [float(v.x), float(v.y), float(v.z)]
+
+
+def _xyzw(q: Any) -> list[float]:
+    return [float(q.x), float(q.y), float(q.z), float(q.w)]
+
+
+def _arr(v: Any, n: int) -> np.ndarray:
+    a = np.asarray(v, dtype=np.float64).reshape(-1)
+    if a.size != n:
+        raise ValueError(f"expected {n} values, got {a.size}")
+    return a
+
+
+def imu_row(msg: Any) -> dict[str, Any]:
+    """sensor_msgs/Imu -> orientation (4,) xyzw, angular_velocity (3,) rad/s, linear_acceleration (3,) m/s²."""
+    return {
+        "orientation": _xyzw(msg.orientation),
+        "angular_velocity": _xyz(msg.angular_velocity),
+        "linear_acceleration": _xyz(msg.linear_acceleration),
+        "orientation_covariance": _arr(msg.orientation_covariance, 9),
+        "angular_velocity_covariance": _arr(msg.angular_velocity_covariance, 9),
+        "linear_acceleration_covariance": _arr(msg.linear_acceleration_covariance, 9),
+    }
+
+
+def gps_row(msg: Any) -> dict[str, Any]:
+    """sensor_msgs/NavSatFix -> latitude/longitude (deg), altitude (m), status, service, covariance (9,)."""
+    return {
+        "latitude": float(msg.latitude),
+        "longitude": float(msg.longitude),
+        "altitude": float(msg.altitude),
+        "status": int(msg.status.status),
+        "service": int(msg.status.service),
+        "position_covariance": _arr(msg.position_covariance, 9),
+        "position_covariance_type": int(msg.position_covariance_type),
+    }
+
+
+def odom_row(msg: Any) -> dict[str, Any]:
+    """nav_msgs/Odometry -> pose in ``header.frame_id``, twist in ``child_frame_id``, covariances (36,)."""
+    return {
+        "position": _xyz(msg.pose.pose.position),
+        "orientation": _xyzw(msg.pose.pose.orientation),
+        "linear_velocity": _xyz(msg.twist.twist.linear),
+        "angular_velocity": _xyz(msg.twist.twist.angular),
+        "pose_covariance": _arr(msg.pose.covariance, 36),
+        "twist_covariance": _arr(msg.twist.covariance, 36),
+    }
+
+
+_CHASSIS_NAMES = {"frontBrake": "front_brake"}
+
+
+def chassis_row(msg: Any) -> dict[str, Any]:
+    """Chassis message -> every top-level numeric/bool field by name (``frontBrake`` -> ``front_brake``)."""
+    row: dict[str, Any] = {}
+    for name in getattr(msg, "__dataclass_fields__", {}):
+        value = getattr(msg, name)
+        if isinstance(value, bool | np.bool_):
+            row[_CHASSIS_NAMES.get(name, name)] = bool(value)
+        elif isinstance(value, int | float | np.integer | np.floating):
+            row[_CHASSIS_NAMES.get(name, name)] = float(value) if isinstance(value, float | np.floating) else int(value)
+    return row
+
+
+def _field(msg: Any, lower: str) -> Any:
+    """ROS2 names fields ``k``/``d``; ROS1 definitions use ``K``/``D``."""
+    return getattr(msg, lower) if hasattr(msg, lower) else getattr(msg, lower.upper())
+
+
+def camera_info_row(msg: Any) -> dict[str, Any]:
+    """sensor_msgs/CameraInfo -> width, height, K (9,), D (k,), R (9,), P (12,)."""
+    return {
+        "width": int(msg.width),
+        "height": int(msg.height),
+        "K": _arr(_field(msg, "k"), 9),
+        "D": np.asarray(_field(msg, "d"), dtype=np.float64).reshape(-1),
+        "R": _arr(_field(msg, "r"), 9),
+        "P": _arr(_field(msg, "p"), 12),
+        "_distortion_model": str(msg.distortion_model),
+    }
+
+
+ROW_MAKERS: dict[str, Callable[[Any], dict[str, Any]]] = {
+    "imu": imu_row, "gps": gps_row, "odom": odom_row, "chassis": chassis_row, "camera_info": camera_info_row,
+}
+_DTYPES = {"status": np.int8, "service": np.uint16, "position_covariance_type": np.uint8, "width": np.int32,
+           "height": np.int32}
+
+
+class StampChooser:
+    """Picks each message's stamp: header by default, log time with ``use_log_time``.
+
+    When the first message of a topic has a zero (unset) header stamp, the topic uses log time (a warning
+    says so). A later zero stamp on a header-stamped topic returns ``None`` (the message is dropped).
+    """
+
+    def __init__(self, topic: str, use_log_time: bool) -> None:
+        self.topic = topic
+        self.use_log = use_log_time
+        self.decided = use_log_time
+        self.warning: str | None = None
+
+    def choose(self, header_ns: int | None, log_ns: int) -> int | None:
+        if not self.decided:
+            self.decided = True
+            if not header_ns:
+                self.use_log = True
+                self.warning = (
+                    f"{self.topic}: messages carry no header stamp (zero or no header): the log time is used"
+                )
+        if self.use_log:
+            return log_ns
+        return header_ns if header_ns else None
+
+
+@dataclass
+class StampOrder:
+    """Sort + dedup of one topic's stamps: ``keep`` indexes (in stamp order), counts for the report."""
+
+    keep: np.ndarray
+    out_of_order: int
+    duplicates: int
+
+
+def order_stamps(stamps: np.ndarray) -> StampOrder:
+    """Stable sort by stamp; of equal stamps the first (in log order) is kept."""
+    stamps = np.asarray(stamps, dtype=np.int64)
+    if stamps.size == 0:
+        return StampOrder(np.zeros(0, np.int64), 0, 0)
+    out_of_order = int(np.count_nonzero(np.diff(stamps) < 0))
+    order = np.argsort(stamps, kind="stable")
+    s = stamps[order]
+    first = np.ones(s.size, bool)
+    first[1:] = s[1:] != s[:-1]
+    return StampOrder(order[first], out_of_order, int(np.count_nonzero(~first)))
+
+
+@dataclass
+class Collector:
+    """Rows of one role topic; ``dropped`` counts reasons of messages not kept."""
+
+    role: str
+    topic: str
+    msgtype: str
+    use_log_time: bool
+    rows: list[dict[str, Any]] = field(default_factory=list)
+    stamps: list[int] = field(default_factory=list)
+    dropped: Counter[str] = field(default_factory=Counter)
+    frame_id: str = ""
+    child_frame_id: str = ""
+    first_error: str = ""
+
+    def __post_init__(self) -> None:
+        self.chooser = StampChooser(self.topic, self.use_log_time)
+        self.make = ROW_MAKERS[self.role]
+
+    def add(self, msg: Any, log_ns: int) -> None:
+        """Add one decoded message (raises ValueError/AttributeError for a malformed one)."""
+        row = self.make(msg)
+        stamp = self.chooser.choose(header_stamp_ns(msg), log_ns)
+        if stamp is None:
+            self.dropped["zero_header_stamp"] += 1
+            return
+        if not self.rows:
+            self.frame_id = str(getattr(getattr(msg, "header", None), "frame_id", ""))
+            self.child_frame_id = str(getattr(msg, "child_frame_id", ""))
+        self.rows.append(row)
+        self.stamps.append(stamp)
+
+    def finish(self) -> tuple[dict[str, np.ndarray], dict[str, Any], StampOrder]:
+        """Arrays (``stamp_ns`` first) in stamp order without duplicates, group attrs, and the stamp order."""
+        order = order_stamps(np.asarray(self.stamps, np.int64))
+        keep = order.keep.tolist()
+        attrs: dict[str, Any] = {"topic": self.topic, "msgtype": self.msgtype, "frame_id": self.frame_id}
+        if self.role == "odom":
+            attrs["child_frame_id"] = self.child_frame_id
+        rows = [self.rows[i] for i in keep]
+        arrays: dict[str, np.ndarray] = {"stamp_ns": np.asarray(self.stamps, np.int64)[order.keep]}
+        names = [k for k in (rows[0] if rows else {}) if not k.startswith("_")]
+        if self.role == "chassis":  # fields may differ between messages of odd types: take the union
+            names = sorted({k for r in rows for k in r}, key=lambda k: (k not in ("steering", "throttle"), k))
+        for name in names:
+            if self.role == "camera_info" and name == "D":
+                width = max((len(r["D"]) for r in rows), default=0)
+                d = np.full((len(rows), width), np.nan)
+                for i, r in enumerate(rows):
+                    d[i, : len(r["D"])] = r["D"]
+                arrays["D"] = d
+                continue
+            values = [r.get(name, np.nan) for r in rows]
+            dtype = _DTYPES.get(name)
+            if dtype is None and all(isinstance(v, bool) for v in values):
+                dtype = np.bool_
+            arrays[name] = np.asarray(values, dtype=dtype or np.float64)
+        if self.role == "camera_info":
+            models = sorted({r["_distortion_model"] for r in rows})
+            attrs["distortion_model"] = models[0] if len(models) == 1 else ",".join(models)
+        return arrays, attrs, order

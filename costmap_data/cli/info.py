@@ -1,0 +1,105 @@
+"""``costmap-data info BAG...``: what each log holds and which topics ``extract`` would use."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import typer
+
+from costmap_data.cli.common import command
+
+if TYPE_CHECKING:
+    from costmap_data.bags.info import BagInfo
+
+ROLE_HELP = "Topic for the {role} role (default: auto-detected from the message types)."
+
+
+def _fmt_ns(ns: int | None) -> str:
+    return "-" if ns is None else f"{ns * 1e-9:.3f}"
+
+
+def register(app: typer.Typer) -> None:
+    """Attach the ``info`` command."""
+
+    @app.command("info")
+    @command
+    def info(
+        bags: list[Path] = typer.Argument(..., help="Bag files and/or folders (searched recursively)."),
+        as_json: bool = typer.Option(False, "--json", help="Print one JSON document to stdout instead of tables."),
+        typestore: str = typer.Option(
+            "auto", "--typestore", help="Type store for logs without definitions (e.g. ros2_humble, ros1_noetic)."
+        ),
+        camera_topic: str | None = typer.Option(None, "--camera-topic", help=ROLE_HELP.format(role="camera")),
+        camera_info_topic: str | None = typer.Option(
+            None, "--camera-info-topic", help=ROLE_HELP.format(role="camera_info")
+        ),
+        imu_topic: str | None = typer.Option(None, "--imu-topic", help=ROLE_HELP.format(role="IMU")),
+        gps_topic: str | None = typer.Option(None, "--gps-topic", help=ROLE_HELP.format(role="GPS")),
+        odom_topic: str | None = typer.Option(None, "--odom-topic", help=ROLE_HELP.format(role="state estimate")),
+        chassis_topic: str | None = typer.Option(None, "--chassis-topic", help=ROLE_HELP.format(role="chassis")),
+        topic_map: Path | None = typer.Option(None, "--topic-map", help="YAML file {role: topic} of overrides."),
+        gap_factor: float = typer.Option(5.0, "--gap-factor", help="A gap is a pause > this many median periods."),
+    ) -> None:
+        """Per topic: type, count, rate, time span and gaps; and the topics chosen for each role."""
+        import json
+
+        from rich.markup import escape
+
+        from costmap_data.bags.config import InfoConfig, TopicRoles, read_topic_map
+        from costmap_data.bags.detect import merge_overrides
+        from costmap_data.bags.discover import discover
+        from costmap_data.bags.errors import BagsFailed
+        from costmap_data.bags.info import bag_info
+        from costmap_data.cli.common import console, out
+        from costmap_data.config import build_config
+        from costmap_data.errors import BagError
+
+        roles = merge_overrides(
+            TopicRoles(), read_topic_map(topic_map) if topic_map else {},
+            {"camera": camera_topic, "camera_info": camera_info_topic, "imu": imu_topic, "gps": gps_topic,
+             "odom": odom_topic, "chassis": chassis_topic},
+        )
+        config = build_config(InfoConfig, None, typestore=typestore, gap_factor=gap_factor,
+                              topics=roles.model_dump())
+        sources = discover(bags)
+        infos: list[BagInfo] = []
+        failed: dict[str, str] = {}
+        for source in sources:
+            try:
+                infos.append(bag_info(source, config))
+            except BagError as err:
+                failed[source.run_id] = err.message
+                console.print(f"[bold red]SKIPPED[/bold red] {escape(err.message)}", soft_wrap=True)
+        if as_json:
+            out.print_json(json.dumps({"bags": [i.to_dict() for i in infos], "failed": failed}))
+        else:
+            _print_tables(infos)
+        if failed:
+            raise BagsFailed("info", failed, total=len(sources))
+
+
+def _print_tables(infos: list[BagInfo]) -> None:
+    from rich.markup import escape
+    from rich.table import Table
+
+    from costmap_data.cli.common import out
+
+    for info in infos:
+        table = Table(title=f"{info.source}  (run {info.run_id}, {info.kind})", title_justify="left")
+        for col in ("topic", "type", "count", "rate Hz", "start s", "span s", "gaps", "max gap s"):
+            table.add_column(col, justify="left" if col in ("topic", "type") else "right", overflow="fold")
+        for t in info.topics:
+            span = None if t.start_ns is None else t.end_ns - t.start_ns
+            table.add_row(
+                t.topic, t.msgtype, f"{t.messages}" if t.read == t.messages else f"{t.read}/{t.messages}",
+                "-" if t.rate_hz is None else f"{t.rate_hz:.2f}", _fmt_ns(t.start_ns), _fmt_ns(span),
+                str(t.gaps), _fmt_ns(t.max_gap_ns),
+            )
+        out.print(table)
+        for role, choice in info.roles.items():
+            others = [c for c in choice["candidates"] if c != choice["topic"]]
+            extra = f"  (also: {', '.join(others)})" if others else ""
+            out.print(escape(f"  {role:12s} {choice['topic'] or '-'}  [{choice['how']}]{extra}"))
+        for warning in info.warnings:
+            out.print(f"  [yellow]warning:[/yellow] {escape(warning)}", soft_wrap=True)
