@@ -25,8 +25,11 @@ from types import TracebackType
 from typing import Any, Self
 
 import numpy as np
+from pydantic import Field
 
+from costmap_data.config import StageConfig
 from costmap_data.errors import InputError
+from costmap_data.sim.sensors import SensorLog
 
 CHASSIS_STATE_MSGTYPE = "autorally_msgs/msg/chassisState"
 """The chassis state message type (AutoRally), as registered on the typestores."""
@@ -58,6 +61,24 @@ class BagFormat(str, Enum):
 
 class BagWriteError(InputError):
     """A bag cannot be written (target exists and cannot be replaced, bad topic, bad message)."""
+
+
+class Topics(StageConfig):
+    """Topic names (AutoRally's by default) and frame ids of the logs."""
+
+    imu: str = Field("/imu/imu", description="sensor_msgs/Imu topic.")
+    gps: str = Field("/gpsRoverStatus", description="sensor_msgs/NavSatFix topic.")
+    odom: str = Field("/pose_estimate", description="nav_msgs/Odometry (state estimate) topic.")
+    chassis: str = Field("/chassisState", description="autorally_msgs/chassisState topic.")
+    image: str = Field("/left_camera/image_color/compressed", description="sensor_msgs/CompressedImage topic.")
+    camera_info: str = Field("/left_camera/camera_info", description="sensor_msgs/CameraInfo topic.")
+    imu_frame: str = Field("imu", description="frame_id of the IMU messages.")
+    gps_frame: str = Field("gps", description="frame_id of the GPS fixes.")
+    odom_frame: str = Field("odom", description="frame_id of the state estimate (its local frame).")
+    base_frame: str = Field("base_link", description="child_frame_id of the state estimate.")
+    chassis_frame: str = Field("chassis", description="frame_id of the chassis state.")
+    camera_frame: str = Field("left_camera_optical", description="frame_id of the images and camera_info.")
+    commander: str = Field("RC", description="steering/throttle/brake commander written in chassisState.")
 
 
 def make_typestore(fmt: BagFormat) -> Any:
@@ -380,3 +401,48 @@ class BagWriter:
             self.close()
         else:
             self.abort()
+
+
+# ------------------------------------------------------------------------------ sensor streams -> messages
+def sensor_events(log: SensorLog) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """All non-camera messages as (log_time, stream, row) sorted by log time (ties: stream order, then row)."""
+    streams = [log.imu.log_time_ns, log.gps.log_time_ns, log.odom.log_time_ns, log.chassis.log_time_ns]
+    times = np.concatenate(streams)
+    kinds = np.concatenate([np.full(len(s), i) for i, s in enumerate(streams)])
+    rows = np.concatenate([np.arange(len(s)) for s in streams])
+    order = np.lexsort((rows, kinds, times))
+    return times[order], kinds[order], rows[order]
+
+
+def sensor_message(m: Messages, log: SensorLog, topics: Topics, kind: int, k: int) -> tuple[str, Any]:
+    """``(topic, message)`` of row ``k`` of stream ``kind`` (0 IMU, 1 GPS, 2 odom, 3 chassis; see sensor_events)."""
+    if kind == 0:
+        imu = log.imu
+        return topics.imu, m.imu(
+            imu.stamp_ns[k], topics.imu_frame, orientation=imu.orientation[k],
+            orientation_covariance=imu.orientation_covariance, angular_velocity=imu.angular_velocity[k],
+            angular_velocity_covariance=imu.angular_velocity_covariance,
+            linear_acceleration=imu.linear_acceleration[k],
+            linear_acceleration_covariance=imu.linear_acceleration_covariance, seq=k)
+    if kind == 1:
+        gps = log.gps
+        return topics.gps, m.navsatfix(
+            gps.stamp_ns[k], topics.gps_frame, latitude=gps.latitude[k], longitude=gps.longitude[k],
+            altitude=gps.altitude[k], status=int(gps.status[k]), service=gps.service,
+            position_covariance=gps.position_covariance, position_covariance_type=gps.position_covariance_type, seq=k)
+    if kind == 2:
+        od = log.odom
+        return topics.odom, m.odometry(
+            od.stamp_ns[k], topics.odom_frame, topics.base_frame, position=od.position[k],
+            orientation=od.orientation[k], pose_covariance=od.pose_covariance, linear_velocity=od.linear_velocity[k],
+            angular_velocity=od.angular_velocity[k], twist_covariance=od.twist_covariance, seq=k)
+    ch = log.chassis
+    return topics.chassis, m.chassis_state(
+        ch.stamp_ns[k], topics.chassis_frame, steering=ch.steering[k], throttle=ch.throttle[k],
+        front_brake=ch.front_brake[k], commander=topics.commander, seq=k)
+
+
+def camera_info_fields(camera: Any) -> dict[str, Any]:
+    """The keyword arguments of :meth:`Messages.camera_info` for a ``CameraModel``."""
+    return {"width": camera.width, "height": camera.height, "distortion_model": camera.distortion_model,
+            "D": camera.D, "K": camera.K, "R": camera.R, "P": camera.P}

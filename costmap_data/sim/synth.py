@@ -1,0 +1,488 @@
+"""The ``synth`` stage: a synthetic AutoRally-like world written as real ROS logs, a survey, a rig and the truth.
+
+``synth(out, config)`` writes::
+
+    OUT/bags/<run>.bag | OUT/bags/<run>/     one log per run (ros1: LZ4 chunks; ros2: sqlite3; mcap)
+    OUT/survey/track.geojson                 the surveyed boundaries, WGS84, datum in the properties
+    OUT/survey/costmap.npz                   AutoRally channel0 cost map of the track (float32)
+    OUT/rig/camera.yaml, OUT/rig/extrinsics.yaml
+    OUT/truth/<run>.h5                       true pose/velocities/controls at every camera frame and at 200 Hz
+    OUT/stage.json                           fingerprint + finished runs (skip / resume)
+
+Each run: a human-like driver (:mod:`costmap_data.sim.driver`) drives the dynamic bicycle
+(:mod:`costmap_data.sim.vehicle`) at 200 Hz around the track at a target speed drawn in ``speed_range``, in the
+direction given by ``direction``; the sensors (:mod:`costmap_data.sim.sensors`) measure that true trajectory and
+the renderer draws every camera frame from the true pose at the frame's capture time with the run's appearance.
+
+Determinism: all randomness of run ``i`` comes from ``SeedSequence([seed, i, stream])``; bag stamps start at the
+fixed ``start_time_ns`` plus one hour per run index; nothing reads the wall clock. Same config, same bytes in every
+bag; adding runs does not change earlier ones. The world (landmarks) depends on ``seed`` only: every run drives the
+same place.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import multiprocessing as mp
+import queue as queue_mod
+from collections.abc import Callable
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from dataclasses import dataclass, field
+from enum import Enum
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from pydantic import Field, field_validator
+
+from costmap_data.config import StageConfig
+from costmap_data.errors import ConfigError, CostmapDataError, StageFailed
+from costmap_data.sim.bagwriter import (
+    CHASSIS_STATE_MSGTYPE,
+    BagFormat,
+    BagWriter,
+    Topics,
+    bag_path,
+    camera_info_fields,
+    sensor_events,
+    sensor_message,
+)
+from costmap_data.sim.sensors import NS, GpsDropout, SensorConfig, SensorLog, TimeJump, Trajectory
+
+SIM_HZ = 200
+"""Simulation (and truth) rate: the vehicle, the driver and the IMU run on this grid."""
+RUN_SPACING_NS = 3600 * NS
+"""Run ``i`` starts ``i`` hours after ``start_time_ns`` (a fixed, wall-clock-free stamp)."""
+DEFAULT_START_NS = 1_496_329_200 * NS
+"""2017-06-01T15:00:00Z, the season of the paper's data."""
+
+# SeedSequence streams of one run (never renumber: that would change every synthetic data set)
+_DRAW, _DRIVER, _SENSORS, _APPEARANCE, _RENDER, _TIMING = range(6)
+
+STAGE = "synth"
+
+
+class Direction(str, Enum):
+    """Driving direction of the runs."""
+
+    ALTERNATE = "alternate"
+    CCW = "ccw"
+    CW = "cw"
+    RANDOM = "random"
+
+
+class SynthConfig(StageConfig):
+    """How ``synth`` builds its world and logs."""
+
+    runs: int = Field(4, ge=1, le=1000, description="Number of runs (one bag each).")
+    duration_s: float = Field(30.0, gt=0.5, le=3600, description="Length of each run (s).")
+    camera_hz: float = Field(40.0, gt=0, le=200, description="Camera frame rate (Hz).")
+    format: BagFormat = Field(BagFormat.ROS1, description="Log format: ros1 (.bag, lz4), ros2 (sqlite3), mcap.")
+    seed: int = Field(0, ge=0, description="Seed of everything random; run i uses (seed, i).")
+    track: Path | None = Field(None, description="Survey to drive on (npz/GeoJSON/cost map); None: built-in track.")
+    image_size: tuple[int, int] = Field((1280, 1024), description="Camera image size (width, height) in pixels.")
+    workers: int = Field(1, ge=1, le=256, description="Processes rendering runs in parallel (does not change output).")
+    speed_range: tuple[float, float] = Field((3.0, 8.0), description="Per-run target speed range (m/s).")
+    direction: Direction = Field(Direction.ALTERNATE, description="Run direction: alternate ccw/cw, ccw, cw, random.")
+    jpeg_quality: int = Field(90, ge=10, le=100, description="JPEG quality of the logged images.")
+    camera_offset_ms: float = Field(
+        0.0, ge=-1000, le=1000, description="Injected camera - IMU clock offset (ms): header = capture + offset."
+    )
+    camera_phase_ms: float = Field(
+        2.0, ge=0, description="Capture time of frame 0 after the run start (ms); frames fall between IMU samples."
+    )
+    camera_time_jump: TimeJump | None = Field(None, description="Optional step of the camera clock (sync tests).")
+    gps_dropouts: list[GpsDropout] = Field(default_factory=list, description="Optional GPS outages (sync tests).")
+    start_time_ns: int = Field(DEFAULT_START_NS, ge=0, description="Stamp of run 0's start (ns since the epoch).")
+    costmap_pixels_per_meter: float = Field(20.0, gt=0, le=200, description="Resolution of survey/costmap.npz.")
+    costmap_margin_m: float = Field(5.0, ge=0, description="Margin around the track in survey/costmap.npz (m).")
+    sensors: SensorConfig = Field(default_factory=SensorConfig, description="Sensor rates, noise, latencies.")
+    topics: Topics = Field(default_factory=Topics, description="Topic names and frame ids.")
+
+    @field_validator("image_size")
+    @classmethod
+    def _check_size(cls, v: tuple[int, int]) -> tuple[int, int]:
+        if v[0] < 16 or v[1] < 16 or v[0] > 8192 or v[1] > 8192:
+            raise ValueError(f"image size {v[0]}x{v[1]} must be between 16x16 and 8192x8192")
+        return v
+
+    @field_validator("speed_range")
+    @classmethod
+    def _check_speeds(cls, v: tuple[float, float]) -> tuple[float, float]:
+        if not (0.5 <= v[0] <= v[1] <= 15.0):
+            raise ValueError(f"speed range {v} must satisfy 0.5 <= low <= high <= 15 m/s")
+        return v
+
+    def content(self) -> dict[str, Any]:
+        """The fields that decide the output (everything but ``workers``), as JSON-ready values."""
+        return self.model_dump(mode="json", exclude={"workers"})
+
+
+@dataclass(frozen=True)
+class SynthProgress:
+    """A progress report: ``done`` of ``total`` camera frames of ``run`` written, in ``phase``."""
+
+    run: str
+    index: int
+    done: int
+    total: int
+    phase: str  # "simulate" | "render" | "done" | "skipped"
+
+
+ProgressFn = Callable[[SynthProgress], None]
+
+
+@dataclass
+class RunSummary:
+    """What one run produced."""
+
+    name: str
+    index: int
+    direction: str
+    target_speed: float
+    frames: int
+    mean_speed: float
+    max_speed: float
+    distance_m: float
+    bag: str
+    truth: str
+    skipped: bool = False
+
+
+@dataclass
+class SynthResult:
+    """What ``synth`` did: one summary per run; ``skipped`` when everything was already up to date."""
+
+    out: Path
+    runs: list[RunSummary] = field(default_factory=list)
+    skipped: bool = False
+    message: str = ""
+
+
+# ------------------------------------------------------------------------------------------------ the world
+@dataclass
+class World:
+    """Everything the runs share: track, cost map, rig, the renderer's world, the datum."""
+
+    track: Any
+    costmap: Any
+    rig: Any
+    scene: Any
+    datum: Any
+
+
+def _run_rng(seed: int, index: int, stream: int, *more: int) -> np.random.Generator:
+    return np.random.default_rng(np.random.SeedSequence([seed, index, stream, *more]))
+
+
+def run_plan(config: SynthConfig, index: int) -> tuple[str, str, float]:
+    """``(name, direction, target_speed)`` of run ``index``: stable, human-readable, e.g. ``run-000-ccw-6.2mps``."""
+    rng = _run_rng(config.seed, index, _DRAW)
+    lo, hi = config.speed_range
+    speed = round(float(rng.uniform(lo, hi)), 1)
+    if config.direction == Direction.ALTERNATE:
+        direction = "ccw" if index % 2 == 0 else "cw"
+    elif config.direction == Direction.RANDOM:
+        direction = "ccw" if rng.random() < 0.5 else "cw"
+    else:
+        direction = config.direction.value
+    return f"run-{index:03d}-{direction}-{speed:.1f}mps", direction, speed
+
+
+def build_world(config: SynthConfig) -> World:
+    """Load (or build) the track, rasterise its cost map, set up the rig and the renderer's scenery."""
+    from costmap_data.geometry.geodesy import MARIETTA_DATUM
+    from costmap_data.geometry.rig import default_rig
+    from costmap_data.sim.render import World as Scene
+    from costmap_data.track import builtin_track, load_track, rasterize
+
+    track = builtin_track() if config.track is None else load_track(config.track)
+    datum = getattr(track, "datum", None) or MARIETTA_DATUM
+    pts = np.vstack([np.asarray(track.inner), np.asarray(track.outer)])
+    m = config.costmap_margin_m
+    x_bounds = (math.floor(pts[:, 0].min() - m), math.ceil(pts[:, 0].max() + m))
+    y_bounds = (math.floor(pts[:, 1].min() - m), math.ceil(pts[:, 1].max() + m))
+    costmap = rasterize(track, x_bounds, y_bounds, config.costmap_pixels_per_meter)
+    rig = default_rig()
+    w, h = config.image_size
+    if (rig.camera.width, rig.camera.height) != (w, h):
+        rig = rig.scaled(w, h)
+    scene = Scene.generate(track, config.seed)
+    return World(track=track, costmap=costmap, rig=rig, scene=scene, datum=datum)
+
+
+def write_survey_and_rig(out: Path, world: World) -> list[Path]:
+    """``survey/track.geojson``, ``survey/costmap.npz``, ``rig/camera.yaml``, ``rig/extrinsics.yaml``."""
+    from costmap_data.geometry.camera import save_camera_info_yaml
+    from costmap_data.geometry.rig import save_extrinsics
+    from costmap_data.track import write_geojson
+
+    paths = [out / "survey" / "track.geojson", out / "survey" / "costmap.npz",
+             out / "rig" / "camera.yaml", out / "rig" / "extrinsics.yaml"]
+    write_geojson(world.track, paths[0], world.datum)
+    world.costmap.save_npz(paths[1])
+    save_camera_info_yaml(world.rig.camera, paths[2])
+    save_extrinsics(world.rig, paths[3])
+    return paths
+
+
+# ------------------------------------------------------------------------------------------- one run: motion
+def drive(world: World, config: SynthConfig, index: int, direction: str, speed: float) -> Trajectory:
+    """Simulate run ``index`` at ``SIM_HZ``; returns the true trajectory starting at the run's start stamp."""
+    from costmap_data.sim.driver import HumanDriver
+    from costmap_data.sim.sensors import body_rates
+    from costmap_data.sim.vehicle import VehicleParams, body_acceleration, derivatives, step
+
+    params = VehicleParams()
+    driver = HumanDriver(world.track, direction, speed, _run_rng(config.seed, index, _DRIVER), vehicle=params)
+    n = int(round(config.duration_s * SIM_HZ))
+    dt = 1.0 / SIM_HZ
+    states = np.empty((n + 1, 7))
+    controls = np.empty((n + 1, 2))
+    states[0] = driver.initial_state()
+    for k in range(n + 1):
+        controls[k] = driver.control(states[k], k * dt)
+        if k < n:
+            states[k + 1] = step(states[k], controls[k], params, dt)
+    if not np.all(np.isfinite(states)):
+        raise ConfigError(f"run {index}: the vehicle simulation diverged (non-finite state)")
+    deriv = derivatives(states, controls, params)
+    ax, ay = body_acceleration(states, controls, params)
+    yaw, roll, vx, vy = states[:, 2], states[:, 3], states[:, 4], states[:, 5]
+    cy, sy = np.cos(yaw), np.sin(yaw)
+    zeros = np.zeros(n + 1)
+    rpy = np.stack([roll, zeros, np.angle(np.exp(1j * yaw))], axis=-1)
+    start = config.start_time_ns + index * max(RUN_SPACING_NS, int(math.ceil(config.duration_s + 60)) * NS)
+    return Trajectory(
+        t_ns=start + np.round(np.arange(n + 1) * (NS / SIM_HZ)).astype(np.int64),
+        position=np.stack([states[:, 0], states[:, 1], zeros], axis=-1),
+        rpy=rpy,
+        velocity_map=np.stack([vx * cy - vy * sy, vx * sy + vy * cy, zeros], axis=-1),
+        acceleration_map=np.stack([ax * cy - ay * sy, ax * sy + ay * cy, zeros], axis=-1),
+        angular_velocity_body=body_rates(rpy, np.stack([deriv[:, 3], zeros, states[:, 6]], axis=-1)),
+        steering=controls[:, 0].copy(),
+        throttle=controls[:, 1].copy(),
+    )
+
+
+def measure(world: World, config: SynthConfig, index: int, traj: Trajectory) -> SensorLog:
+    """Every sensor stream of run ``index`` from its true trajectory."""
+    from costmap_data.sim.sensors import camera_timing, simulate_chassis, simulate_gps, simulate_imu, simulate_odom
+
+    cfg = config.sensors
+    rng = _run_rng(config.seed, index, _SENSORS)
+    imu = simulate_imu(traj, cfg, world.rig.base_T_imu, rng)
+    gps = simulate_gps(traj, cfg, world.rig.base_T_gps, world.datum, config.gps_dropouts, rng)
+    if len(gps.stamp_ns) == 0:
+        raise ConfigError("the GPS dropouts cover the whole run: no fix, so no state estimate",
+                          hint="shorten or remove gps_dropouts")
+    odom = simulate_odom(traj, cfg, gps, config.gps_dropouts, rng)
+    chassis = simulate_chassis(traj, cfg, rng)
+    camera = camera_timing(
+        int(traj.t_ns[0]), (traj.t_ns[-1] - traj.t_ns[0]) / NS, config.camera_hz, cfg,
+        offset_ns=int(round(config.camera_offset_ms * 1e6)), phase_ns=int(round(config.camera_phase_ms * 1e6)),
+        jump=config.camera_time_jump, rng=_run_rng(config.seed, index, _TIMING),
+    )
+    return SensorLog(imu=imu, gps=gps, odom=odom, chassis=chassis, camera=camera)
+
+
+# --------------------------------------------------------------------------------------------- one run: logging
+def encode_jpeg(image: np.ndarray, quality: int) -> bytes:
+    """JPEG bytes of a BGR uint8 image (OpenCV/libjpeg, deterministic for the same pixels and quality)."""
+    import cv2
+
+    ok, buf = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, int(quality)])
+    if not ok:
+        raise ConfigError(f"JPEG encoding failed for an image of shape {image.shape}")
+    return buf.tobytes()
+
+
+def synth_run(out: Path, world: World, config: SynthConfig, index: int, renderer: Any,
+              progress: ProgressFn | None = None) -> RunSummary:
+    """Simulate, measure, render and write run ``index``: its bag and its truth file."""
+    from costmap_data.geometry.rotations import pose_matrix
+    from costmap_data.sim.render import Appearance
+    from costmap_data.sim.truth import write_truth
+
+    name, direction, speed = run_plan(config, index)
+    report = progress or (lambda _p: None)
+    n_frames_est = int(config.duration_s * config.camera_hz)
+    report(SynthProgress(name, index, 0, n_frames_est, "simulate"))
+    traj = drive(world, config, index, direction, speed)
+    log = measure(world, config, index, traj)
+    cam = log.camera
+    cam_truth = traj.sample(cam.capture_ns)
+    n_frames = len(cam.capture_ns)
+    appearance = Appearance.sample(_run_rng(config.seed, index, _APPEARANCE))
+    map_T_base = pose_matrix(cam_truth.position, cam_truth.rpy)
+    topics, info = config.topics, camera_info_fields(world.rig.camera)
+
+    path = bag_path(out / "bags", name, config.format)
+    ev_time, ev_kind, ev_row = sensor_events(log)
+    e = 0
+    with BagWriter(path, config.format) as bag:
+        bag.add_topic(topics.imu, "sensor_msgs/msg/Imu")
+        bag.add_topic(topics.gps, "sensor_msgs/msg/NavSatFix")
+        bag.add_topic(topics.odom, "nav_msgs/msg/Odometry")
+        bag.add_topic(topics.chassis, CHASSIS_STATE_MSGTYPE)
+        bag.add_topic(topics.image, "sensor_msgs/msg/CompressedImage")
+        bag.add_topic(topics.camera_info, "sensor_msgs/msg/CameraInfo")
+        report(SynthProgress(name, index, 0, n_frames, "render"))
+        for k in range(n_frames):
+            t_log = int(cam.log_time_ns[k])
+            while e < len(ev_time) and ev_time[e] <= t_log:
+                topic, msg = sensor_message(bag.messages, log, topics, int(ev_kind[e]), int(ev_row[e]))
+                bag.write(topic, int(ev_time[e]), msg)
+                e += 1
+            image = renderer.render(map_T_base[k], appearance, _run_rng(config.seed, index, _RENDER, k))
+            stamp = int(cam.stamp_ns[k])
+            bag.write(topics.image, t_log, bag.messages.compressed_image(
+                stamp, topics.camera_frame, encode_jpeg(image, config.jpeg_quality), seq=k))
+            bag.write(topics.camera_info, t_log, bag.messages.camera_info(stamp, topics.camera_frame, seq=k, **info))
+            if (k + 1) % 10 == 0 or k + 1 == n_frames:
+                report(SynthProgress(name, index, k + 1, n_frames, "render"))
+        while e < len(ev_time):
+            topic, msg = sensor_message(bag.messages, log, topics, int(ev_kind[e]), int(ev_row[e]))
+            bag.write(topic, int(ev_time[e]), msg)
+            e += 1
+
+    truth_path = out / "truth" / f"{name}.h5"
+    jump = config.camera_time_jump
+    write_truth(
+        truth_path, traj=traj, camera=cam_truth, timing=cam, config=config.content(),
+        inputs=[config.track] if config.track is not None else [],
+        attrs={
+            "camera_offset_ns": int(round(config.camera_offset_ms * 1e6)), "seed": int(config.seed),
+            "run": name, "run_index": int(index), "direction": direction, "target_speed_mps": float(speed),
+            "map_T_odom": log.odom.map_T_odom.reshape(16).tolist(),
+            "camera_time_jump": json.dumps(jump.model_dump() if jump is not None else None),
+            "gps_dropouts": json.dumps([d.model_dump() for d in config.gps_dropouts]),
+            "datum": json.dumps(world.datum.to_dict()), "image_size": list(config.image_size),
+            "bag": str(path.relative_to(out)), "start_ns": int(traj.t_ns[0]),
+        },
+    )
+    v = np.linalg.norm(traj.velocity_map[:, :2], axis=1)
+    report(SynthProgress(name, index, n_frames, n_frames, "done"))
+    return RunSummary(
+        name=name, index=index, direction=direction, target_speed=speed, frames=n_frames,
+        mean_speed=float(v.mean()), max_speed=float(v.max()),
+        distance_m=float(np.sum(np.linalg.norm(np.diff(traj.position[:, :2], axis=0), axis=1))),
+        bag=str(path.relative_to(out)), truth=str(truth_path.relative_to(out)),
+    )
+
+
+# ------------------------------------------------------------------------------------------- the pool
+_WORKER: dict[str, Any] = {}
+
+
+def _make_renderer(world: World) -> Any:
+    from costmap_data.sim.render import Renderer
+
+    return Renderer(world.rig, world.track, world.costmap, world.scene)
+
+
+def _worker_init(out: str, config_json: str, events: Any) -> None:
+    import cv2
+
+    cv2.setNumThreads(1)  # one process per core; OpenCV's own threads would oversubscribe
+    config = SynthConfig.model_validate_json(config_json)
+    world = build_world(config)
+    _WORKER.update(out=Path(out), config=config, world=world, renderer=_make_renderer(world), events=events)
+
+
+def _worker_run(index: int) -> RunSummary:
+    w = _WORKER
+    return synth_run(w["out"], w["world"], w["config"], index, w["renderer"], w["events"].put)
+
+
+def synth(out: Path, config: SynthConfig, progress: ProgressFn | None = None) -> SynthResult:
+    """Write the synthetic world of ``config`` into ``out`` (see the module docstring); skip finished runs.
+
+    Raises :class:`StageFailed` if some runs failed (the others are written), :class:`ConfigError` for a config
+    that cannot be simulated.
+    """
+    from costmap_data.stage import StageRun
+
+    out = Path(out)
+    inputs = [config.track] if config.track is not None else []
+    if config.track is not None and not Path(config.track).exists():
+        raise ConfigError("track file not found", path=config.track,
+                          hint="pass an AutoRally track_boundaries.npz, a GeoJSON survey or a cost map")
+    record = StageRun(out, STAGE, config.content(), inputs)
+    plans = [run_plan(config, i) for i in range(config.runs)]
+    if record.up_to_date:
+        return SynthResult(out=out, skipped=True, message=record.skip_message,
+                           runs=[_skipped_summary(out, config, i, p) for i, p in enumerate(plans)])
+    record.begin()
+    world = build_world(config)
+    if not record.item_done("survey"):
+        record.mark_item("survey", write_survey_and_rig(out, world))
+    report = progress or (lambda _p: None)
+    todo = []
+    summaries: dict[int, RunSummary] = {}
+    for i, (name, _, _) in enumerate(plans):
+        if record.item_done(name):
+            summaries[i] = _skipped_summary(out, config, i, plans[i])
+            report(SynthProgress(name, i, summaries[i].frames, summaries[i].frames, "skipped"))
+        else:
+            todo.append(i)
+    failed: dict[str, str] = {}
+
+    def finished(summary: RunSummary) -> None:
+        summaries[summary.index] = summary
+        record.mark_item(summary.name, [out / summary.bag, out / summary.truth])
+
+    if config.workers <= 1 or len(todo) <= 1:
+        renderer = _make_renderer(world) if todo else None
+        for i in todo:
+            try:
+                finished(synth_run(out, world, config, i, renderer, report))
+            except CostmapDataError as err:
+                failed[plans[i][0]] = err.message
+    else:
+        _run_pool(out, config, todo, plans, report, finished, failed)
+    if failed:
+        raise StageFailed(STAGE, failed)
+    runs = [summaries[i] for i in sorted(summaries)]
+    record.complete({"runs": [r.name for r in runs], "frames": sum(r.frames for r in runs)})
+    return SynthResult(out=out, runs=runs, message=f"synth: {len(runs)} run(s) in {out}")
+
+
+def _run_pool(out: Path, config: SynthConfig, todo: list[int], plans: list[tuple[str, str, float]],
+              report: ProgressFn, finished: Callable[[RunSummary], None], failed: dict[str, str]) -> None:
+    ctx = mp.get_context("spawn")  # no fork of a process that may hold threads (progress display)
+    events = ctx.Queue()
+    workers = min(config.workers, len(todo))
+    with ProcessPoolExecutor(workers, mp_context=ctx, initializer=_worker_init,
+                             initargs=(str(out), config.model_dump_json(), events)) as pool:
+        pending: dict[Future[RunSummary], int] = {pool.submit(_worker_run, i): i for i in todo}
+
+        def drain(timeout: float) -> None:
+            try:
+                report(events.get(timeout=timeout))
+                while True:
+                    report(events.get_nowait())
+            except queue_mod.Empty:
+                return
+
+        while pending:
+            done, _ = wait(pending, timeout=0.0, return_when=FIRST_COMPLETED)
+            for fut in done:
+                i = pending.pop(fut)
+                try:
+                    finished(fut.result())
+                except CostmapDataError as err:
+                    failed[plans[i][0]] = err.message
+            if pending:
+                drain(0.2)
+        drain(0.0)
+
+
+def _skipped_summary(out: Path, config: SynthConfig, index: int, plan: tuple[str, str, float]) -> RunSummary:
+    name, direction, speed = plan
+    frames = int(math.floor((config.duration_s - config.camera_phase_ms / 1000) * config.camera_hz + 1e-9)) + 1
+    return RunSummary(name=name, index=index, direction=direction, target_speed=speed, frames=frames,
+                      mean_speed=float("nan"), max_speed=float("nan"), distance_m=float("nan"),
+                      bag=str(bag_path(out / "bags", name, config.format).relative_to(out)),
+                      truth=f"truth/{name}.h5", skipped=True)

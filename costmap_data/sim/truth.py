@@ -1,0 +1,92 @@
+"""Ground truth of a synthetic run: ``OUT/truth/<run>.h5`` (schema ``costmap-data/truth``), written and read.
+
+Groups (first axis = sample, sorted by time):
+
+- ``camera``: one row per camera frame. ``stamp_ns`` is the frame's true capture time on the vehicle (IMU) clock;
+  ``header_stamp_ns`` the stamp the camera wrote (``stamp_ns + camera_offset_ns``, plus any injected clock jump);
+  ``log_time_ns`` when the recorder logged it.
+- ``imu``: the simulation grid (200 Hz); ``stamp_ns`` on the vehicle clock.
+
+Each group holds ``position`` (N, 3) m in ``map``, ``quaternion`` (N, 4) xyzw map←base_link, ``rpy`` (N, 3) rad,
+``velocity_body`` (N, 3) m/s and ``angular_velocity_body`` (N, 3) rad/s in base_link, ``steering``, ``throttle``
+(N,). Root attributes: ``camera_offset_ns`` (header − true time, before any jump), ``seed``, ``run``, ``run_index``,
+``direction``, ``target_speed_mps``, ``map_T_odom`` (16 values, row-major: the state estimate's frame in map),
+``camera_time_jump`` and ``gps_dropouts`` (JSON), ``datum`` (JSON), ``image_size`` [w, h], ``bag`` (path relative
+to OUT).
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from costmap_data.sim.sensors import CameraTiming, Trajectory
+
+GROUP_FIELDS = ("stamp_ns", "position", "quaternion", "rpy", "velocity_body", "angular_velocity_body",
+                "steering", "throttle")
+
+
+def group_of(traj: Trajectory) -> dict[str, np.ndarray]:
+    """The truth datasets of one group from a (sampled) trajectory."""
+    return {
+        "stamp_ns": np.asarray(traj.t_ns, dtype=np.int64),
+        "position": traj.position.astype(np.float64),
+        "quaternion": traj.quaternion(),
+        "rpy": traj.rpy.astype(np.float64),
+        "velocity_body": traj.velocity_body(),
+        "angular_velocity_body": traj.angular_velocity_body.astype(np.float64),
+        "steering": traj.steering.astype(np.float64),
+        "throttle": traj.throttle.astype(np.float64),
+    }
+
+
+def write_truth(
+    path: Path, *, traj: Trajectory, camera: Trajectory, timing: CameraTiming, config: Any, inputs: list[Path],
+    attrs: dict[str, Any],
+) -> Path:
+    """Write ``truth/<run>.h5`` atomically through the shard writer; ``attrs`` become root attributes."""
+    from costmap_data.shards.layout import TRUTH_SCHEMA
+    from costmap_data.shards.writer import write_file
+
+    cam = group_of(camera)
+    cam["header_stamp_ns"] = np.asarray(timing.stamp_ns, dtype=np.int64)
+    cam["log_time_ns"] = np.asarray(timing.log_time_ns, dtype=np.int64)
+    return write_file(
+        path, TRUTH_SCHEMA, config=config, inputs=inputs, groups={"camera": cam, "imu": group_of(traj)},
+        attrs=attrs,
+    )
+
+
+@dataclass
+class Truth:
+    """A truth file in memory: ``camera`` and ``imu`` dicts of arrays, root ``attrs``."""
+
+    camera: dict[str, np.ndarray]
+    imu: dict[str, np.ndarray]
+    attrs: dict[str, Any]
+
+    @property
+    def camera_offset_ns(self) -> int:
+        return int(self.attrs["camera_offset_ns"])
+
+    @property
+    def map_T_odom(self) -> np.ndarray:
+        return np.asarray(self.attrs["map_T_odom"], dtype=np.float64).reshape(4, 4)
+
+
+def read_truth(path: Path) -> Truth:
+    """Read a truth file (checked by the shard reader: schema, version, completeness)."""
+    from costmap_data.shards.layout import TRUTH_SCHEMA
+    from costmap_data.shards.reader import open_shard
+
+    with open_shard(Path(path), TRUTH_SCHEMA) as shard:
+        groups = {g: {k: np.asarray(v[()]) for k, v in shard.group(g).items()} for g in ("camera", "imu")}
+        attrs = dict(shard.attrs)
+    for key in ("camera_time_jump", "gps_dropouts", "datum"):
+        if isinstance(attrs.get(key), str):
+            attrs[key] = json.loads(attrs[key])
+    return Truth(camera=groups["camera"], imu=groups["imu"], attrs=attrs)
