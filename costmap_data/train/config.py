@@ -1,0 +1,70 @@
+"""The training stage's typed configuration and its preset-dependent defaults."""
+
+from __future__ import annotations
+
+from enum import Enum
+
+from pydantic import Field
+
+from costmap_data.config import StageConfig
+from costmap_data.train.models import Preset, Target
+
+
+class Device(str, Enum):
+    """Where to train: ``auto`` picks CUDA when available, else the CPU."""
+
+    auto = "auto"
+    cpu = "cpu"
+    cuda = "cuda"
+
+
+class Schedule(str, Enum):
+    """Learning-rate schedule after the warm-up."""
+
+    constant = "constant"
+    cosine = "cosine"
+
+
+PRESET_DEFAULTS: dict[Preset, dict[str, int]] = {
+    Preset.paper: {"iterations": 100_000, "val_every": 2_000},
+    Preset.demo: {"iterations": 2_000, "val_every": 250},
+    Preset.tiny: {"iterations": 200, "val_every": 50},
+}
+"""Iterations and validation period per preset (the paper: ~100,000 iterations, batch 10)."""
+
+
+class TrainConfig(StageConfig):
+    """Configuration of ``costmap-data train`` (resolved copies are saved as ``RUN/config.json``)."""
+
+    target: Target = Field(Target.topdown, description="which target to learn: topdown or imageplane")
+    preset: Preset = Field(Preset.demo, description="network size: paper (GPU), demo (CPU minutes), tiny (tests)")
+    iterations: int | None = Field(None, ge=1, description="optimiser steps in total (None: the preset's)")
+    batch_size: int = Field(10, ge=1, description="frames per step and process (the paper: 10)")
+    lr: float = Field(1e-3, gt=0, description="Adam learning rate (peak, after the warm-up)")
+    schedule: Schedule = Field(Schedule.cosine, description="learning-rate schedule: constant or cosine")
+    min_lr_ratio: float = Field(0.05, ge=0, le=1, description="cosine: final lr as a fraction of lr")
+    warmup: int = Field(50, ge=0, description="steps of linear learning-rate warm-up")
+    betas: tuple[float, float] = Field((0.9, 0.999), description="Adam betas")
+    device: Device = Field(Device.auto, description="auto, cpu or cuda")
+    workers: int = Field(2, ge=0, description="DataLoader worker processes per training process (0: in-process)")
+    threads: int | None = Field(None, ge=1, description="torch CPU threads (None: torch's default)")
+    val_every: int | None = Field(None, ge=1, description="steps between validations (None: the preset's)")
+    val_frames: int = Field(0, ge=0, description="test frames per validation, evenly spaced (0: all)")
+    checkpoint_every: int | None = Field(None, ge=1, description="steps between last.pt saves (None: val_every)")
+    log_every: int = Field(10, ge=1, description="steps between metrics.csv / TensorBoard rows")
+    seed: int = Field(0, description="seed of initialisation, data order and augmentation")
+    wb_sigma: float = Field(0.05, ge=0, description="std of the per-channel white-balance gain (paper: ~N(1, s))")
+    wb_clip: float = Field(0.1, ge=0, lt=1, description="gains are clipped to [1 - wb_clip, 1 + wb_clip]")
+    tensorboard: bool = Field(True, description="write TensorBoard event files under RUN/tb")
+
+    def resolved(self) -> TrainConfig:
+        """A copy with every preset-dependent default filled in."""
+        d = PRESET_DEFAULTS[self.preset]
+        out = self.model_copy()
+        if out.iterations is None:
+            out.iterations = d["iterations"]
+        if out.val_every is None:
+            out.val_every = d["val_every"]
+        if out.checkpoint_every is None:
+            out.checkpoint_every = out.val_every
+        return out

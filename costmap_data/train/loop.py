@@ -1,0 +1,409 @@
+"""The training stage: ``train(data_dir, run_dir, config)`` learns one cost-map network from labelled shards.
+
+Loss: L1 over the loss mask, **normalised by the number of masked pixels in the batch** (the mean absolute error
+on loss-mask pixels; the paper sums, which only rescales the gradient, and Adam is nearly scale invariant). Adam.
+Validation on the test split: score = 1 - (sum over score-mask pixels of |clip(pred, 0, 1) - truth|) / (number of
+score-mask pixels), pooled over all validated frames.
+
+Data order is a pure function of (seed, step): epoch ``e`` is the order of a ``DistributedSampler`` (seed, epoch
+``e``; one replica on a single process) cut into batches, each frame paired with an augmentation seed. A resumed
+run therefore sees exactly the batches, augmentations, parameters and optimiser state of an uninterrupted one.
+
+Under ``torchrun`` (``WORLD_SIZE`` > 1) the model is wrapped in DistributedDataParallel (gloo on CPU, NCCL on
+GPU), each process reads its own share of every epoch, losses and scores are averaged over processes and only
+rank 0 writes files and reports progress. ``batch_size`` is per process.
+"""
+
+from __future__ import annotations
+
+import csv
+import hashlib
+import math
+import os
+import time
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from torch.utils.data import DataLoader, Sampler
+
+from costmap_data.errors import ConfigError, TrainError
+from costmap_data.io import atomic_write_text
+from costmap_data.train.checkpoint import (
+    BEST,
+    CHECKPOINTS,
+    LAST,
+    load_checkpoint,
+    rng_state,
+    save_checkpoint,
+    set_rng_state,
+)
+from costmap_data.train.config import Device, Schedule, TrainConfig
+from costmap_data.train.data import LabeledDataset, Split, seed_worker
+from costmap_data.train.models import NetConfig, build_model, net_config
+
+METRICS = "metrics.csv"
+METRIC_FIELDS = ["step", "phase", "loss", "score", "lr", "images_per_s", "elapsed_s"]
+
+
+@dataclass
+class ProgressEvent:
+    """What the loop reports after every step (``phase`` "train") and validation (``phase`` "val")."""
+
+    phase: str
+    step: int
+    total: int
+    loss: float
+    lr: float
+    images_per_s: float
+    score: float | None = None
+
+
+Progress = Callable[[ProgressEvent], None]
+
+
+@dataclass
+class TrainResult:
+    """Outcome of :func:`train`."""
+
+    run_dir: Path
+    steps: int
+    start_step: int
+    last_loss: float
+    best_score: float | None
+    best_step: int | None
+    last_score: float | None
+    world_size: int
+    losses: list[float] = field(default_factory=list)
+    """Training loss of every step this call ran (start_step+1 .. steps), averaged over processes."""
+    param_digests: list[str] = field(default_factory=list)
+    """sha256 of the final parameters on each rank (all equal under DDP)."""
+
+
+def learning_rate(step: int, cfg: TrainConfig) -> float:
+    """Learning rate of 1-based ``step``: linear warm-up, then constant or cosine decay to min_lr_ratio*lr."""
+    assert cfg.iterations is not None
+    if cfg.warmup and step <= cfg.warmup:
+        return cfg.lr * step / cfg.warmup
+    if cfg.schedule is Schedule.constant:
+        return cfg.lr
+    span = max(1, cfg.iterations - cfg.warmup)
+    t = min(1.0, max(0.0, (step - cfg.warmup) / span))
+    return cfg.lr * (cfg.min_lr_ratio + (1 - cfg.min_lr_ratio) * 0.5 * (1 + math.cos(math.pi * t)))
+
+
+def masked_l1(pred: torch.Tensor, target: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+    """Mean |pred - target| over mask pixels; all (B, 1, 128, 160). Pixels outside the mask get zero gradient."""
+    diff = torch.where(mask > 0, (pred - target).abs(), torch.zeros_like(pred))
+    return diff.sum() / mask.sum().clamp_min(1.0)
+
+
+def score_sums(pred: torch.Tensor, target: torch.Tensor, mask: torch.Tensor) -> tuple[float, float]:
+    """(sum of |clip(pred, 0, 1) - target| over mask, number of mask pixels): the paper's score = 1 - a/b."""
+    err = ((pred.clamp(0.0, 1.0) - target).abs() * (mask > 0)).sum()
+    return float(err), float((mask > 0).sum())
+
+
+class StepBatchSampler(Sampler[list[tuple[int, int]]]):
+    """Batches of ``(frame, augmentation seed)`` for steps ``start+1 .. total``; a pure function of the step."""
+
+    def __init__(self, n: int, batch_size: int, seed: int, start_step: int, total_steps: int,
+                 rank: int = 0, world_size: int = 1) -> None:
+        from torch.utils.data import DistributedSampler
+
+        self.n, self.batch_size, self.seed = n, batch_size, seed
+        self.start_step, self.total_steps = start_step, total_steps
+        self._sampler = DistributedSampler(range(n), num_replicas=world_size, rank=rank, shuffle=True, seed=seed,
+                                           drop_last=True)
+        self.per_epoch = len(self._sampler) // batch_size
+        self.rank = rank
+        if self.per_epoch == 0:
+            raise TrainError(f"{n} training frames give no batch of {batch_size} per process (world {world_size})",
+                             hint="label more data or lower --batch-size")
+
+    def __iter__(self) -> Iterator[list[tuple[int, int]]]:
+        epoch_cache: dict[int, list[int]] = {}
+        for step in range(self.start_step + 1, self.total_steps + 1):
+            epoch, k = divmod(step - 1, self.per_epoch)
+            if epoch not in epoch_cache:
+                epoch_cache.clear()
+                self._sampler.set_epoch(epoch)
+                epoch_cache[epoch] = list(self._sampler)
+            idx = epoch_cache[epoch][k * self.batch_size : (k + 1) * self.batch_size]
+            base = (self.seed * 1_000_003 + step) * 4096 + self.rank * self.batch_size
+            yield [(int(i), base + j) for j, i in enumerate(idx)]
+
+    def __len__(self) -> int:
+        return self.total_steps - self.start_step
+
+
+# ------------------------------------------------------------------------------------------- distributed
+@dataclass(frozen=True)
+class DistInfo:
+    rank: int = 0
+    world_size: int = 1
+    local_rank: int = 0
+
+    @property
+    def main(self) -> bool:
+        return self.rank == 0
+
+
+def dist_from_env() -> DistInfo:
+    """Rank and world size from torchrun's environment (``RANK``, ``WORLD_SIZE``, ``LOCAL_RANK``)."""
+    if "RANK" in os.environ and int(os.environ.get("WORLD_SIZE", "1")) > 1:
+        return DistInfo(int(os.environ["RANK"]), int(os.environ["WORLD_SIZE"]), int(os.environ.get("LOCAL_RANK", 0)))
+    return DistInfo()
+
+
+def _device(cfg: TrainConfig, dist: DistInfo) -> torch.device:
+    if cfg.device is Device.cuda and not torch.cuda.is_available():
+        raise ConfigError("--device cuda but no CUDA device is available", hint="use --device cpu or auto")
+    if cfg.device is Device.cuda or (cfg.device is Device.auto and torch.cuda.is_available()):
+        return torch.device("cuda", dist.local_rank)
+    return torch.device("cpu")
+
+
+def _all_mean(values: list[float], dist: DistInfo, device: torch.device) -> list[float]:
+    if dist.world_size == 1:
+        return values
+    t = torch.tensor(values, dtype=torch.float64, device=device)
+    torch.distributed.all_reduce(t)
+    return (t / dist.world_size).tolist()
+
+
+def _all_sum(values: list[float], dist: DistInfo, device: torch.device) -> list[float]:
+    if dist.world_size == 1:
+        return values
+    t = torch.tensor(values, dtype=torch.float64, device=device)
+    torch.distributed.all_reduce(t)
+    return t.tolist()
+
+
+def param_digest(model: torch.nn.Module) -> str:
+    """sha256 over the parameters' bytes in state-dict order."""
+    h = hashlib.sha256()
+    for name, t in model.state_dict().items():
+        h.update(name.encode())
+        h.update(t.detach().cpu().contiguous().numpy().tobytes())
+    return h.hexdigest()
+
+
+# ------------------------------------------------------------------------------------------- run files
+class _Metrics:
+    """Append-only metrics.csv (rank 0); on resume, rows after the checkpoint's step are dropped first."""
+
+    def __init__(self, path: Path, start_step: int) -> None:
+        self.path = path
+        rows: list[dict[str, str]] = []
+        if path.is_file() and start_step > 0:
+            with open(path, newline="") as fh:
+                rows = [r for r in csv.DictReader(fh) if int(r["step"]) <= start_step]
+        lines = [",".join(METRIC_FIELDS)] + [",".join(r.get(k, "") for k in METRIC_FIELDS) for r in rows]
+        atomic_write_text(path, "\n".join(lines) + "\n")
+        self._fh = open(path, "a", newline="")  # noqa: SIM115 - kept open for the run
+        self._w = csv.DictWriter(self._fh, METRIC_FIELDS)
+
+    def write(self, **row: Any) -> None:
+        self._w.writerow({k: ("" if row.get(k) is None else row[k]) for k in METRIC_FIELDS})
+        self._fh.flush()
+
+    def close(self) -> None:
+        self._fh.close()
+
+
+def _validate(model: torch.nn.Module, ds: LabeledDataset, cfg: TrainConfig, dist: DistInfo,
+              device: torch.device) -> tuple[float, float]:
+    """(score, masked L1 loss) on the test split, pooled over frames (and processes)."""
+    n = len(ds)
+    frames = np.arange(n) if not cfg.val_frames or cfg.val_frames >= n else np.unique(
+        np.linspace(0, n - 1, cfg.val_frames).round().astype(int))
+    mine = frames[dist.rank :: dist.world_size].tolist()
+    loader = DataLoader(ds, batch_size=cfg.batch_size, sampler=mine, num_workers=min(cfg.workers, 1),
+                        worker_init_fn=seed_worker)
+    err = cnt = lsum = lcnt = 0.0
+    was_training = model.training
+    model.eval()
+    with torch.no_grad():
+        for batch in loader:
+            pred = model(batch["image"].to(device))
+            tgt, lm, sm = (batch[k].to(device) for k in ("target", "loss_mask", "score_mask"))
+            e, c = score_sums(pred, tgt, sm)
+            err, cnt = err + e, cnt + c
+            lsum += float(((pred - tgt).abs() * (lm > 0)).sum())
+            lcnt += float((lm > 0).sum())
+    model.train(was_training)
+    err, cnt, lsum, lcnt = _all_sum([err, cnt, lsum, lcnt], dist, device)
+    return (1.0 - err / cnt if cnt else float("nan")), (lsum / lcnt if lcnt else float("nan"))
+
+
+def _check_resume(run_dir: Path, cfg: TrainConfig, resume: bool) -> dict[str, Any] | None:
+    last = run_dir / CHECKPOINTS / LAST
+    if not resume:
+        if last.exists():
+            raise TrainError("run folder already has checkpoints", path=run_dir,
+                             hint="pass --resume to continue it, or choose another --out")
+        return None
+    if not last.exists():
+        raise TrainError("--resume but there is no checkpoints/last.pt", path=run_dir,
+                         hint="start the run without --resume")
+    ckpt = load_checkpoint(last)
+    old = ckpt["config"]
+    for key in ("target", "preset", "batch_size", "seed"):
+        new = cfg.model_dump(mode="json")[key]
+        if old.get(key) != new:
+            raise ConfigError(f"--resume with {key}={new!r}, but the run was started with {old.get(key)!r}",
+                              path=last, hint=f"drop the {key} option or start a new run")
+    return ckpt
+
+
+def train(data_dir: Path, run_dir: Path, config: TrainConfig, *, resume: bool = False,
+          progress: Progress | None = None, net: NetConfig | None = None) -> TrainResult:
+    """Train one network on ``data_dir``'s train split into ``run_dir``; see the module docstring.
+
+    ``net`` overrides the preset's network (tests and experiments); the checkpoint records whichever is used.
+    Raises :class:`TrainError` (no data, bad checkpoint, non-finite loss) and :class:`ConfigError`.
+    """
+    cfg = config.resolved()
+    assert cfg.iterations is not None and cfg.val_every is not None and cfg.checkpoint_every is not None
+    run_dir = Path(run_dir)
+    dist = dist_from_env()
+    device = _device(cfg, dist)
+    if cfg.threads:
+        torch.set_num_threads(cfg.threads)
+    if dist.world_size > 1 and not torch.distributed.is_initialized():
+        if device.type == "cuda":
+            torch.cuda.set_device(device)
+        torch.distributed.init_process_group("nccl" if device.type == "cuda" else "gloo")
+    try:
+        return _train(data_dir, run_dir, cfg, resume, progress, net, dist, device)
+    finally:
+        if dist.world_size > 1 and torch.distributed.is_initialized():
+            torch.distributed.destroy_process_group()
+
+
+def _train(data_dir: Path, run_dir: Path, cfg: TrainConfig, resume: bool, progress: Progress | None,
+           net: NetConfig | None, dist: DistInfo, device: torch.device) -> TrainResult:
+    assert cfg.iterations is not None and cfg.val_every is not None and cfg.checkpoint_every is not None
+    ckpt = _check_resume(run_dir, cfg, resume)
+    netcfg = NetConfig.model_validate(ckpt["model_config"]) if ckpt else (net or net_config(cfg.preset, cfg.target))
+    train_ds = LabeledDataset(data_dir, Split.train, cfg.target, netcfg.input_size, augment=True,
+                              wb_sigma=cfg.wb_sigma, wb_clip=cfg.wb_clip, seed=cfg.seed)
+    if len(train_ds) == 0:
+        raise TrainError("the manifest's train split has no frames", path=Path(data_dir) / "manifest.json",
+                         hint="label runs into the train split")
+    test_ds = LabeledDataset(data_dir, Split.test, cfg.target, netcfg.input_size, normalization=train_ds.norm)
+
+    torch.manual_seed(cfg.seed)
+    model = build_model(netcfg).to(device)
+    optimizer = torch.optim.Adam(model.parameters(), lr=cfg.lr, betas=cfg.betas)
+    start_step, best_score, best_step = 0, None, None
+    if ckpt is not None:
+        model.load_state_dict(ckpt["model"])
+        optimizer.load_state_dict(ckpt["optimizer"])
+        start_step, best_score, best_step = int(ckpt["step"]), ckpt.get("best_score"), ckpt.get("best_step")
+        set_rng_state(ckpt["rng"])
+    if start_step >= cfg.iterations:
+        raise TrainError(f"the run already has {start_step} of {cfg.iterations} iterations", path=run_dir,
+                         hint="pass a larger --iterations to continue it")
+    ddp: torch.nn.Module = model
+    if dist.world_size > 1:
+        ddp = torch.nn.parallel.DistributedDataParallel(model, device_ids=[device.index] if device.type == "cuda"
+                                                        else None)
+
+    ckpt_dir = run_dir / CHECKPOINTS
+    metrics = tb = None
+    if dist.main:
+        ckpt_dir.mkdir(parents=True, exist_ok=True)
+        cfg.save(run_dir / "config.json")
+        metrics = _Metrics(run_dir / METRICS, start_step)
+        if cfg.tensorboard:
+            from torch.utils.tensorboard import SummaryWriter
+
+            tb = SummaryWriter(str(run_dir / "tb"), purge_step=start_step + 1 if start_step else None)
+
+    def payload(step: int) -> dict[str, Any]:
+        return {"model": model.state_dict(), "optimizer": optimizer.state_dict(), "step": step, "rng": rng_state(),
+                "config": cfg.model_dump(mode="json"), "model_config": netcfg.model_dump(mode="json"),
+                "normalization": train_ds.norm.to_dict(), "best_score": best_score, "best_step": best_step}
+
+    sampler = StepBatchSampler(len(train_ds), cfg.batch_size, cfg.seed, start_step, cfg.iterations,
+                               dist.rank, dist.world_size)
+    loader = DataLoader(train_ds, batch_sampler=sampler, num_workers=cfg.workers, worker_init_fn=seed_worker,
+                        pin_memory=device.type == "cuda", prefetch_factor=4 if cfg.workers else None,
+                        generator=torch.Generator().manual_seed(cfg.seed))
+    losses: list[float] = []
+    last_score: float | None = None
+    loss_v = float("nan")
+    t0 = time.perf_counter()
+    window_t, window_n = t0, 0
+    model.train()
+    try:
+        for step, batch in enumerate(loader, start=start_step + 1):
+            lr = learning_rate(step, cfg)
+            for g in optimizer.param_groups:
+                g["lr"] = lr
+            x = batch["image"].to(device, non_blocking=True)
+            tgt = batch["target"].to(device, non_blocking=True)
+            lm = batch["loss_mask"].to(device, non_blocking=True)
+            pred = ddp(x)  # (B, 1, 128, 160)
+            loss = masked_l1(pred, tgt, lm)
+            (loss_v,) = _all_mean([float(loss.detach())], dist, device)
+            if not math.isfinite(loss_v):
+                raise TrainError(
+                    f"non-finite training loss ({loss_v}) at step {step}; training stopped and "
+                    f"checkpoints/last.pt was left as it was (the last good one)", path=run_dir,
+                    hint="resume with a lower --lr, or check the data of the train split")
+            optimizer.zero_grad(set_to_none=True)
+            loss.backward()
+            optimizer.step()
+            losses.append(loss_v)
+            window_n += x.shape[0] * dist.world_size
+            now = time.perf_counter()
+            ips = window_n / max(now - window_t, 1e-9)
+            if step % cfg.log_every == 0 or step == cfg.iterations:
+                if metrics is not None:
+                    metrics.write(step=step, phase="train", loss=f"{loss_v:.6f}", lr=f"{lr:.6g}",
+                                  images_per_s=f"{ips:.2f}", elapsed_s=f"{now - t0:.1f}")
+                if tb is not None:
+                    tb.add_scalar("train/loss", loss_v, step)
+                    tb.add_scalar("train/lr", lr, step)
+                window_t, window_n = now, 0
+            if progress is not None and dist.main:
+                progress(ProgressEvent("train", step, cfg.iterations, loss_v, lr, ips))
+            validate = len(test_ds) > 0 and (step % cfg.val_every == 0 or step == cfg.iterations)
+            if validate:
+                last_score, val_loss = _validate(model, test_ds, cfg, dist, device)
+                if best_score is None or last_score > best_score:
+                    best_score, best_step = last_score, step
+                    if dist.main:
+                        save_checkpoint(ckpt_dir / BEST, payload(step))
+                if metrics is not None:
+                    metrics.write(step=step, phase="val", loss=f"{val_loss:.6f}", score=f"{last_score:.6f}",
+                                  elapsed_s=f"{time.perf_counter() - t0:.1f}")
+                if tb is not None:
+                    tb.add_scalar("val/score", last_score, step)
+                    tb.add_scalar("val/loss", val_loss, step)
+                if progress is not None and dist.main:
+                    progress(ProgressEvent("val", step, cfg.iterations, val_loss, lr, ips, last_score))
+            if dist.main and (step % cfg.checkpoint_every == 0 or step == cfg.iterations):
+                save_checkpoint(ckpt_dir / LAST, payload(step))
+                if len(test_ds) == 0:
+                    save_checkpoint(ckpt_dir / BEST, payload(step))
+    finally:
+        if metrics is not None:
+            metrics.close()
+        if tb is not None:
+            tb.close()
+        train_ds.close()
+        test_ds.close()
+    digests = [param_digest(model)]
+    if dist.world_size > 1:
+        gathered: list[Any] = [None] * dist.world_size
+        torch.distributed.all_gather_object(gathered, digests[0])
+        digests = [str(d) for d in gathered]
+    return TrainResult(run_dir, cfg.iterations, start_step, loss_v, best_score, best_step, last_score,
+                       dist.world_size, losses, digests)
