@@ -13,18 +13,18 @@ from costmap_data.cli.common import command, console, parse_size
 @command
 def synth_command(
     out_dir: Path = typer.Argument(..., help="Output folder (bags/, survey/, rig/, truth/)."),
-    runs: int | None = typer.Option(None, "--runs", help="Number of runs, one bag each [default: 4]."),
-    duration: float | None = typer.Option(None, "--duration", help="Seconds per run [default: 30]."),
-    camera_hz: float | None = typer.Option(None, "--camera-hz", help="Camera frame rate in Hz [default: 40]."),
-    fmt: str | None = typer.Option(None, "--format", help="ros1 (.bag, lz4), ros2 (sqlite3) or mcap [default: ros1]."),
-    seed: int | None = typer.Option(None, "--seed", help="Seed of everything random [default: 0]."),
+    runs: int | None = typer.Option(None, "--runs", help="Number of runs, one bag each (default 4)."),
+    duration: float | None = typer.Option(None, "--duration", help="Seconds per run (default 30)."),
+    camera_hz: float | None = typer.Option(None, "--camera-hz", help="Camera frame rate in Hz (default 40)."),
+    fmt: str | None = typer.Option(None, "--format", help="ros1 (.bag, lz4), ros2 (sqlite3) or mcap (default ros1)."),
+    seed: int | None = typer.Option(None, "--seed", help="Seed of everything random (default 0)."),
     track: Path | None = typer.Option(None, "--track", help="Survey to drive on (npz, GeoJSON, cost map)."),
-    image_size: str | None = typer.Option(None, "--image-size", help="Camera image WIDTHxHEIGHT [default: 1280x1024]."),
-    workers: int | None = typer.Option(None, "--workers", help="Processes rendering runs in parallel [default: 1]."),
+    image_size: str | None = typer.Option(None, "--image-size", help="Camera image WIDTHxHEIGHT (default 1280x1024)."),
+    workers: int | None = typer.Option(None, "--workers", help="Processes rendering runs in parallel (default 1)."),
     camera_offset_ms: float | None = typer.Option(
-        None, "--camera-offset-ms", help="Inject a camera - IMU clock offset (ms) [default: 0]."
+        None, "--camera-offset-ms", help="Inject a camera - IMU clock offset (ms) (default 0)."
     ),
-    jpeg_quality: int | None = typer.Option(None, "--jpeg-quality", help="JPEG quality 10-100 [default: 90]."),
+    jpeg_quality: int | None = typer.Option(None, "--jpeg-quality", help="JPEG quality 10-100 (default 90)."),
     config: Path | None = typer.Option(None, "--config", help="YAML/TOML/JSON file with SynthConfig fields."),
 ) -> None:
     """Drive a simulated 1:5 car around a surveyed track and log it as real ROS bags, with the ground truth."""

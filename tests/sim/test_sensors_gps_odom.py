@@ -2,9 +2,6 @@
 
 from __future__ import annotations
 
-import sys
-from pathlib import Path
-
 import numpy as np
 
 from costmap_data.geometry.geodesy import MARIETTA_DATUM, LocalENU
@@ -17,9 +14,7 @@ from costmap_data.sim.sensors import (
     simulate_gps,
     simulate_odom,
 )
-
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from test_sensors_imu import T0, circle  # noqa: E402
+from tests.sim.test_sensors_imu import T0, circle
 
 BASE_T_GPS = se3(np.eye(3), [-0.1, 0.0, 0.45])
 
