@@ -235,10 +235,10 @@ def _extract_into(source: BagSource, out: Path, config: ExtractConfig, progress:
                 entry["messages"] = read[topic]
             entry["reasons"] = dict(sorted(reasons.items()))
             entry["dropped"] = entry["messages"] - entry["extracted"]
-    for role, choice in roles.items():
-        if choice.topic is None:
-            warnings.append(f"no {role} topic found (types {', '.join(_role_types(role))}); "
-                            f"pass --{role.replace('_', '-')}-topic if the log has one")
+    if missing_roles := [r for r, c in roles.items() if c.topic is None]:
+        flags = ", ".join(f"--{r.replace('_', '-')}-topic" for r in missing_roles)
+        warnings.append(f"no topic of the expected type for: {', '.join(missing_roles)} "
+                        f"(pass {flags} if the log has one under another type)")
     if not any(m.count for m in reader.topics.values()):
         warnings.append("the log holds no messages")
 
@@ -253,12 +253,6 @@ def _extract_into(source: BagSource, out: Path, config: ExtractConfig, progress:
     atomic_write_json(out / REPORT, report)
     return RunResult(source.run_id, source.label, "done", frames=sink.kept if sink else 0,
                      series={g: int(a["stamp_ns"].size) for g, a in groups.items()}, warnings=warnings)
-
-
-def _role_types(role: str) -> tuple[str, ...]:
-    from costmap_data.bags.detect import ROLE_TYPES
-
-    return ROLE_TYPES[role]
 
 
 def _order_warnings(warnings: list[str], topic: str, out_of_order: int, duplicates: int) -> None:

@@ -1,0 +1,104 @@
+"""``costmap-data extract BAGS... --out DATA``: logs -> ``DATA/raw/<run>/`` raw frame and series shards."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+
+from costmap_data.cli.common import command
+
+ROLE_HELP = "Topic for the {role} role (default: auto-detected from the message types)."
+
+
+def register(app: typer.Typer) -> None:
+    """Attach the ``extract`` command."""
+
+    @app.command("extract")
+    @command
+    def extract(
+        bags: list[Path] = typer.Argument(..., help="Bag files and/or folders (searched recursively)."),
+        out: Path = typer.Option(..., "--out", "-o", help="Data folder; runs go to OUT/raw/<run>/."),
+        workers: int | None = typer.Option(None, "--workers", "-j", help="Parallel processes (default: cores)."),
+        config_file: Path | None = typer.Option(None, "--config", help="YAML/TOML file with extract settings."),
+        typestore: str | None = typer.Option(
+            None, "--typestore", help="Type store for logs without definitions (e.g. ros2_humble, ros1_noetic)."
+        ),
+        use_log_time: bool | None = typer.Option(
+            None, "--use-log-time/--use-header-stamp", help="Stamp with the log time instead of header.stamp."
+        ),
+        image_check: str | None = typer.Option(
+            None, "--image-check", help="decode (default: decode every JPEG/PNG once) or header (parse only)."
+        ),
+        camera_topic: str | None = typer.Option(None, "--camera-topic", help=ROLE_HELP.format(role="camera")),
+        camera_info_topic: str | None = typer.Option(
+            None, "--camera-info-topic", help=ROLE_HELP.format(role="camera_info")
+        ),
+        imu_topic: str | None = typer.Option(None, "--imu-topic", help=ROLE_HELP.format(role="IMU")),
+        gps_topic: str | None = typer.Option(None, "--gps-topic", help=ROLE_HELP.format(role="GPS")),
+        odom_topic: str | None = typer.Option(None, "--odom-topic", help=ROLE_HELP.format(role="state estimate")),
+        chassis_topic: str | None = typer.Option(None, "--chassis-topic", help=ROLE_HELP.format(role="chassis")),
+        topic_map: Path | None = typer.Option(None, "--topic-map", help="YAML file {role: topic} of overrides."),
+        keep_going: bool = typer.Option(
+            False, "--keep-going",
+            help="Exit 0 even if some logs failed. Without it every log is still tried and the good ones are "
+            "written, but the exit code is 9 when any failed.",
+        ),
+    ) -> None:
+        """Extract camera frames (JPEG bytes kept as logged) and IMU/GPS/odometry/chassis/camera_info series."""
+        from rich.markup import escape
+        from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+        from costmap_data.bags.config import ExtractConfig, TopicRoles, default_workers, read_topic_map
+        from costmap_data.bags.detect import merge_overrides
+        from costmap_data.bags.discover import discover
+        from costmap_data.bags.errors import BagsFailed
+        from costmap_data.bags.extract import extract as run_extract
+        from costmap_data.cli.common import console
+        from costmap_data.config import build_config, read_config_file
+        from costmap_data.errors import ConfigError
+
+        base = read_config_file(config_file) if config_file else {}
+        roles = merge_overrides(
+            TopicRoles.model_validate(base.get("topics", {})) if isinstance(base.get("topics", {}), dict)
+            else TopicRoles(),
+            read_topic_map(topic_map) if topic_map else {},
+            {"camera": camera_topic, "camera_info": camera_info_topic, "imu": imu_topic, "gps": gps_topic,
+             "odom": odom_topic, "chassis": chassis_topic},
+        )
+        config = build_config(ExtractConfig, config_file, typestore=typestore, use_log_time=use_log_time,
+                              image_check=image_check, topics=roles.model_dump())
+        n_workers = default_workers() if workers is None else workers
+        if n_workers < 1:
+            raise ConfigError(f"--workers must be at least 1, got {n_workers}")
+        sources = discover(bags)
+        console.print(f"extract: {len(sources)} log(s) -> {out / 'raw'} with {n_workers} worker(s)")
+        with Progress(
+            TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
+            console=console, transient=False,
+        ) as bar:
+            tasks = {s.run_id: bar.add_task(escape(s.run_id), total=None) for s in sources}
+
+            def progress(run_id: str, done: int, total: int) -> None:
+                bar.update(tasks[run_id], completed=done, total=max(total, done) or 1)
+
+            result = run_extract(bags, out, config, workers=n_workers, progress=progress, sources=sources)
+            for run in result.runs:
+                if run.status != "done":
+                    bar.update(tasks[run.run_id], completed=1, total=1)
+        for run in result.runs:
+            if run.status == "failed":
+                console.print(f"[bold red]FAILED[/bold red]  {escape(run.error)}", soft_wrap=True)
+                continue
+            if run.status == "skipped":
+                console.print(f"skipped {escape(run.run_id)}: up to date in {escape(run.out_dir)}")
+                continue
+            series = ", ".join(f"{k} {v}" for k, v in sorted(run.series.items())) or "no series"
+            console.print(f"done    {escape(run.run_id)}: {run.frames} frames, {series} -> {escape(run.out_dir)}")
+            for warning in run.warnings:
+                console.print(f"  [yellow]warning:[/yellow] {escape(warning)}", soft_wrap=True)
+        failed = result.failed
+        if failed and not keep_going:
+            raise BagsFailed("extract", failed, total=len(result.runs))
+        if failed:
+            console.print(f"extract: {len(failed)} log(s) failed; exit status 0 because of --keep-going")
