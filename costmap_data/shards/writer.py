@@ -298,6 +298,7 @@ class ShardSetWriter:
     ``max_shard_frames`` frames (a single frame larger than the bound gets a shard of its own). Use as a context
     manager: on an exception every temporary is removed and nothing that reads as a shard is left.
     ``close()`` also removes shards of an earlier write of the same set whose index is past the new count.
+    ``dataset_attrs`` (``{dataset: {key: value}}``) are set on the datasets of every shard.
     """
 
     def __init__(
@@ -311,6 +312,7 @@ class ShardSetWriter:
         max_shard_bytes: int = 256 << 20,
         max_shard_frames: int | None = None,
         attrs: Mapping[str, Any] | None = None,
+        dataset_attrs: Mapping[str, Mapping[str, Any]] | None = None,
         policy: StoragePolicy = DEFAULT_POLICY,
         buffer_bytes: int = 8 << 20,
     ) -> None:
@@ -327,6 +329,7 @@ class ShardSetWriter:
         self.buffer_bytes = int(buffer_bytes)
         self._attrs = base_attrs(schema, config, inputs, attrs)
         self._attrs["set_id"] = uuid.uuid4().hex
+        self._dataset_attrs = {k: dict(v) for k, v in (dataset_attrs or {}).items()}
         self._cols: dict[str, _Column] | None = None
         self._pending: list[tuple[dict[str, Any], int]] = []
         self._pending_bytes = 0
@@ -521,6 +524,7 @@ class ShardSetWriter:
             return
         assert cur.digests is not None and cur.nbytes is not None
         _finish_datasets(cur.h5, self._cols, cur.digests, cur.nbytes)
+        _set_dataset_attrs(cur.h5, self._dataset_attrs)
         cur.h5.attrs["frames"] = cur.written
         cur.h5.close()
         cur.h5 = None
@@ -575,13 +579,15 @@ def write_file(
     attrs: Mapping[str, Any] | None = None,
     group_attrs: Mapping[str, Mapping[str, Any]] | None = None,
     frames: int | None = None,
+    dataset_attrs: Mapping[str, Mapping[str, Any]] | None = None,
     policy: StoragePolicy = DEFAULT_POLICY,
 ) -> Path:
     """Write a single-file shard atomically and return ``path``.
 
     ``datasets`` are root datasets sharing a first axis of length ``frames`` (inferred when ``None``);
     ``groups`` map group name -> datasets (each group's datasets share a first axis; the group gets attr
-    ``frames``); ``group_attrs`` add attributes to groups (e.g. ``topic``, ``frame_id``).
+    ``frames``); ``group_attrs`` add attributes to groups (e.g. ``topic``, ``frame_id``); ``dataset_attrs``
+    add attributes to datasets, keyed ``"name"`` or ``"group/name"`` (e.g. ``{"reason": {"reason_codes": …}}``).
     """
     import h5py
 
@@ -603,6 +609,17 @@ def write_file(
                     if key == "frames":
                         raise ShardError(f"group {gname!r}: attribute 'frames' is reserved")
                     g.attrs[key] = _attr_value(key, value)
+            _set_dataset_attrs(h5, dataset_attrs)
             h5.attrs["complete"] = True
         _fsync(tmp)
     return path
+
+
+def _set_dataset_attrs(h5: Any, dataset_attrs: Mapping[str, Mapping[str, Any]] | None) -> None:
+    for name, values in (dataset_attrs or {}).items():
+        if name not in h5:
+            raise ShardError(f"dataset_attrs names dataset {name!r} that is not written")
+        for key, value in values.items():
+            if key in DATASET_ATTRS:
+                raise ShardError(f"dataset attribute {key!r} of {name!r} is reserved for the shard contract")
+            h5[name].attrs[key] = _attr_value(key, value)

@@ -1,0 +1,236 @@
+"""Validate shards: JSON Schema of their kind, recorded content checksums, frame counts, shard-set integrity.
+
+Every problem is one line ``<file>: <where>: <what> …`` so a user sees the file and the place at once.
+:func:`validate_shard` checks one file, :func:`validate_set` the numbered shards of one set, :func:`validate_path`
+a file or a whole folder tree (what ``costmap-data shards validate`` runs).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from collections.abc import Iterable
+from functools import cache
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from costmap_data.errors import ShardError
+from costmap_data.shards import digest as dg
+from costmap_data.shards.describe import describe_h5
+from costmap_data.shards.layout import FRAMES, LABELED, RAW_FRAMES, SCHEMA_FILES, SHARD, TMP_SUFFIX, pattern_regex
+from costmap_data.shards.reader import RERUN, open_shard, py_value
+
+BLOCK_BYTES = 32 << 20
+"""Rows are read back in blocks of about this many bytes when checksums are recomputed."""
+SET_PATTERNS = (FRAMES, SHARD)
+"""Numbered shard-set templates whose sets :func:`validate_path` checks for completeness."""
+_MAX_MESSAGE = 300
+
+
+@cache
+def load_schema(name: str) -> dict[str, Any]:
+    """The JSON Schema document of shard kind ``name`` (read from the installed ``costmap_data/schemas``)."""
+    try:
+        text = resources.files("costmap_data").joinpath("schemas", SCHEMA_FILES[name]).read_text(encoding="utf-8")
+    except (KeyError, FileNotFoundError) as err:
+        raise ShardError(f"no JSON Schema for {name!r}", hint="reinstall costmap-data") from err
+    return json.loads(text)
+
+
+def _short(text: str) -> str:
+    return text if len(text) <= _MAX_MESSAGE else text[: _MAX_MESSAGE - 1] + "…"
+
+
+def schema_problems(path: Path, schema: str, doc: dict[str, Any]) -> list[str]:
+    """JSON Schema errors of a description (see :mod:`costmap_data.shards.describe`)."""
+    import jsonschema
+
+    validator = jsonschema.Draft202012Validator(load_schema(schema))
+    out = []
+    for err in sorted(validator.iter_errors(doc), key=lambda e: [str(p) for p in e.absolute_path]):
+        where = "/".join(str(p) for p in err.absolute_path) or "<root>"
+        out.append(f"{path}: {where}: {_short(err.message)} (JSON Schema {SCHEMA_FILES[schema]})")
+    return out
+
+
+def frame_problems(path: Path, doc: dict[str, Any]) -> list[str]:
+    """Datasets whose first axis differs from the ``frames`` of their group or root."""
+    out = []
+    scopes = [("", doc["attrs"], doc["datasets"])] + [
+        (f"{g}/", grp["attrs"], grp["datasets"]) for g, grp in doc["groups"].items()
+    ]
+    for prefix, attrs, datasets in scopes:
+        frames = attrs.get("frames")
+        if not isinstance(frames, int):
+            if datasets or prefix:
+                out.append(f"{path}: {prefix or '<root>'}: no integer 'frames' attribute")
+            continue
+        for name, d in datasets.items():
+            if d["shape"] and d["shape"][0] != frames:
+                out.append(
+                    f"{path}: {prefix}{name}: {d['shape'][0]} rows but the {prefix or 'root '}frames is {frames}"
+                )
+    a = doc["attrs"]
+    if "shard_index" in a and isinstance(a.get("shard_count"), int) and a["shard_index"] >= a["shard_count"]:
+        out.append(f"{path}: <root>: shard_index {a['shard_index']} >= shard_count {a['shard_count']}")
+    if all(isinstance(a.get(k), int) for k in ("frame_offset", "frames", "set_frames")):
+        if a["frame_offset"] + a["frames"] > a["set_frames"]:
+            out.append(f"{path}: <root>: frames {a['frame_offset']}..{a['frame_offset'] + a['frames']} pass set_frames")
+    return out
+
+
+def kind_problems(path: Path, schema: str, doc: dict[str, Any], h5: Any) -> list[str]:
+    """Checks beyond JSON Schema: target sizes against ``output_size``, raw frames sorted by ``stamp_ns``."""
+    out = []
+    if schema == LABELED:
+        size = doc["attrs"].get("output_size")
+        if isinstance(size, list) and len(size) == 2:
+            want = [int(size[1]), int(size[0])]
+            for name, d in doc["datasets"].items():
+                if name.startswith(("topdown", "imageplane")) and len(d["shape"]) == 3 and d["shape"][1:] != want:
+                    out.append(f"{path}: {name}: grid {d['shape'][1:]} (rows, cols) differs from output_size {size}")
+    if schema == RAW_FRAMES and "stamp_ns" in doc["datasets"]:
+        try:
+            stamps = h5["stamp_ns"][...]
+        except OSError as err:
+            return out + [f"{path}: stamp_ns: unreadable ({err}): {RERUN}"]
+        if stamps.size > 1 and np.any(np.diff(stamps.astype(np.int64)) < 0):
+            out.append(f"{path}: stamp_ns: not sorted (raw frames must be sorted by stamp_ns)")
+    return out
+
+
+def _walk(group: Any, prefix: str = "") -> Iterable[tuple[str, Any]]:
+    import h5py
+
+    for name, obj in group.items():
+        if isinstance(obj, h5py.Dataset):
+            yield prefix + name, obj
+        elif isinstance(obj, h5py.Group):
+            yield from _walk(obj, f"{prefix}{name}/")
+
+
+def dataset_digest(ds: Any) -> str:
+    """Recompute a dataset's content sha256 from what reads back (block by block)."""
+    kind = dg.kind_of_dtype(ds.dtype)
+    n = ds.shape[0] if ds.shape else 0
+    if kind == dg.FIXED:
+        row = int(np.prod(ds.shape[1:], dtype=np.int64)) * ds.dtype.itemsize
+        block = max(1, BLOCK_BYTES // max(1, row))
+    else:
+        block = 4096
+    h = hashlib.sha256()
+    for a in range(0, n, block):
+        dg.update_digest(h, kind, ds[a : a + block])
+    return h.hexdigest()
+
+
+def checksum_problems(path: Path, h5: Any) -> list[str]:
+    """Datasets whose recorded ``sha256`` is missing or differs from their content."""
+    out = []
+    for name, ds in _walk(h5):
+        stored = py_value(ds.attrs.get("sha256"))
+        if not isinstance(stored, str):
+            out.append(f"{path}: {name}: no recorded sha256: cannot check its content; {RERUN}")
+            continue
+        try:
+            found = dataset_digest(ds)
+        except OSError as err:
+            out.append(f"{path}: {name}: unreadable content ({_short(str(err))}): {RERUN}")
+            continue
+        if found != stored:
+            out.append(
+                f"{path}: {name}: content sha256 {found[:12]}… differs from the recorded {stored[:12]}…: "
+                f"the file is corrupted; {RERUN}"
+            )
+    return out
+
+
+def validate_shard(path: Path | str, *, checksums: bool = True) -> list[str]:
+    """Problems of one shard (``[]`` when valid): opens, JSON Schema, frame counts, content checksums."""
+    p = Path(path)
+    try:
+        shard = open_shard(p)
+    except ShardError as err:
+        return [err.message]
+    with shard:
+        try:
+            doc = describe_h5(shard.file)
+        except OSError as err:
+            return [f"{p}: unreadable metadata ({_short(str(err))}): {RERUN}"]
+        problems = schema_problems(p, shard.schema, doc)
+        problems += frame_problems(p, doc)
+        problems += kind_problems(p, shard.schema, doc, shard.file)
+        if checksums:
+            problems += checksum_problems(p, shard.file)
+    return problems
+
+
+def validate_set(folder: Path | str, pattern: str) -> list[str]:
+    """Problems of the numbered shard set ``folder/pattern`` as a whole: missing or extra shards, shards of
+    different writes mixed, frame offsets that do not join up. Per-file problems are :func:`validate_shard`'s."""
+    folder = Path(folder)
+    rx = pattern_regex(pattern)
+    metas: dict[int, dict[str, Any]] = {}
+    for p in sorted(folder.iterdir()):
+        m = rx.match(p.name)
+        if not m or not p.is_file():
+            continue
+        try:
+            with open_shard(p) as s:
+                metas[int(m.group("index"))] = dict(s.attrs, frames=s.frames, path=p)
+        except ShardError:
+            continue  # reported per file
+    if not metas:
+        return []
+    where = f"{folder / pattern}"
+    ids = {m.get("set_id") for m in metas.values()}
+    if len(ids) > 1:
+        return [f"{where}: shards of {len(ids)} different writes are mixed (set_id differs); {RERUN}"]
+    counts = {m.get("shard_count") for m in metas.values()}
+    if len(counts) != 1 or not isinstance(next(iter(counts)), int):
+        return [f"{where}: shards disagree on shard_count {sorted(map(str, counts))}; {RERUN}"]
+    count = int(next(iter(counts)))
+    out = []
+    missing = sorted(set(range(count)) - set(metas))
+    extra = sorted(set(metas) - set(range(count)))
+    if missing:
+        out.append(f"{where}: missing shard(s) {missing} of {count}; {RERUN}")
+    if extra:
+        out.append(f"{where}: unexpected shard index(es) {extra} beyond shard_count {count}")
+    offset = 0
+    for i in range(count):
+        if i not in metas:
+            break
+        if metas[i].get("frame_offset") != offset:
+            out.append(
+                f"{metas[i]['path']}: frame_offset {metas[i].get('frame_offset')} but the shards before hold {offset}"
+            )
+        offset += metas[i]["frames"]
+    else:
+        totals = {m.get("set_frames") for m in metas.values()}
+        if not missing and totals != {offset}:
+            out.append(f"{where}: shards hold {offset} frames but set_frames says {sorted(map(str, totals))}")
+    return out
+
+
+def validate_path(path: Path | str, *, checksums: bool = True) -> dict[str, list[str]]:
+    """Validate a shard file, or every ``*.h5`` under a folder plus its shard sets. Returns
+    ``{file or set: problems}`` with an entry for every file checked (empty list = valid)."""
+    p = Path(path)
+    if p.is_file():
+        return {str(p): validate_shard(p, checksums=checksums)}
+    if not p.is_dir():
+        raise ShardError("no such file or folder", path=p, hint="pass a shard file or a folder of shards")
+    results: dict[str, list[str]] = {}
+    files = sorted(f for f in p.rglob("*.h5") if f.is_file() and not f.name.endswith(TMP_SUFFIX))
+    for f in files:
+        results[str(f)] = validate_shard(f, checksums=checksums)
+    for folder in sorted({f.parent for f in files}):
+        for pattern in SET_PATTERNS:
+            problems = validate_set(folder, pattern)
+            if problems:
+                results[str(folder / pattern)] = problems
+    return results
