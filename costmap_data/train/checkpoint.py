@@ -65,6 +65,7 @@ def load_checkpoint(path: Path, map_location: str | torch.device = "cpu") -> dic
     except (RuntimeError, OSError, EOFError, ValueError) as err:
         raise TrainError(f"checkpoint cannot be read: {err}", path=path, hint="use best.pt/last.pt of a run") from err
     if not isinstance(ckpt, dict) or ckpt.get("format") != FORMAT:
-        raise TrainError(f"not a costmap-data checkpoint (format {ckpt.get('format') if isinstance(ckpt, dict) else None!r})",
+        found = ckpt.get("format") if isinstance(ckpt, dict) else type(ckpt).__name__
+        raise TrainError(f"not a costmap-data checkpoint (format {found!r})",
                          path=path, hint=f"expected format {FORMAT}")
     return ckpt

@@ -114,7 +114,8 @@ def read_manifest(data_dir: Path | str) -> Manifest:
     except (json.JSONDecodeError, UnicodeDecodeError) as err:
         raise InputError(f"manifest is not valid JSON: {err}", path=path) from err
     if not isinstance(doc, dict) or doc.get("schema") != MANIFEST_SCHEMA:
-        raise InputError(f"not a costmap-data manifest (schema {doc.get('schema') if isinstance(doc, dict) else None!r})",
+        found = doc.get("schema") if isinstance(doc, dict) else type(doc).__name__
+        raise InputError(f"not a costmap-data manifest (schema {found!r})",
                          path=path, hint="re-run costmap-data label")
     major = str(doc.get("schema_version", "")).split(".")[0]
     if major != "1":

@@ -31,7 +31,7 @@ import torch
 from torch.utils.data import DataLoader, Sampler
 
 from costmap_data.errors import ConfigError, TrainError
-from costmap_data.io import atomic_write_text
+from costmap_data.io import atomic_write_json, atomic_write_text
 from costmap_data.train.checkpoint import (
     BEST,
     CHECKPOINTS,
@@ -46,6 +46,7 @@ from costmap_data.train.data import LabeledDataset, Split, seed_worker
 from costmap_data.train.models import NetConfig, build_model, net_config
 
 METRICS = "metrics.csv"
+RESULT = "train_result.json"
 METRIC_FIELDS = ["step", "phase", "loss", "score", "lr", "images_per_s", "elapsed_s"]
 
 
@@ -405,5 +406,12 @@ def _train(data_dir: Path, run_dir: Path, cfg: TrainConfig, resume: bool, progre
         gathered: list[Any] = [None] * dist.world_size
         torch.distributed.all_gather_object(gathered, digests[0])
         digests = [str(d) for d in gathered]
-    return TrainResult(run_dir, cfg.iterations, start_step, loss_v, best_score, best_step, last_score,
-                       dist.world_size, losses, digests)
+    result = TrainResult(run_dir, cfg.iterations, start_step, loss_v, best_score, best_step, last_score,
+                         dist.world_size, losses, digests)
+    if dist.main:
+        atomic_write_json(run_dir / RESULT, {
+            "steps": result.steps, "start_step": start_step, "last_loss": loss_v, "best_score": best_score,
+            "best_step": best_step, "last_score": last_score, "world_size": dist.world_size,
+            "param_digests": digests, "elapsed_s": round(time.perf_counter() - t0, 3),
+            "model_config": netcfg.model_dump(mode="json")})
+    return result
