@@ -1,0 +1,56 @@
+"""info and extract through the CLI: exit codes, messages, --json, overrides, --keep-going."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from conftest import CAMERA, GPS, IMU, make_log
+from typer.testing import CliRunner
+
+from costmap_data.cli.main import app
+
+runner = CliRunner()
+
+
+def test_info_json_and_overrides(tmp_path: Path) -> None:
+    syn = make_log(tmp_path / "bags", "mcap")
+    res = runner.invoke(app, ["info", "--json", str(syn.path)])
+    assert res.exit_code == 0, res.output
+    doc = json.loads(res.stdout)
+    (bag,) = doc["bags"]
+    assert bag["roles"]["camera"]["topic"] == CAMERA and bag["roles"]["gps"]["topic"] == GPS
+    stats = {t["topic"]: t for t in bag["topics"]}
+    assert stats[IMU]["messages"] == 10 and stats[IMU]["rate_hz"] > 39
+    res = runner.invoke(app, ["info", str(syn.path), "--imu-topic", "/missing"])
+    assert res.exit_code == 9
+    assert "imu topic '/missing' (given as an override) is not in this log" in res.output
+    topic_map = tmp_path / "map.yaml"
+    topic_map.write_text("wheels: /x\n")
+    res = runner.invoke(app, ["info", str(syn.path), "--topic-map", str(topic_map)])
+    assert res.exit_code == 2 and "unknown role(s) wheels" in res.output
+
+
+def test_info_table(tmp_path: Path) -> None:
+    syn = make_log(tmp_path / "bags", "ros1")
+    res = runner.invoke(app, ["info", str(syn.path)])
+    assert res.exit_code == 0, res.output
+    assert "/pose_estimate" in res.stdout and "[auto]" in res.stdout
+
+
+def test_extract_exit_codes_and_keep_going(tmp_path: Path) -> None:
+    make_log(tmp_path / "bags", "sqlite3", name="good")
+    (tmp_path / "bags" / "cut.bag").write_bytes(b"#ROSBAG V2.0\n" + b"\x00" * 50)
+    args = ["extract", str(tmp_path / "bags"), "--out", str(tmp_path / "DATA"), "--workers", "1"]
+    res = runner.invoke(app, args)
+    assert res.exit_code == 9, res.output
+    assert "FAILED" in res.output and "cut.bag" in res.output
+    assert "1 of 2 log(s) failed (cut" in res.output
+    assert (tmp_path / "DATA" / "raw" / "good" / "series.h5").is_file()
+    res = runner.invoke(app, [*args, "--keep-going"])
+    assert res.exit_code == 0, res.output
+    assert "skipped good: up to date" in res.output and "--keep-going" in res.output
+    res = runner.invoke(app, ["extract", str(tmp_path / "nothing"), "--out", str(tmp_path / "D2")])
+    assert res.exit_code == 3 and "input does not exist" in res.output
+    res = runner.invoke(app, [*args, "--typestore", "ros9"])
+    assert res.exit_code == 2 and "unknown typestore 'ros9'" in res.output

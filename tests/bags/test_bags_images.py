@@ -1,0 +1,104 @@
+"""Image checks and raw Image conversions against OpenCV's own conversions."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+
+from costmap_data.bags.images import FrameError, inspect_compressed, raw_to_array, raw_to_png
+
+
+def _img(h: int = 37, w: int = 53) -> np.ndarray:
+    rng = np.random.default_rng(1)
+    return rng.integers(0, 256, (h, w, 3), dtype=np.uint8)
+
+
+def test_jpeg_and_png_size_from_header_and_decode() -> None:
+    ok, jpg = cv2.imencode(".jpg", _img())
+    info = inspect_compressed(jpg.tobytes())
+    assert (info.image_format, info.width, info.height) == ("jpeg", 53, 37)
+    ok, png = cv2.imencode(".png", _img(20, 30))
+    info = inspect_compressed(png.tobytes(), decode=False)
+    assert (info.image_format, info.width, info.height) == ("png", 30, 20)
+
+
+@pytest.mark.parametrize("damage", ["truncate", "garbage", "empty", "png_truncate", "depth"])
+def test_corrupt_images_rejected_with_reason(damage: str) -> None:
+    jpg = cv2.imencode(".jpg", _img())[1].tobytes()
+    png = cv2.imencode(".png", _img())[1].tobytes()
+    data = {"truncate": jpg[: len(jpg) // 2], "garbage": b"\xff\xd8" + bytes(range(256)) * 4, "empty": b"",
+            "png_truncate": png[:-20], "depth": b"\x00" * 12 + png}[damage]
+    with pytest.raises(FrameError) as err:
+        inspect_compressed(data)
+    assert err.value.reason == ("unsupported_format" if damage in ("empty", "depth") else "corrupt_image")
+
+
+def test_damaged_tables_caught_only_by_decode() -> None:
+    jpg = bytearray(cv2.imencode(".jpg", _img(64, 64))[1].tobytes())
+    dht = jpg.index(b"\xff\xc4")
+    jpg[dht + 5: dht + 21] = b"\xff" * 16  # marker structure intact, Huffman table invalid
+    assert inspect_compressed(bytes(jpg), decode=False).width == 64
+    with pytest.raises(FrameError, match="does not decode"):
+        inspect_compressed(bytes(jpg), decode=True)
+
+
+@pytest.mark.parametrize("encoding,code", [
+    ("rgb8", cv2.COLOR_RGB2BGR), ("bgr8", None), ("rgba8", cv2.COLOR_RGBA2BGRA), ("bgra8", None),
+    ("mono8", None), ("8UC3", None),
+])
+def test_raw_8bit_round_trip(encoding: str, code: int | None) -> None:
+    ch = {"rgb8": 3, "bgr8": 3, "rgba8": 4, "bgra8": 4, "mono8": 1, "8UC3": 3}[encoding]
+    rng = np.random.default_rng(2)
+    src = rng.integers(0, 256, (5, 7, ch) if ch > 1 else (5, 7), dtype=np.uint8)
+    step = 7 * ch + 3  # padded rows
+    buf = np.zeros((5, step), np.uint8)
+    buf[:, : 7 * ch] = src.reshape(5, -1)
+    png, info = raw_to_png(encoding, 7, 5, step, False, buf.tobytes())
+    expect = cv2.cvtColor(src, code) if code is not None else src
+    np.testing.assert_array_equal(cv2.imdecode(np.frombuffer(png, np.uint8), cv2.IMREAD_UNCHANGED), expect)
+    assert (info.width, info.height, info.image_format) == (7, 5, "png")
+
+
+@pytest.mark.parametrize("bigendian", [False, True])
+def test_mono16_round_trip_16bit_png(bigendian: bool) -> None:
+    src = (np.arange(30, dtype=np.uint16).reshape(5, 6) * 2111).astype(np.uint16)
+    data = src.astype(">u2" if bigendian else "<u2").tobytes()
+    png, _ = raw_to_png("mono16", 6, 5, 12, bigendian, data)
+    back = cv2.imdecode(np.frombuffer(png, np.uint8), cv2.IMREAD_UNCHANGED)
+    assert back.dtype == np.uint16
+    np.testing.assert_array_equal(back, src)
+
+
+# ROS names a Bayer pattern by its top-left 2x2 block read row by row.
+PATTERNS = {"rggb": ("R", "G", "G", "B"), "bggr": ("B", "G", "G", "R"), "gbrg": ("G", "B", "R", "G"),
+            "grbg": ("G", "R", "B", "G")}
+
+
+@pytest.mark.parametrize("pattern", sorted(PATTERNS))
+def test_bayer_matches_ros_naming(pattern: str) -> None:
+    bgr = np.zeros((16, 16, 3), np.uint8)
+    yy, xx = np.mgrid[0:16, 0:16]
+    bgr[..., 0] = 20 + 3 * xx
+    bgr[..., 1] = 90 + 2 * yy
+    bgr[..., 2] = 200 - 4 * xx
+    mosaic = np.zeros((16, 16), np.uint8)
+    chan = {"B": 0, "G": 1, "R": 2}
+    for k, (dy, dx) in enumerate([(0, 0), (0, 1), (1, 0), (1, 1)]):
+        mosaic[dy::2, dx::2] = bgr[dy::2, dx::2, chan[PATTERNS[pattern][k]]]
+    out = raw_to_array(f"bayer_{pattern}8", 16, 16, 16, False, mosaic.tobytes())
+    inner = (slice(2, -2), slice(2, -2))
+    assert np.abs(out[inner].astype(int) - bgr[inner].astype(int)).max() <= 6  # smooth image: near exact
+    # a uniform colour must come back exactly (any other OpenCV code swaps red and blue or mixes green in)
+    flat = np.zeros((8, 8), np.uint8)
+    colour = {"B": 10, "G": 100, "R": 200}
+    for k, (dy, dx) in enumerate([(0, 0), (0, 1), (1, 0), (1, 1)]):
+        flat[dy::2, dx::2] = colour[PATTERNS[pattern][k]]
+    assert raw_to_array(f"bayer_{pattern}8", 8, 8, 8, False, flat.tobytes())[4, 4].tolist() == [10, 100, 200]
+
+
+def test_unsupported_encoding_and_short_buffer() -> None:
+    with pytest.raises(FrameError, match="unsupported_encoding"):
+        raw_to_png("yuv422", 4, 4, 8, False, bytes(32))
+    with pytest.raises(FrameError, match="corrupt_image"):
+        raw_to_png("rgb8", 4, 4, 12, False, bytes(20))
