@@ -56,6 +56,7 @@ def py_value(value: Any) -> Any:
 
 def _h5open(path: Path) -> Any:
     import h5py
+    import hdf5plugin  # noqa: F401  (registers the Zstd/LZ4 filters: without it compressed datasets do not read)
 
     return h5py.File(path, "r", rdcc_nbytes=READ_CACHE_BYTES, rdcc_nslots=READ_CACHE_SLOTS, locking=False)
 

@@ -172,3 +172,20 @@ def test_rewrite_with_fewer_shards_removes_stale_ones(tmp_path: Path) -> None:
             w.append_batch({"x": np.arange(n)})
     assert [p.name for p in list_shards(tmp_path, SHARD)] == ["shard-00000.h5", "shard-00001.h5"]
     assert sorted(p.name for p in tmp_path.iterdir()) == ["shard-00000.h5", "shard-00001.h5"]
+
+
+def test_a_fresh_process_reads_compressed_shards_through_the_reader_alone(tmp_path: Path) -> None:
+    """The reader registers the hdf5plugin filters itself (a worker process may never import the writer)."""
+    import subprocess
+    import sys
+
+    target = np.arange(2 * 128 * 160).reshape(2, 128, 160).astype(np.float16)
+    with ShardSetWriter(tmp_path, SHARD, LABELED, config={}, inputs=[]) as w:
+        w.append_batch({"topdown": target})
+    code = (
+        "import sys; from costmap_data.shards.reader import open_shard; "
+        "s = open_shard(sys.argv[1]); print(repr(float(s.read('topdown').astype('f8').sum())), s.frames)"
+    )
+    res = subprocess.run([sys.executable, "-c", code, str(tmp_path / "shard-00000.h5")], capture_output=True, text=True)
+    assert res.returncode == 0, res.stderr
+    assert res.stdout.split() == [repr(float(target.astype(np.float64).sum())), "2"]
