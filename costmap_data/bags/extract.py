@@ -121,7 +121,7 @@ def _swap(tmp: Path, final: Path) -> None:
 
 
 def _extract_into(source: BagSource, out: Path, config: ExtractConfig, progress: ProgressFn | None) -> RunResult:
-    from costmap_data.bags.frames import FrameSink
+    from costmap_data.bags.frames import COMPRESSED, FrameSink, parse_compressed
     from costmap_data.bags.reader import open_bag
     from costmap_data.bags.series import Collector
     from costmap_data.io import atomic_write_json
@@ -145,11 +145,12 @@ def _extract_into(source: BagSource, out: Path, config: ExtractConfig, progress:
 
             sink = FrameSink(out, cam.topic, cam.msgtype, config.use_log_time,
                              config.image_check.value == "decode", make_writer,
-                             threads=min(4, os.cpu_count() or 1))
+                             threads=min(4, os.cpu_count() or 1) if config.image_check.value == "decode" else 1)
         for role in SERIES_ROLES:
             c = roles[role]
             if c.topic is not None and c.msgtype is not None:
                 collectors[c.topic] = Collector(role, c.topic, c.msgtype, config.use_log_time)
+        fast_camera = cam.msgtype == COMPRESSED
         read: Counter[str] = Counter()
         undecodable: Counter[str] = Counter()
         first_error: dict[str, str] = {}
@@ -162,6 +163,15 @@ def _extract_into(source: BagSource, out: Path, config: ExtractConfig, progress:
                 if progress is not None and done % 256 == 0:
                     progress(source.run_id, done, total)
                 to_sink = sink is not None and msg.topic == sink.topic
+                if fast_camera and to_sink:
+                    try:
+                        decoded = parse_compressed(msg.data, reader.is_ros1)
+                    except ValueError:
+                        pass  # not the standard layout: decode it the slow way below
+                    else:
+                        assert sink is not None
+                        sink.add(decoded, msg.log_time_ns)
+                        continue
                 try:
                     decoded = reader.deserialize(msg.data, msg.msgtype)
                     if not to_sink:

@@ -28,8 +28,61 @@ IN_FLIGHT = 16
 """Image checks queued in the thread pool at most."""
 
 
+@dataclass(frozen=True)
+class CompressedView:
+    """The fields of a serialised CompressedImage that extract needs, without decoding the message."""
+
+    header_ns: int
+    frame_id: str
+    data: memoryview
+
+
+def _string(buf: memoryview, pos: int, cdr: bool) -> tuple[str, int]:
+    if cdr:
+        pos = (pos + 3) & ~3
+    n = int.from_bytes(buf[pos:pos + 4], "little")
+    if n > len(buf) - pos - 4:
+        raise ValueError("string runs past the end")
+    text = bytes(buf[pos + 4:pos + 4 + n])
+    return (text[:-1] if cdr and text.endswith(b"\0") else text).decode("utf-8"), pos + 4 + n
+
+
+def parse_compressed(raw: bytes | memoryview, is_ros1: bool) -> CompressedView:
+    """Read header stamp, frame_id and the image bytes of a serialised ``sensor_msgs/CompressedImage``.
+
+    ROS1: ``seq u32, sec u32, nsec u32, frame_id, format, data``; CDR (little-endian only): 4-byte
+    encapsulation header, ``sec i32, nanosec u32``, 4-aligned strings and sequence. The image bytes are a view
+    into ``raw`` (no copy). Raises ValueError when the layout does not add up (the caller then deserialises).
+    """
+    buf = memoryview(raw).cast("B")
+    if is_ros1:
+        if len(buf) < 16:
+            raise ValueError("too short")
+        sec = int.from_bytes(buf[4:8], "little")
+        nsec = int.from_bytes(buf[8:12], "little")
+        frame_id, pos = _string(buf, 12, False)
+        _fmt, pos = _string(buf, pos, False)
+    else:
+        if len(buf) < 16 or bytes(buf[:2]) != b"\x00\x01":
+            raise ValueError("not little-endian CDR")
+        buf = buf[4:]
+        sec = int.from_bytes(buf[0:4], "little", signed=True)
+        nsec = int.from_bytes(buf[4:8], "little")
+        frame_id, pos = _string(buf, 8, True)
+        _fmt, pos = _string(buf, pos, True)
+        pos = (pos + 3) & ~3
+    n = int.from_bytes(buf[pos:pos + 4], "little")
+    start = pos + 4
+    if start + n > len(buf) or len(buf) - (start + n) >= 4 or (is_ros1 and start + n != len(buf)):
+        raise ValueError("data length does not match the message size")
+    return CompressedView(sec * 1_000_000_000 + nsec, frame_id, buf[start:start + n])
+
+
 def process_image(msgtype: str, msg: Any, decode: bool) -> tuple[bytes, FrameInfo]:
     """Encoded bytes to keep and their info: CompressedImage bytes as logged, raw Image as PNG."""
+    if isinstance(msg, CompressedView):
+        data = msg.data.tobytes()
+        return data, inspect_compressed(data, decode=decode)
     if msgtype == COMPRESSED:
         data = msg.data.tobytes() if isinstance(msg.data, np.ndarray) else bytes(msg.data)
         return data, inspect_compressed(data, decode=decode)
@@ -67,14 +120,14 @@ class FrameSink:
         self.sorted = True
 
     def add(self, msg: Any, log_ns: int) -> None:
-        """Queue one decoded camera message."""
-        header = header_stamp_ns(msg) or 0
+        """Queue one camera message (decoded, or a :class:`CompressedView`)."""
+        header = msg.header_ns if isinstance(msg, CompressedView) else (header_stamp_ns(msg) or 0)
         stamp = self.chooser.choose(header, log_ns)
         if stamp is None:
             self.dropped["zero_header_stamp"] += 1
             return
         if not self.frame_id:
-            self.frame_id = str(msg.header.frame_id)
+            self.frame_id = msg.frame_id if isinstance(msg, CompressedView) else str(msg.header.frame_id)
         job: Future[tuple[bytes, FrameInfo]] | tuple[bytes, FrameInfo] | FrameError
         if self.pool is not None:
             job = self.pool.submit(process_image, self.msgtype, msg, self.decode)

@@ -102,3 +102,25 @@ def test_unsupported_encoding_and_short_buffer() -> None:
         raw_to_png("yuv422", 4, 4, 8, False, bytes(32))
     with pytest.raises(FrameError, match="corrupt_image"):
         raw_to_png("rgb8", 4, 4, 12, False, bytes(20))
+
+
+@pytest.mark.parametrize("ros1", [True, False])
+@pytest.mark.parametrize("frame_id", ["", "a", "ab", "abc", "left_camera"])
+@pytest.mark.parametrize("fmt", ["jpeg", "rgb8; jpeg compressed bgr8"])
+def test_compressed_fast_path_equals_deserialisation(ros1: bool, frame_id: str, fmt: str) -> None:
+    from conftest import build, stamp
+
+    from costmap_data.bags.frames import parse_compressed
+    from costmap_data.bags.reader import make_typestore
+
+    store = make_typestore("ros1_noetic" if ros1 else "ros2_humble")
+    data = cv2.imencode(".jpg", _img())[1].tobytes()[:-1] + b"\xd9"
+    msg = build(store, "sensor_msgs/msg/CompressedImage", {
+        **stamp(1_700_000_000_123_456_789), "header.frame_id": frame_id, "format": fmt,
+        "data": np.frombuffer(data + b"x" * len(frame_id), np.uint8)})
+    raw = (store.serialize_ros1 if ros1 else store.serialize_cdr)(msg, "sensor_msgs/msg/CompressedImage")
+    view = parse_compressed(raw, ros1)
+    assert view.header_ns == 1_700_000_000_123_456_789 and view.frame_id == frame_id
+    assert view.data.tobytes() == msg.data.tobytes()
+    with pytest.raises(ValueError):
+        parse_compressed(raw[:-1] if ros1 else raw[:-5], ros1)

@@ -1,0 +1,132 @@
+"""Benchmark of ``extract``: frames/s and MB/s against plain rosbags iteration of the same bag, in the same run.
+
+Writes a synthetic ROS1 bag (rosbags' writer) with ``--frames`` camera frames of realistic 1280x1024 JPEGs
+(~100-200 KB, a few distinct images cycled) plus IMU at 4x the camera rate, then measures:
+
+- floor: ``AnyReader.messages()`` over every message (raw bytes, no deserialisation) — the library's limit;
+- extract with ``--image-check header`` (JPEG pass-through, structure parsed) and ``decode`` (default), 1 worker;
+- two copies of the bag with ``--workers 1`` and ``--workers 2`` (speed-up of the process pool).
+
+Prints ratios (extract / floor; 2 workers / 1 worker). Usage: ``python scripts/bench_extract.py [--frames N]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import shutil
+import tempfile
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+
+def realistic_jpegs(n: int, rng: np.random.Generator) -> list[bytes]:
+    """``n`` distinct 1280x1024 JPEGs of a textured scene, 100-200 KB each at quality 80."""
+    out = []
+    h, w = 1024, 1280
+    yy, xx = np.mgrid[0:h, 0:w].astype(np.float32)
+    for i in range(n):
+        base = np.stack([(xx * 0.2 + i * 7) % 256, (yy * 0.25) % 256, ((xx + yy) * 0.1) % 256], -1)
+        noise = cv2.GaussianBlur(rng.normal(0, 40, (h, w, 3)).astype(np.float32), (0, 0), 2.0)
+        img = np.clip(base * 0.6 + noise + 60, 0, 255).astype(np.uint8)
+        ok, buf = cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, 80])
+        out.append(buf.tobytes())
+    return out
+
+
+def write_bag(path: Path, frames: int, jpegs: list[bytes]) -> int:
+    """Write the bag; returns the camera payload bytes."""
+    from rosbags.rosbag1 import Writer
+
+    from costmap_data.bags.reader import make_typestore
+
+    store = make_typestore("ros1_noetic")
+    cim, imu_t = store.types["sensor_msgs/msg/CompressedImage"], store.types["sensor_msgs/msg/Imu"]
+    header_t, time_t = store.types["std_msgs/msg/Header"], store.types["builtin_interfaces/msg/Time"]
+    vec, quat = store.types["geometry_msgs/msg/Vector3"], store.types["geometry_msgs/msg/Quaternion"]
+    t0 = 1_700_000_000_000_000_000
+    payload = 0
+    with Writer(path) as w:
+        cam = w.add_connection("/left_camera/image_color/compressed", cim.__msgtype__, typestore=store)
+        imu = w.add_connection("/imu/imu", imu_t.__msgtype__, typestore=store)
+        for i in range(frames):
+            t = t0 + i * 25_000_000
+            data = jpegs[i % len(jpegs)]
+            payload += len(data)
+            hdr = header_t(seq=i, stamp=time_t(sec=t // 10**9, nanosec=t % 10**9), frame_id="left_camera")
+            msg = cim(header=hdr, format="jpeg", data=np.frombuffer(data, np.uint8))
+            w.write(cam, t + 1_000_000, store.serialize_ros1(msg, cim.__msgtype__))
+            for k in range(4):
+                ti = t + k * 6_250_000
+                hdr = header_t(seq=i, stamp=time_t(sec=ti // 10**9, nanosec=ti % 10**9), frame_id="imu")
+                m = imu_t(header=hdr, orientation=quat(x=0.0, y=0.0, z=0.0, w=1.0),
+                          orientation_covariance=np.zeros(9), angular_velocity=vec(x=0.0, y=0.0, z=0.1),
+                          angular_velocity_covariance=np.zeros(9), linear_acceleration=vec(x=0.0, y=0.0, z=9.8),
+                          linear_acceleration_covariance=np.zeros(9))
+                w.write(imu, ti + 500_000, store.serialize_ros1(m, imu_t.__msgtype__))
+    return payload
+
+
+def floor(path: Path) -> float:
+    """Seconds to iterate every message of ``path`` with rosbags (raw bytes)."""
+    from rosbags.highlevel import AnyReader
+
+    t = time.perf_counter()
+    n = 0
+    with AnyReader([path]) as r:
+        for _conn, _t, data in r.messages():
+            n += len(data)
+    return time.perf_counter() - t
+
+
+def run_extract(bags: list[Path], out: Path, check: str, workers: int) -> float:
+    from costmap_data.bags.config import ExtractConfig
+    from costmap_data.bags.extract import extract
+
+    shutil.rmtree(out, ignore_errors=True)
+    t = time.perf_counter()
+    result = extract(bags, out, ExtractConfig(image_check=check), workers=workers)
+    took = time.perf_counter() - t
+    if result.failed:
+        raise SystemExit(f"extract failed: {result.failed}")
+    return took
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--frames", type=int, default=2000, help="camera frames in the bag (>= 2000 for the record)")
+    ap.add_argument("--distinct", type=int, default=8, help="distinct JPEGs cycled through the frames")
+    ap.add_argument("--repeat", type=int, default=2, help="timings per measurement (the best is kept)")
+    args = ap.parse_args()
+    rng = np.random.default_rng(0)
+    with tempfile.TemporaryDirectory(prefix="bench-extract-") as tmp_name:
+        tmp = Path(tmp_name)
+        jpegs = realistic_jpegs(args.distinct, rng)
+        bag = tmp / "bags" / "a.bag"
+        bag.parent.mkdir()
+        payload = write_bag(bag, args.frames, jpegs)
+        mb = payload / 1e6
+        print(f"bag: {args.frames} frames, JPEG {np.mean([len(j) for j in jpegs]) / 1e3:.0f} KB mean, "
+              f"{bag.stat().st_size / 1e6:.0f} MB on disk")
+        best = {}
+        for name, fn in [
+            ("floor", lambda: floor(bag)),
+            ("header", lambda: run_extract([bag], tmp / "out", "header", 1)),
+            ("decode", lambda: run_extract([bag], tmp / "out", "decode", 1)),
+        ]:
+            best[name] = min(fn() for _ in range(args.repeat))
+        for name in ("floor", "header", "decode"):
+            s = best[name]
+            ratio = "" if name == "floor" else f"  ratio to floor {best['floor'] / s:.2f}"
+            print(f"{name:8s} {s:6.2f} s  {args.frames / s:7.0f} frames/s  {mb / s:7.0f} MB/s{ratio}")
+        second = tmp / "bags" / "b.bag"
+        shutil.copyfile(bag, second)
+        one = run_extract([bag, second], tmp / "out2", "header", 1)
+        two = run_extract([bag, second], tmp / "out2", "header", 2)
+        print(f"2 bags, header check: 1 worker {one:.2f} s, 2 workers {two:.2f} s, speed-up {one / two:.2f}x")
+
+
+if __name__ == "__main__":
+    main()
