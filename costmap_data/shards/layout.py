@@ -111,15 +111,22 @@ class Codec(str, Enum):
 class StoragePolicy:
     """How the writers chunk and compress datasets. The defaults are chosen in BENCHMARKS.md (## shards).
 
-    ``chunk_bytes``: target uncompressed bytes of one chunk; a chunk holds ``max(1, chunk_bytes // row_bytes)``
-    frames, capped at ``max_chunk_frames``. ``vlen_chunk_frames``: frames per chunk of variable-length datasets
-    (a chunk holds only heap references, the bytes live in the file's global heap, uncompressed).
+    Rows (one frame of a dataset) of at least ``frame_chunk_bytes`` get one chunk per frame: a random read
+    decodes exactly one frame. Smaller rows (scalars, poses, 3x3 homographies) are packed
+    ``chunk_bytes // row_bytes`` frames to a chunk, capped at ``max_chunk_frames``. ``vlen_chunk_frames``: frames
+    per chunk of variable-length datasets (a chunk holds only heap references; the bytes live in the file's global
+    heap, uncompressed: JPEG bytes do not compress further).
+
+    Defaults (BENCHMARKS.md ``## shards``): LZ4 without shuffle, one frame per chunk for 160x128 targets. It wrote
+    and random-read faster than uncompressed h5py on target data, at a ratio of ~8.6; Zstd reached ~15 but wrote
+    3-4x slower and read 5x slower, and targets are a small part of a shard next to the JPEG bytes.
     """
 
-    codec: Codec = Codec.zstd
+    codec: Codec = Codec.lz4
     level: int = 3
-    shuffle: bool = True
+    shuffle: bool = False
     chunk_bytes: int = 64 << 10
+    frame_chunk_bytes: int = 4 << 10
     max_chunk_frames: int = 4096
     vlen_chunk_frames: int = 64
 
@@ -142,12 +149,16 @@ class StoragePolicy:
 
     def chunk_frames(self, row_bytes: int) -> int:
         """Frames per chunk for rows of ``row_bytes`` uncompressed bytes."""
+        if row_bytes >= self.frame_chunk_bytes:
+            return 1
         return int(max(1, min(self.max_chunk_frames, self.chunk_bytes // max(1, row_bytes))))
 
 
 DEFAULT_POLICY = StoragePolicy()
 
-READ_CACHE_BYTES = 16 << 20
-"""Chunk cache per open dataset for readers (``rdcc_nbytes``): holds several multi-frame chunks."""
+READ_CACHE_BYTES = 4 << 20
+"""Chunk cache per open dataset for readers (``rdcc_nbytes``). With one frame per chunk a random read needs no
+cache; 4 MB keeps the packed scalar chunks (32 KB each) of a whole shard resident, and bounds memory per worker
+(the cache is per dataset). Multi-frame chunks of large rows would need >= 16 MB (see BENCHMARKS.md)."""
 READ_CACHE_SLOTS = 10007
 """Hash slots of the chunk cache (a prime ~100× the chunks that fit)."""

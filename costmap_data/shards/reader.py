@@ -128,6 +128,7 @@ class Shard:
         self.path = Path(path)
         self._expected = schema
         self._file: Any = None
+        self._handles: dict[str, tuple[Any, str]] = {}
         self._pid = -1
         h5 = self._open()
         try:
@@ -150,6 +151,7 @@ class Shard:
         except OSError as err:
             raise ShardError(f"truncated or not an HDF5 file: {RERUN} [{err}]", path=self.path) from err
         self._pid = os.getpid()
+        self._handles = {}
         return self._file
 
     @property
@@ -193,10 +195,19 @@ class Shard:
             raise ShardError(f"no group {name!r}; it has {sorted(self.keys())}", path=self.path)
         return obj
 
+    def _dataset(self, name: str) -> tuple[Any, str]:
+        """Cached (dataset, kind) of this process's handle: per-frame reads skip the name lookup."""
+        if self._file is None or self._pid != os.getpid():
+            self.file  # noqa: B018  (reopens and clears the cache)
+        hit = self._handles.get(name)
+        if hit is None:
+            ds = self[name]
+            hit = self._handles[name] = (ds, dg.kind_of_dtype(ds.dtype))
+        return hit
+
     def read(self, name: str, index: Any = slice(None)) -> Any:
         """Read ``name[index]``: a numpy array, or ``bytes``/``list[bytes]`` (vlen bytes), ``str``/``list[str]``."""
-        ds = self[name]
-        kind = dg.kind_of_dtype(ds.dtype)
+        ds, kind = self._dataset(name)
         if kind == dg.FIXED:
             return ds[index]
         if kind == dg.STR:
@@ -212,6 +223,7 @@ class Shard:
         if self._file is not None and self._pid == os.getpid():
             self._file.close()
         self._file = None
+        self._handles = {}
 
     def __enter__(self) -> Shard:
         return self
@@ -223,7 +235,7 @@ class Shard:
 
     def __getstate__(self) -> dict[str, Any]:
         state = self.__dict__.copy()
-        state["_file"], state["_pid"] = None, -1
+        state["_file"], state["_pid"], state["_handles"] = None, -1, {}
         return state
 
     def __setstate__(self, state: dict[str, Any]) -> None:

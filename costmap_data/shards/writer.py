@@ -17,240 +17,34 @@ variable-length UTF-8.
 from __future__ import annotations
 
 import hashlib
-import json
 import os
 import tempfile
-import time
 import uuid
 from collections.abc import Mapping, Sequence
-from dataclasses import asdict, dataclass
-from functools import lru_cache
+from dataclasses import dataclass
 from pathlib import Path
 from types import TracebackType
 from typing import Any
 
 import numpy as np
 
-from costmap_data import __version__
 from costmap_data.config import StageConfig
 from costmap_data.errors import ShardError
-from costmap_data.io import atomic_path, sha256_tree
+from costmap_data.io import atomic_path
 from costmap_data.shards import digest as dg
-from costmap_data.shards.layout import DEFAULT_POLICY, SCHEMAS, TMP_SUFFIX, StoragePolicy, format_version, pattern_regex
-from costmap_data.stage import config_json
+from costmap_data.shards.columns import (
+    Column,
+    column_from_batch,
+    create_dataset,
+    kind_of_value,
+    normalise,
+    row_bytes_of,
+    write_rows,
+)
+from costmap_data.shards.layout import DEFAULT_POLICY, TMP_SUFFIX, StoragePolicy, pattern_regex
+from costmap_data.shards.meta import DATASET_ATTRS, RESERVED_ATTRS, InputRecord, attr_value, base_attrs
 
-RESERVED_ATTRS = frozenset(
-    {
-        "schema", "schema_version", "producer", "producer_version", "config", "inputs", "frames", "created_ns",
-        "complete", "shard_index", "shard_count", "frame_offset", "set_frames", "set_id",
-    }
-)  # fmt: skip
-"""Root attributes the writers own; caller ``attrs`` must not use these names."""
-
-DATASET_ATTRS = frozenset({"sha256", "nbytes"})
-"""Dataset attributes the writers own."""
-
-
-@dataclass(frozen=True)
-class InputRecord:
-    """One input a shard was made from: its path (as given), sha256 of its content and its size in bytes.
-
-    For a folder input (a rosbag2 directory) ``sha256`` is :func:`costmap_data.io.sha256_tree` and ``size`` the
-    sum of its files' sizes.
-    """
-
-    path: str
-    sha256: str
-    size: int
-
-    @classmethod
-    def of(cls, path: Path | str) -> InputRecord:
-        """Hash ``path`` (cached per process by path, size and mtime, so a bag is hashed once per run)."""
-        p = Path(path)
-        if not p.exists():
-            raise ShardError("input not found", path=p, hint="pass existing input files to the shard writer")
-        if p.is_file():
-            st = p.stat()
-            size, mtime = st.st_size, st.st_mtime_ns
-        else:
-            files = [f for f in p.rglob("*") if f.is_file()]
-            size = sum(f.stat().st_size for f in files)
-            mtime = max((f.stat().st_mtime_ns for f in files), default=0)
-        return cls(str(path), _hash_cached(str(p.resolve()), size, mtime), size)
-
-
-@lru_cache(maxsize=256)
-def _hash_cached(path: str, size: int, mtime_ns: int) -> str:
-    return sha256_tree(Path(path))
-
-
-def _records(inputs: Sequence[InputRecord | Path | str]) -> list[InputRecord]:
-    return [i if isinstance(i, InputRecord) else InputRecord.of(i) for i in inputs]
-
-
-def _attr_value(name: str, value: Any) -> Any:
-    """A caller attribute as HDF5 can store it: scalars and numeric arrays as they are, anything else as JSON."""
-    if isinstance(value, str | bytes | bool | int | float | np.generic):
-        return value
-    if isinstance(value, np.ndarray) and value.dtype.kind in "biuf":
-        return value
-    if (
-        isinstance(value, list | tuple)
-        and value
-        and all(isinstance(v, int | float) and not isinstance(v, bool) for v in value)
-    ):
-        return np.asarray(value)
-    try:
-        return json.dumps(value, sort_keys=True)
-    except TypeError as err:
-        raise ShardError(f"attribute {name!r} of type {type(value).__name__} cannot be stored: {err}") from err
-
-
-def base_attrs(
-    schema: str,
-    config: StageConfig | Mapping[str, Any],
-    inputs: Sequence[InputRecord | Path | str],
-    attrs: Mapping[str, Any] | None,
-) -> dict[str, Any]:
-    """The contract attributes of a shard root (without ``frames``/``complete``) plus the caller's ``attrs``."""
-    if schema not in SCHEMAS:
-        raise ShardError(f"unknown schema {schema!r}; known: {', '.join(sorted(SCHEMAS))}")
-    out: dict[str, Any] = {
-        "schema": schema,
-        "schema_version": format_version(SCHEMAS[schema]),
-        "producer": f"costmap-data {__version__}",
-        "producer_version": __version__,
-        "config": config_json(config),
-        "inputs": json.dumps([asdict(r) for r in _records(inputs)]),
-        "created_ns": time.time_ns(),
-    }
-    for key, value in (attrs or {}).items():
-        if key in RESERVED_ATTRS:
-            raise ShardError(f"attribute {key!r} is reserved for the shard contract; choose another name")
-        out[key] = _attr_value(key, value)
-    return out
-
-
-# --------------------------------------------------------------------------------------------------- columns
-@dataclass
-class _Column:
-    """The layout of one per-frame dataset: kind, dtype and trailing shape, fixed by the first frame."""
-
-    name: str
-    kind: str
-    dtype: np.dtype
-    trail: tuple[int, ...]
-
-    @property
-    def row_bytes(self) -> int:
-        return int(np.prod(self.trail, dtype=np.int64)) * self.dtype.itemsize if self.kind == dg.FIXED else 0
-
-    def h5_dtype(self) -> Any:
-        import h5py
-
-        if self.kind == dg.BYTES:
-            return h5py.vlen_dtype(np.uint8)
-        if self.kind == dg.STR:
-            return h5py.string_dtype("utf-8")
-        return self.dtype
-
-
-def _is_bytes(v: Any) -> bool:
-    return isinstance(v, bytes | bytearray | memoryview)
-
-
-def _kind_of_value(name: str, value: Any) -> tuple[str, np.ndarray | None]:
-    if _is_bytes(value):
-        return dg.BYTES, None
-    if isinstance(value, str):
-        return dg.STR, None
-    arr = np.asarray(value)
-    if arr.dtype.kind not in "biufc":
-        raise ShardError(
-            f"dataset {name!r}: values of dtype {arr.dtype} cannot be stored",
-            hint="pass numeric/bool arrays, bytes (encoded data) or str",
-        )
-    return dg.FIXED, arr
-
-
-def _column_from_batch(name: str, values: Any) -> tuple[_Column, Any, int]:
-    """Infer a column from a batch; returns it, the normalised values and the row count."""
-    if isinstance(values, list | tuple) and values and (_is_bytes(values[0]) or isinstance(values[0], str)):
-        kind = dg.BYTES if _is_bytes(values[0]) else dg.STR
-        return _Column(name, kind, np.dtype(object), ()), list(values), len(values)
-    kind, arr = _kind_of_value(name, values)
-    if kind != dg.FIXED or arr is None or arr.ndim == 0:
-        raise ShardError(f"dataset {name!r}: a batch needs a leading frame axis (an array or a list)")
-    if 0 in arr.shape[1:]:
-        raise ShardError(f"dataset {name!r}: per-frame shape {arr.shape[1:]} has a zero-size axis")
-    return _Column(name, dg.FIXED, arr.dtype, tuple(arr.shape[1:])), arr, int(arr.shape[0])
-
-
-def _normalise(col: _Column, values: Any) -> tuple[Any, int]:
-    """Check a batch against its column; returns values in the column's form and the row count."""
-    if col.kind == dg.FIXED:
-        arr = np.asarray(values)
-        if arr.ndim == 0 or tuple(arr.shape[1:]) != col.trail:
-            raise ShardError(
-                f"dataset {col.name!r}: frame shape {tuple(arr.shape[1:]) if arr.ndim else ()} differs from the "
-                f"first frame's {col.trail}",
-                hint="every frame of a dataset must have the same shape; store variable-size data as bytes",
-            )
-        if arr.dtype != col.dtype:
-            if not np.can_cast(arr.dtype, col.dtype, casting="same_kind"):
-                raise ShardError(f"dataset {col.name!r}: dtype {arr.dtype} does not fit the first frame's {col.dtype}")
-            arr = arr.astype(col.dtype)
-        return arr, int(arr.shape[0])
-    want = _is_bytes if col.kind == dg.BYTES else (lambda v: isinstance(v, str))
-    vals = list(values)
-    for v in vals:
-        if not want(v):
-            raise ShardError(f"dataset {col.name!r}: expected {col.kind} per frame, got {type(v).__name__}")
-    return vals, len(vals)
-
-
-def _write_rows(ds: Any, a: int, col: _Column, values: Any) -> None:
-    """Write rows ``a : a + len(values)`` of ``ds`` (vlen bytes through write_direct: h5py's slice assignment
-    mistakes equal-length elements for a 2-D array)."""
-    n = len(values)
-    if n == 0:
-        return
-    if col.kind == dg.FIXED:
-        ds[a : a + n] = values
-        return
-    out = np.empty(n, dtype=ds.dtype if col.kind == dg.BYTES else object)
-    for i, v in enumerate(values):
-        out[i] = np.frombuffer(bytes(v), dtype=np.uint8) if col.kind == dg.BYTES else v
-    if col.kind == dg.BYTES:
-        ds.write_direct(out, dest_sel=np.s_[a : a + n])
-    else:
-        ds[a : a + n] = out
-
-
-def _row_bytes(cols: Mapping[str, _Column], batch: Mapping[str, Any], n: int) -> np.ndarray:
-    per_row = np.full(n, sum(c.row_bytes for c in cols.values()), dtype=np.int64)
-    for name, col in cols.items():
-        if col.kind != dg.FIXED:
-            per_row += np.fromiter((len(dg.as_bytes(v, col.kind)) for v in batch[name]), np.int64, count=n)
-    return per_row
-
-
-def _create(group: Any, col: _Column, policy: StoragePolicy, n: int) -> Any:
-    """Create a dataset of ``n`` rows, resizable along the frame axis, chunked and filtered by ``policy``."""
-    if col.kind == dg.FIXED:
-        chunks = (policy.chunk_frames(col.row_bytes),) + col.trail
-        kwargs = policy.filter_kwargs()
-    else:
-        chunks = (policy.vlen_chunk_frames,)
-        kwargs = {}
-    return group.create_dataset(
-        col.name,
-        shape=(n,) + col.trail,
-        dtype=col.h5_dtype(),
-        maxshape=(None,) + col.trail,
-        chunks=chunks,
-        **kwargs,
-    )
+__all__ = ["DATASET_ATTRS", "RESERVED_ATTRS", "InputRecord", "ShardSetWriter", "remove_temporaries", "write_file"]
 
 
 def _new_temp(final: Path) -> Path:
@@ -266,7 +60,7 @@ def _fsync(path: Path) -> None:
 
 
 def _finish_datasets(
-    group: Any, cols: Mapping[str, _Column], digests: Mapping[str, Any], nbytes: Mapping[str, int]
+    group: Any, cols: Mapping[str, Column], digests: Mapping[str, Any], nbytes: Mapping[str, int]
 ) -> None:
     for name in cols:
         group[name].attrs["sha256"] = digests[name].hexdigest()
@@ -330,7 +124,7 @@ class ShardSetWriter:
         self._attrs = base_attrs(schema, config, inputs, attrs)
         self._attrs["set_id"] = uuid.uuid4().hex
         self._dataset_attrs = {k: dict(v) for k, v in (dataset_attrs or {}).items()}
-        self._cols: dict[str, _Column] | None = None
+        self._cols: dict[str, Column] | None = None
         self._pending: list[tuple[dict[str, Any], int]] = []
         self._pending_bytes = 0
         self._cur: _Open | None = None
@@ -350,7 +144,7 @@ class ShardSetWriter:
         """Append one frame: ``{name: array | number | bool | bytes | str}``; the same names every time."""
         batch: dict[str, Any] = {}
         for name, value in frame.items():
-            kind, arr = _kind_of_value(name, value)
+            kind, arr = kind_of_value(name, value)
             batch[name] = [value] if kind != dg.FIXED else np.asarray(arr)[None]
         self.append_batch(batch)
 
@@ -362,7 +156,7 @@ class ShardSetWriter:
         if self._cols is None:
             cols, norm, counts = {}, {}, set()
             for name, values in batch.items():
-                col, vals, n = _column_from_batch(name, values)
+                col, vals, n = column_from_batch(name, values)
                 cols[name], norm[name] = col, vals
                 counts.add(n)
             if counts == {0}:
@@ -374,7 +168,7 @@ class ShardSetWriter:
                 raise ShardError(f"frame datasets differ from the first frame's: missing {missing}, unexpected {extra}")
             norm, counts = {}, set()
             for name, values in batch.items():
-                norm[name], n = _normalise(self._cols[name], values)
+                norm[name], n = normalise(self._cols[name], values)
                 counts.add(n)
         if len(counts) != 1:
             raise ShardError(f"batch datasets have different frame counts {sorted(counts)}")
@@ -449,7 +243,7 @@ class ShardSetWriter:
 
     def _add(self, batch: dict[str, Any], n: int) -> None:
         assert self._cols is not None
-        rb = _row_bytes(self._cols, batch, n)
+        rb = row_bytes_of(self._cols, batch, n)
         start = 0
         while start < n:
             cur = self._cur
@@ -501,7 +295,7 @@ class ShardSetWriter:
             cur.h5.attrs["shard_index"] = cur.index
             cur.h5.attrs["frame_offset"] = cur.frame_offset
             for col in cols.values():
-                _create(cur.h5, col, self.policy, 0)
+                create_dataset(cur.h5, col, self.policy, 0)
             cur.digests = {name: hashlib.sha256() for name in cols}
             cur.nbytes = dict.fromkeys(cols, 0)
         assert cur.digests is not None and cur.nbytes is not None
@@ -512,7 +306,7 @@ class ShardSetWriter:
             values = np.concatenate(parts) if col.kind == dg.FIXED else [v for p in parts for v in p]
             ds = cur.h5[name]
             ds.resize(b, axis=0)
-            _write_rows(ds, a, col, values)
+            write_rows(ds, a, col, values)
             dg.update_digest(cur.digests[name], col.kind, values)
             cur.nbytes[name] += dg.payload_bytes(col.kind, values)
         cur.written = b
@@ -547,13 +341,13 @@ def remove_temporaries(folder: Path, pattern: str) -> list[Path]:
 # --------------------------------------------------------------------------------------------------- one file
 def _write_group(group: Any, data: Mapping[str, Any], policy: StoragePolicy, frames: int | None, where: str) -> int:
     """Write whole datasets into ``group``; returns their common first-axis length (checked)."""
-    cols: dict[str, _Column] = {}
+    cols: dict[str, Column] = {}
     norm: dict[str, Any] = {}
     lengths: dict[str, int] = {}
     for name, values in data.items():
         if isinstance(values, list | tuple) and not values:
             raise ShardError(f"{where}dataset {name!r} is an empty list: pass a typed empty array instead")
-        col, vals, n = _column_from_batch(name, values)
+        col, vals, n = column_from_batch(name, values)
         cols[name], norm[name], lengths[name] = col, vals, n
     found = set(lengths.values())
     if frames is not None and found - {frames}:
@@ -561,8 +355,8 @@ def _write_group(group: Any, data: Mapping[str, Any], policy: StoragePolicy, fra
     if len(found) > 1:
         raise ShardError(f"{where}datasets have different first-axis lengths: {lengths}")
     for name, col in cols.items():
-        ds = _create(group, col, policy, lengths[name])
-        _write_rows(ds, 0, col, norm[name])
+        ds = create_dataset(group, col, policy, lengths[name])
+        write_rows(ds, 0, col, norm[name])
         ds.attrs["sha256"] = dg.digest_of(col.kind, norm[name])
         ds.attrs["nbytes"] = dg.payload_bytes(col.kind, norm[name])
     return found.pop() if found else (frames or 0)
@@ -608,7 +402,7 @@ def write_file(
                 for key, value in (group_attrs or {}).get(gname, {}).items():
                     if key == "frames":
                         raise ShardError(f"group {gname!r}: attribute 'frames' is reserved")
-                    g.attrs[key] = _attr_value(key, value)
+                    g.attrs[key] = attr_value(key, value)
             _set_dataset_attrs(h5, dataset_attrs)
             h5.attrs["complete"] = True
         _fsync(tmp)
@@ -622,4 +416,4 @@ def _set_dataset_attrs(h5: Any, dataset_attrs: Mapping[str, Mapping[str, Any]] |
         for key, value in values.items():
             if key in DATASET_ATTRS:
                 raise ShardError(f"dataset attribute {key!r} of {name!r} is reserved for the shard contract")
-            h5[name].attrs[key] = _attr_value(key, value)
+            h5[name].attrs[key] = attr_value(key, value)

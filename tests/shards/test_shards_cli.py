@@ -33,7 +33,7 @@ def test_inspect_shows_schema_frames_datasets_and_provenance(tmp_path: Path) -> 
     assert f"{bag}  sha256 " in text and '{"td": 0.1}' in text
     row = next(line for line in text.splitlines() if line.startswith("topdown"))
     assert row.split()[:8] == ["topdown", "(2,", "128,", "160)", "float16", "(1,", "128,", "160)"]
-    assert "zstd+shuffle" in row and row.rstrip().endswith("x")
+    assert row.split()[8] == "lz4" and row.rstrip().endswith("x")
     assert float(row.split()[-1].rstrip("x")) > 50  # zeros compress well
     image_row = next(line for line in text.splitlines() if line.startswith("image"))
     assert "vlen-uint8" in image_row and "none" in image_row

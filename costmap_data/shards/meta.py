@@ -1,0 +1,111 @@
+"""Provenance of a shard: the contract attributes of its root and the records of its inputs."""
+
+from __future__ import annotations
+
+import json
+import time
+from collections.abc import Mapping, Sequence
+from dataclasses import asdict, dataclass
+from functools import lru_cache
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from costmap_data import __version__
+from costmap_data.config import StageConfig
+from costmap_data.errors import ShardError
+from costmap_data.io import sha256_tree
+from costmap_data.shards.layout import SCHEMAS, format_version
+from costmap_data.stage import config_json
+
+RESERVED_ATTRS = frozenset(
+    {
+        "schema", "schema_version", "producer", "producer_version", "config", "inputs", "frames", "created_ns",
+        "complete", "shard_index", "shard_count", "frame_offset", "set_frames", "set_id",
+    }
+)  # fmt: skip
+"""Root attributes the writers own; caller ``attrs`` must not use these names."""
+
+DATASET_ATTRS = frozenset({"sha256", "nbytes"})
+"""Dataset attributes the writers own."""
+
+
+@dataclass(frozen=True)
+class InputRecord:
+    """One input a shard was made from: its path (as given), sha256 of its content and its size in bytes.
+
+    For a folder input (a rosbag2 directory) ``sha256`` is :func:`costmap_data.io.sha256_tree` and ``size`` the
+    sum of its files' sizes.
+    """
+
+    path: str
+    sha256: str
+    size: int
+
+    @classmethod
+    def of(cls, path: Path | str) -> InputRecord:
+        """Hash ``path`` (cached per process by path, size and mtime, so a bag is hashed once per run)."""
+        p = Path(path)
+        if not p.exists():
+            raise ShardError("input not found", path=p, hint="pass existing input files to the shard writer")
+        if p.is_file():
+            st = p.stat()
+            size, mtime = st.st_size, st.st_mtime_ns
+        else:
+            files = [f for f in p.rglob("*") if f.is_file()]
+            size = sum(f.stat().st_size for f in files)
+            mtime = max((f.stat().st_mtime_ns for f in files), default=0)
+        return cls(str(path), _hash_cached(str(p.resolve()), size, mtime), size)
+
+
+@lru_cache(maxsize=256)
+def _hash_cached(path: str, size: int, mtime_ns: int) -> str:
+    return sha256_tree(Path(path))
+
+
+def _records(inputs: Sequence[InputRecord | Path | str]) -> list[InputRecord]:
+    return [i if isinstance(i, InputRecord) else InputRecord.of(i) for i in inputs]
+
+
+def attr_value(name: str, value: Any) -> Any:
+    """A caller attribute as HDF5 can store it: scalars and numeric arrays as they are, anything else as JSON."""
+    if isinstance(value, str | bytes | bool | int | float | np.generic):
+        return value
+    if isinstance(value, np.ndarray) and value.dtype.kind in "biuf":
+        return value
+    if (
+        isinstance(value, list | tuple)
+        and value
+        and all(isinstance(v, int | float) and not isinstance(v, bool) for v in value)
+    ):
+        return np.asarray(value)
+    try:
+        return json.dumps(value, sort_keys=True)
+    except TypeError as err:
+        raise ShardError(f"attribute {name!r} of type {type(value).__name__} cannot be stored: {err}") from err
+
+
+def base_attrs(
+    schema: str,
+    config: StageConfig | Mapping[str, Any],
+    inputs: Sequence[InputRecord | Path | str],
+    attrs: Mapping[str, Any] | None,
+) -> dict[str, Any]:
+    """The contract attributes of a shard root (without ``frames``/``complete``) plus the caller's ``attrs``."""
+    if schema not in SCHEMAS:
+        raise ShardError(f"unknown schema {schema!r}; known: {', '.join(sorted(SCHEMAS))}")
+    out: dict[str, Any] = {
+        "schema": schema,
+        "schema_version": format_version(SCHEMAS[schema]),
+        "producer": f"costmap-data {__version__}",
+        "producer_version": __version__,
+        "config": config_json(config),
+        "inputs": json.dumps([asdict(r) for r in _records(inputs)]),
+        "created_ns": time.time_ns(),
+    }
+    for key, value in (attrs or {}).items():
+        if key in RESERVED_ATTRS:
+            raise ShardError(f"attribute {key!r} is reserved for the shard contract; choose another name")
+        out[key] = attr_value(key, value)
+    return out
