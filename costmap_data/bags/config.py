@@ -27,12 +27,12 @@ class ImageCheck(str, Enum):
 class TopicRoles(StageConfig):
     """Topic chosen for each role; ``None`` = auto-detect from the message types."""
 
-    camera: str | None = Field(None, description="Camera topic (sensor_msgs/CompressedImage or Image).")
-    camera_info: str | None = Field(None, description="Camera calibration topic (sensor_msgs/CameraInfo).")
-    imu: str | None = Field(None, description="IMU topic (sensor_msgs/Imu).")
-    gps: str | None = Field(None, description="GPS fix topic (sensor_msgs/NavSatFix).")
-    odom: str | None = Field(None, description="State-estimate topic (nav_msgs/Odometry).")
-    chassis: str | None = Field(None, description="Chassis topic (autorally_msgs/chassisState or similar).")
+    camera: str | None = Field(default=None, description="Camera topic (sensor_msgs/CompressedImage or Image).")
+    camera_info: str | None = Field(default=None, description="Camera calibration topic (sensor_msgs/CameraInfo).")
+    imu: str | None = Field(default=None, description="IMU topic (sensor_msgs/Imu).")
+    gps: str | None = Field(default=None, description="GPS fix topic (sensor_msgs/NavSatFix).")
+    odom: str | None = Field(default=None, description="State-estimate topic (nav_msgs/Odometry).")
+    chassis: str | None = Field(default=None, description="Chassis topic (autorally_msgs/chassisState or similar).")
 
 
 def _check_typestore(value: str) -> str:
@@ -52,7 +52,7 @@ class InfoConfig(StageConfig):
         description="Type store for logs without embedded definitions (rosbags Stores name, e.g. ros2_humble); "
         "'auto' = ros1_noetic for ROS1, ros2_humble for ROS2.",
     )
-    topics: TopicRoles = Field(default_factory=TopicRoles, description="Topic-role overrides.")
+    topics: TopicRoles = Field(default_factory=lambda: TopicRoles(), description="Topic-role overrides.")
     gap_factor: float = Field(
         5.0, gt=1.0, description="A gap is a pause between messages longer than this many median periods."
     )

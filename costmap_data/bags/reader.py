@@ -287,13 +287,14 @@ def _open_mcap_ros1(source: BagSource, typestore: str, stack: ExitStack) -> BagR
             counts = dict(summary.statistics.channel_message_counts)
     if summary is None or summary.statistics is None:  # no summary section: count by scanning
         counts = {}
-        for schema, channel, _message in make_reader(open(path, "rb")).iter_messages():  # noqa: SIM115
-            counts[channel.id] = counts.get(channel.id, 0) + 1
-            if channel.id not in channels:
-                name = _ros2_name(schema.name) if schema else ""
-                if schema is not None and schema.data and name not in store.fielddefs:
-                    store.register(get_types_from_msg(schema.data.decode("utf-8"), name))
-                channels[channel.id] = (channel.topic, name)
+        with open(path, "rb") as scan:
+            for sch, channel, _message in make_reader(scan).iter_messages():
+                counts[channel.id] = counts.get(channel.id, 0) + 1
+                if channel.id not in channels:
+                    name = _ros2_name(sch.name) if sch else ""
+                    if sch is not None and sch.data and name not in store.fielddefs:
+                        store.register(get_types_from_msg(sch.data.decode("utf-8"), name))
+                    channels[channel.id] = (channel.topic, name)
     topics: dict[str, TopicMeta] = {}
     for cid, (topic, msgtype) in channels.items():
         prev = topics.get(topic)

@@ -218,7 +218,7 @@ class Collector:
                 arrays["D"] = d
                 continue
             values = [r.get(name, np.nan) for r in rows]
-            dtype = _DTYPES.get(name)
+            dtype: Any = _DTYPES.get(name)
             if dtype is None and all(isinstance(v, bool) for v in values):
                 dtype = np.bool_
             arrays[name] = np.asarray(values, dtype=dtype or np.float64)

@@ -90,7 +90,7 @@ def _print_tables(infos: list[BagInfo]) -> None:
         for col in ("topic", "type", "count", "rate Hz", "start s", "span s", "gaps", "max gap s"):
             table.add_column(col, justify="left" if col in ("topic", "type") else "right", overflow="fold")
         for t in info.topics:
-            span = None if t.start_ns is None else t.end_ns - t.start_ns
+            span = None if t.start_ns is None or t.end_ns is None else t.end_ns - t.start_ns
             table.add_row(
                 t.topic, t.msgtype, f"{t.messages}" if t.read == t.messages else f"{t.read}/{t.messages}",
                 "-" if t.rate_hz is None else f"{t.rate_hz:.2f}", _fmt_ns(t.start_ns), _fmt_ns(span),

@@ -54,3 +54,12 @@ def test_extract_exit_codes_and_keep_going(tmp_path: Path) -> None:
     assert res.exit_code == 3 and "input does not exist" in res.output
     res = runner.invoke(app, [*args, "--typestore", "ros9"])
     assert res.exit_code == 2 and "unknown typestore 'ros9'" in res.output
+
+
+def test_extract_two_workers_with_progress(tmp_path: Path) -> None:
+    make_log(tmp_path / "bags", "ros1", name="a")
+    make_log(tmp_path / "bags", "mcap_ros1", name="b", n_frames=3, corrupt_index=9)
+    res = runner.invoke(app, ["extract", str(tmp_path / "bags"), "--out", str(tmp_path / "DATA"), "-j", "2"])
+    assert res.exit_code == 0, res.output
+    assert "done    a: 5 frames" in res.output and "done    b: 3 frames" in res.output
+    assert "with 2 worker(s)" in res.output
