@@ -72,7 +72,7 @@ def register(app: typer.Typer) -> None:
         if n_workers < 1:
             raise ConfigError(f"--workers must be at least 1, got {n_workers}")
         sources = discover(bags)
-        console.print(f"extract: {len(sources)} log(s) -> {out / 'raw'} with {n_workers} worker(s)")
+        console.print(f"extract: {len(sources)} log(s) -> {out / 'raw'} with {n_workers} worker(s)", soft_wrap=True)
         with Progress(
             TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
             console=console, transient=False,
