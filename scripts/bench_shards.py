@@ -287,7 +287,9 @@ def bench_writer(tmp: Path, n: int, repeat: int) -> None:
     print(f"\n## contract overhead: {n} frames of targets, default policy {policy.codec.value}{policy.level}"
           f"{'+shuffle' if policy.shuffle else ''}, chunk_bytes={policy.chunk_bytes >> 10} KB")  # fmt: skip
     cf = policy.chunk_frames(128 * 160 * 2)
-    t_raw, _ = best(lambda: write_h5_targets(tmp / "raw.h5", data, policy.codec.value, policy.level, True, cf), repeat)
+    t_raw, _ = best(
+        lambda: write_h5_targets(tmp / "raw.h5", data, policy.codec.value, policy.level, policy.shuffle, cf), repeat
+    )
 
     def w_set(batch: bool) -> None:
         with ShardSetWriter(tmp / "w", SHARD, LABELED, config={}, inputs=[], policy=policy) as w:

@@ -112,3 +112,21 @@ def test_content_hash_ignores_touch_and_stage_record_is_robust(tmp_path: Path) -
     assert not broken.up_to_date and broken.reason == "no stage.json yet"
     with pytest.raises(InputError, match="stage input not found"):
         StageRun(out, "toy", _Cfg(), [tmp_path / "missing.bag"])
+
+
+def _mark_many(args: tuple[str, list[str], str]) -> None:
+    out, inputs, prefix = args
+    run = StageRun(Path(out), "toy", _Cfg(), [Path(p) for p in inputs])
+    for i in range(15):
+        run.mark_item(f"{prefix}{i}")
+
+
+def test_worker_processes_mark_items_concurrently_without_losing_any(tmp_path: Path) -> None:
+    import multiprocessing
+
+    inputs, out = [str(p) for p in _inputs(tmp_path)], str(tmp_path / "out")
+    with multiprocessing.get_context("fork").Pool(2) as pool:
+        pool.map(_mark_many, [(out, inputs, "a"), (out, inputs, "b")])
+    run = StageRun(out, "toy", _Cfg(), inputs)
+    assert sorted(run.items) == sorted([f"a{i}" for i in range(15)] + [f"b{i}" for i in range(15)])
+    assert not run.up_to_date and all(run.item_done(f"b{i}") for i in range(15))

@@ -59,7 +59,7 @@ def canonical_fixed(arr: np.ndarray) -> np.ndarray:
 def update_digest(h: Any, kind: str, values: Any) -> None:
     """Feed a block of rows of one dataset into hashlib object ``h`` (see the module docstring)."""
     if kind == FIXED:
-        h.update(memoryview(canonical_fixed(np.asarray(values))).cast("B"))
+        h.update(canonical_fixed(np.asarray(values)).reshape(-1).view(np.uint8).data)
         return
     for v in values:
         b = as_bytes(v, kind)

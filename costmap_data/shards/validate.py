@@ -190,9 +190,9 @@ def validate_set(folder: Path | str, pattern: str) -> list[str]:
     if len(ids) > 1:
         return [f"{where}: shards of {len(ids)} different writes are mixed (set_id differs); {RERUN}"]
     counts = {m.get("shard_count") for m in metas.values()}
-    if len(counts) != 1 or not isinstance(next(iter(counts)), int):
+    count = next(iter(counts))
+    if len(counts) != 1 or not isinstance(count, int):
         return [f"{where}: shards disagree on shard_count {sorted(map(str, counts))}; {RERUN}"]
-    count = int(next(iter(counts)))
     out = []
     missing = sorted(set(range(count)) - set(metas))
     extra = sorted(set(metas) - set(range(count)))

@@ -193,6 +193,9 @@ class ShardSetWriter:
                     h5.attrs["set_frames"] = self._frames
                     h5.attrs["complete"] = True
                 _fsync(shard.tmp)
+        except OSError as err:
+            self._abort()
+            raise _write_error(self.folder / self.pattern, err) from err
         except BaseException:
             self._abort()
             raise
@@ -283,6 +286,12 @@ class ShardSetWriter:
         return self._cur
 
     def _flush(self) -> None:
+        try:
+            self._flush_pending()
+        except OSError as err:
+            raise _write_error(self._cur.final if self._cur else self.folder, err) from err
+
+    def _flush_pending(self) -> None:
         cur, cols = self._cur, self._cols
         if not self._pending or cur is None or cols is None:
             return
@@ -317,13 +326,20 @@ class ShardSetWriter:
         if cur is None or cur.h5 is None or self._cols is None:
             return
         assert cur.digests is not None and cur.nbytes is not None
-        _finish_datasets(cur.h5, self._cols, cur.digests, cur.nbytes)
-        _set_dataset_attrs(cur.h5, self._dataset_attrs)
-        cur.h5.attrs["frames"] = cur.written
-        cur.h5.close()
+        try:
+            _finish_datasets(cur.h5, self._cols, cur.digests, cur.nbytes)
+            _set_dataset_attrs(cur.h5, self._dataset_attrs)
+            cur.h5.attrs["frames"] = cur.written
+            cur.h5.close()
+        except OSError as err:
+            raise _write_error(cur.final, err) from err
         cur.h5 = None
         self._done.append(cur)
         self._cur = None
+
+
+def _write_error(path: Path, err: OSError) -> ShardError:
+    return ShardError(f"cannot write shard ({err})", path=path, hint="check free disk space and permissions")
 
 
 def remove_temporaries(folder: Path, pattern: str) -> list[Path]:
@@ -383,30 +399,45 @@ def write_file(
     ``frames``); ``group_attrs`` add attributes to groups (e.g. ``topic``, ``frame_id``); ``dataset_attrs``
     add attributes to datasets, keyed ``"name"`` or ``"group/name"`` (e.g. ``{"reason": {"reason_codes": …}}``).
     """
-    import h5py
-
     path = Path(path)
     root_attrs = base_attrs(schema, config, inputs, attrs)
     for gname in group_attrs or {}:
         if gname not in (groups or {}):
             raise ShardError(f"group_attrs names group {gname!r} that is not in groups")
-    with atomic_path(path) as tmp:
-        with h5py.File(tmp, "w", libver=("v110", "latest")) as h5:
-            for key, value in root_attrs.items():
-                h5.attrs[key] = value
-            n = _write_group(h5, datasets or {}, policy, frames, "")
-            h5.attrs["frames"] = n
-            for gname, gdata in (groups or {}).items():
-                g = h5.create_group(gname)
-                g.attrs["frames"] = _write_group(g, gdata, policy, None, f"group {gname!r}: ")
-                for key, value in (group_attrs or {}).get(gname, {}).items():
-                    if key == "frames":
-                        raise ShardError(f"group {gname!r}: attribute 'frames' is reserved")
-                    g.attrs[key] = attr_value(key, value)
-            _set_dataset_attrs(h5, dataset_attrs)
-            h5.attrs["complete"] = True
-        _fsync(tmp)
+    try:
+        with atomic_path(path) as tmp:
+            _write_single(tmp, root_attrs, datasets, groups, group_attrs, dataset_attrs, frames, policy)
+    except OSError as err:
+        raise _write_error(path, err) from err
     return path
+
+
+def _write_single(
+    tmp: Path,
+    root_attrs: Mapping[str, Any],
+    datasets: Mapping[str, Any] | None,
+    groups: Mapping[str, Mapping[str, Any]] | None,
+    group_attrs: Mapping[str, Mapping[str, Any]] | None,
+    dataset_attrs: Mapping[str, Mapping[str, Any]] | None,
+    frames: int | None,
+    policy: StoragePolicy,
+) -> None:
+    import h5py
+
+    with h5py.File(tmp, "w", libver=("v110", "latest")) as h5:
+        for key, value in root_attrs.items():
+            h5.attrs[key] = value
+        h5.attrs["frames"] = _write_group(h5, datasets or {}, policy, frames, "")
+        for gname, gdata in (groups or {}).items():
+            g = h5.create_group(gname)
+            g.attrs["frames"] = _write_group(g, gdata, policy, None, f"group {gname!r}: ")
+            for key, value in (group_attrs or {}).get(gname, {}).items():
+                if key == "frames":
+                    raise ShardError(f"group {gname!r}: attribute 'frames' is reserved")
+                g.attrs[key] = attr_value(key, value)
+        _set_dataset_attrs(h5, dataset_attrs)
+        h5.attrs["complete"] = True
+    _fsync(tmp)
 
 
 def _set_dataset_attrs(h5: Any, dataset_attrs: Mapping[str, Mapping[str, Any]] | None) -> None:

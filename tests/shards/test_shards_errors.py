@@ -119,3 +119,27 @@ def test_shard_pickles_without_a_handle_and_reopens(tmp_path: Path) -> None:
     assert clone.read("image") == [b"a", b"bb", b"ccc"] and clone.frames == 3
     with pytest.raises(ShardError, match="no dataset 'nope'"):
         clone["nope"]
+
+
+def test_forked_child_reopens_its_own_handle(tmp_path: Path) -> None:
+    """A Shard opened before fork (DataLoader workers) reads through a fresh handle in the child."""
+    import os
+
+    s = open_shard(_shard(tmp_path))
+    assert s.read("image", 0) == b"a"
+    parent_handle = s.file
+    r, w = os.pipe()
+    pid = os.fork()
+    if pid == 0:  # child: must not reuse the parent's HDF5 handle
+        code = 1
+        try:
+            ok = s.read("image", 2) == b"ccc" and s.file is not parent_handle
+            code = 0 if ok else 2
+        finally:
+            os.write(w, bytes([code]))
+            os._exit(0)
+    os.close(w)
+    result = os.read(r, 1)
+    os.waitpid(pid, 0)
+    assert result == b"\x00"
+    assert s.file is parent_handle and s.read("stamp_ns").tolist() == [0, 1, 2]
