@@ -1,0 +1,44 @@
+"""A 2-process torchrun run on the CPU (gloo): it completes and both ranks end with identical weights."""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import torch
+
+from costmap_data.train.checkpoint import load_checkpoint
+from costmap_data.train.loop import param_digest
+from costmap_data.train.predict import load_model
+
+
+def test_torchrun_two_processes_on_cpu(labeled_data: Path, tmp_path: Path) -> None:
+    entry = tmp_path / "entry.py"
+    entry.write_text("from costmap_data.cli.main import main\nmain()\n")
+    cfg = tmp_path / "train.yaml"
+    cfg.write_text("threads: 1\ntensorboard: false\nval_every: 3\nbatch_size: 4\nwarmup: 1\n")
+    run = tmp_path / "run"
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    env.pop("RANK", None)
+    env.pop("WORLD_SIZE", None)
+    cmd = [sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc_per_node", "2", str(entry),
+           "train", str(labeled_data), "--out", str(run), "--preset", "tiny", "--iterations", "6", "--workers", "0",
+           "--device", "cpu", "--config", str(cfg)]
+    proc = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=300, check=False)
+    assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-4000:]
+    summary = json.loads((run / "train_result.json").read_text())
+    assert summary["world_size"] == 2 and summary["steps"] == 6
+    digests = summary["param_digests"]
+    assert len(digests) == 2 and digests[0] == digests[1]  # each rank hashed its own final weights
+    model, _norm = load_model(run, which="last")
+    assert param_digest(model) == digests[0]  # rank 0 wrote exactly those weights
+    rows = list(csv.DictReader(open(run / "metrics.csv")))
+    assert [int(r["step"]) for r in rows if r["phase"] == "val"] == [3, 6]  # one writer: no duplicated rows
+    assert len(rows) == 3  # log_every 10: only the last step's train row, plus the 2 validation rows
+    ckpt = load_checkpoint(run / "checkpoints" / "last.pt")
+    assert ckpt["step"] == 6 and not any(k.startswith("module.") for k in ckpt["model"])
+    assert all(torch.isfinite(v).all() for v in ckpt["model"].values())
