@@ -1,0 +1,52 @@
+"""The builtin Marietta-like track: lap length, width, tightest radius, datum, its cost map."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from costmap_data.geometry.geodesy import MARIETTA_DATUM
+from costmap_data.track import Track, builtin_track, rasterize_track
+from costmap_data.track.builtin import LAP_M, oval_centerline
+
+
+@pytest.fixture(scope="module")
+def track() -> Track:
+    return builtin_track()
+
+
+def test_lap_width_radius_and_datum(track: Track) -> None:
+    assert track.length == pytest.approx(70.0, abs=0.5)
+    w = track.width_stats()
+    assert 2.1 < w.min < w.median < w.max < 2.9 and w.mean == pytest.approx(2.5, abs=0.05)
+    r_min = track.min_radius()
+    assert 4.0 <= r_min <= 5.0
+    # corner speed limit sqrt(mu g R) with mu = 0.7: just above 5.5 m/s
+    assert 5.3 < np.sqrt(0.7 * 9.81 * r_min) < 5.8
+    assert track.datum == MARIETTA_DATUM and track.name.startswith("builtin")
+    # roughly elliptical: long axis about twice the short one, centred on the origin
+    xmin, xmax, ymin, ymax = track.bounds()
+    assert abs(xmin + xmax) < 0.5 and abs(ymin + ymax) < 0.5
+    c = track.centerline(0.5)
+    ext = np.linalg.svd(c - c.mean(axis=0), compute_uv=False)
+    assert 1.6 < ext[0] / ext[1] < 3.0
+
+
+def test_equidistant_centerline_follows_the_analytic_one(track: Track) -> None:
+    analytic, theta = oval_centerline()
+    pos = track.nearest(analytic[::20])
+    assert np.abs(pos.offset).max() < 0.01
+    # s = 0 is mid-straight, heading north-west (the long axis)
+    assert np.hypot(*(track.point_at(0.0) - analytic[0])) < 0.05
+    assert np.cos(track.heading_at(0.0) - theta[0]) > 0.999
+    assert track.length == pytest.approx(LAP_M, abs=0.05)
+
+
+def test_builtin_is_deterministic_and_rasterises(track: Track) -> None:
+    again = builtin_track()
+    assert np.array_equal(again.inner, track.inner) and np.array_equal(again.outer, track.outer)
+    cm = rasterize_track(track, pixels_per_meter=10.0, margin=3.0)
+    c = track.centerline(0.5)
+    assert cm.sample(c[:, 0], c[:, 1]).max() < 0.06
+    assert np.all(cm.sample(track.outer[::10, 0], track.outer[::10, 1]) > 0.9)
+    assert cm.sample(0.0, 0.0) > 1.0  # the infield
