@@ -1,0 +1,80 @@
+"""``costmap-data label``: project the surveyed track into image-plane and top-down targets."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+
+from costmap_data.cli.common import command, console, parse_size
+
+
+@command
+def label_command(
+    data: Path = typer.Argument(..., help="Data folder holding raw/ and synced/ (output of extract + sync)."),
+    homography: bool = typer.Option(True, "--homography/--no-homography",
+                                    help="Use the paper's flat-ground homography projection (the default)."),
+    survey: Path | None = typer.Option(None, help="Survey: GeoJSON, AutoRally boundaries/cost-map .npz or "
+                                       "track_data.txt (default: the built-in track)."),
+    camera: Path = typer.Option(..., help="ROS camera_info YAML of the logged camera."),
+    extrinsics: Path = typer.Option(..., help="Rig extrinsics YAML (T_base_camera, T_base_imu, T_base_gps)."),
+    input_size: str = typer.Option("640x512", help="Network input size WIDTHxHEIGHT."),
+    td_resolution: float | None = typer.Option(None, help="Top-down target resolution, metres per pixel."),
+    split_by: str | None = typer.Option(None, help="Split unit: run or day."),
+    test_fraction: float | None = typer.Option(None, help="Fraction of runs (or days) held out for test."),
+    workers: int | None = typer.Option(None, help="Parallel processes across runs (default: cores)."),
+    config: Path | None = typer.Option(None, help="YAML/TOML file with label settings."),
+) -> None:
+    """Label every synced run of DATA into DATA/labeled/<run>/ shards and write DATA/manifest.json."""
+    from costmap_data.config import build_config
+    from costmap_data.errors import ConfigError
+    from costmap_data.label.config import LabelConfig
+    from costmap_data.label.label import LabelInputs, label
+
+    if not homography:
+        raise ConfigError("only the homography method is implemented; drop --no-homography")
+    w, h = parse_size(input_size, "--input-size")
+    cfg = build_config(LabelConfig, config, input_size=(w, h), output_size=(w // 4, h // 4),
+                       td_resolution=td_resolution, split_by=split_by, test_fraction=test_fraction,
+                       workers=workers)
+    for path, what in ((camera, "--camera"), (extrinsics, "--extrinsics")):
+        if not path.is_file():
+            raise ConfigError(f"{what} file not found", path=path)
+    if survey is not None and not survey.exists():
+        raise ConfigError("--survey file not found", path=survey)
+    if not data.is_dir():
+        raise ConfigError("data folder not found", path=data, hint="pass the folder given to extract --out")
+
+    def progress(run: str, done: int, total: int) -> None:
+        if done == total:
+            console.print(f"  {run}: {total} frames labelled")
+
+    result = label(LabelInputs(data, survey, camera, extrinsics), cfg, progress)
+    if result.no_op:
+        console.print(f"label: nothing to do, {len(result.up_to_date)} run(s) up to date ({result.manifest})")
+        return
+    total = sum(result.labelled.values())
+    skipped = sum(result.skipped_frames.values())
+    console.print(f"label: {total} frames in {len(result.labelled)} run(s), {skipped} unusable frame(s) left "
+                  f"out, {len(result.up_to_date)} run(s) already done; manifest {result.manifest}")
+
+
+@command
+def show_command(
+    data: Path = typer.Argument(..., help="Data folder with labeled/ shards."),
+    out: Path = typer.Option(..., "--out", help="Folder for the PNG sheets."),
+    run: list[str] | None = typer.Option(None, "--run", help="Run id (repeatable; default: all runs)."),
+    frames: int = typer.Option(4, min=1, help="Sheets per run, evenly spaced."),
+) -> None:
+    """Write PNG sheets (camera + projected track | image-plane target | top-down target + FOV)."""
+    from costmap_data.label.show import show
+
+    result = show(data, out, list(run) if run else None, frames)
+    n = sum(len(v) for v in result.sheets.values())
+    console.print(f"show: {n} sheet(s) in {out}")
+
+
+def register(app: typer.Typer) -> None:
+    """Attach ``label`` and ``show``."""
+    app.command("label")(label_command)
+    app.command("show")(show_command)

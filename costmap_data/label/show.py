@@ -1,0 +1,137 @@
+"""``costmap-data show``: PNG sheets to check labels at a glance (the paper's labelling figure).
+
+Each sheet: the camera image at the network input size with the surveyed boundaries (red) and centreline
+(green) projected onto it through the frame's pose and the exact camera model; the image-plane target; the
+top-down target with the camera's field of view drawn in (white outline).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from costmap_data.errors import InputError
+
+
+@dataclass
+class ShowResult:
+    """Sheets written per run."""
+
+    sheets: dict[str, list[Path]]
+
+
+def _colour(target: np.ndarray, size: tuple[int, int]) -> np.ndarray:
+    img = (np.clip(target.astype(np.float32), 0, 1) * 255).astype(np.uint8)
+    img = cv2.resize(img, size, interpolation=cv2.INTER_NEAREST)
+    return cv2.cvtColor(img, cv2.COLOR_GRAY2BGR)
+
+
+def _polylines(img: np.ndarray, uv: np.ndarray, valid: np.ndarray, colour: tuple[int, int, int]) -> None:
+    h, w = img.shape[:2]
+    ok = valid & (uv[:, 0] > -w) & (uv[:, 0] < 2 * w) & (uv[:, 1] > -h) & (uv[:, 1] < 2 * h)
+    # Split the closed polyline into runs of consecutive visible points.
+    idx = np.flatnonzero(ok)
+    if idx.size < 2:
+        return
+    breaks = np.flatnonzero(np.diff(idx) > 1) + 1
+    for seg in np.split(idx, breaks):
+        if seg.size >= 2:
+            pts = np.round(uv[seg] * 16).astype(np.int32).reshape(-1, 1, 2)
+            cv2.polylines(img, [pts], False, colour, 2, cv2.LINE_AA, shift=4)
+
+
+def render_sheet(shard: object, index: int, track: object | None) -> np.ndarray:
+    """One sheet (BGR uint8) for frame ``index`` of an open labelled shard."""
+    from costmap_data.geometry.camera import CameraModel
+    from costmap_data.geometry.homography import project_ground
+    from costmap_data.geometry.rotations import invert_se3, rot_from_quat
+    from costmap_data.geometry.topdown import TopdownGrid
+    from costmap_data.imaging import decode_at_size
+
+    attrs = shard.attrs  # type: ignore[attr-defined]
+    in_w, in_h = (int(v) for v in attrs["input_size"])
+    camera = CameraModel(width=in_w, height=in_h, K=np.asarray(attrs["camera_K"], np.float64),
+                         D=np.asarray(attrs["camera_D"], np.float64))
+    base_T_camera = np.asarray(attrs["base_T_camera"], np.float64)
+    src = tuple(int(v) for v in attrs["camera_size"])
+    image = decode_at_size(np.asarray(shard["image"][index], np.uint8), (in_w, in_h), src)  # type: ignore[index]
+    map_T_base = np.eye(4)
+    map_T_base[:3, :3] = rot_from_quat(np.asarray(shard["quaternion"][index], np.float64))  # type: ignore[index]
+    map_T_base[:3, 3] = shard["position"][index]  # type: ignore[index]
+    camera_T_map = invert_se3(map_T_base @ base_T_camera)
+    if track is not None:
+        for line, colour in ((track.inner, (0, 0, 255)), (track.outer, (0, 0, 255)),  # type: ignore[attr-defined]
+                             (track.centerline(0.1), (0, 255, 0))):  # type: ignore[attr-defined]
+            pts = np.vstack([line, line[:1]])
+            uv, valid = project_ground(camera, camera_T_map, pts)
+            _polylines(image, uv, valid, colour)
+    ip = _colour(shard["imageplane"][index], (in_w, in_h))  # type: ignore[index]
+    td_arr = shard["topdown"][index]  # type: ignore[index]
+    th, tw = td_arr.shape
+    scale = in_h / th
+    td = _colour(td_arr, (int(round(tw * scale)), in_h))
+    # Field of view: top-down pixels whose ground point the camera sees inside the image.
+    grid = TopdownGrid(tw, th, float(attrs["td_resolution"]))
+    base_pts = grid.base_points().reshape(-1, 2)
+    camera_T_base = invert_se3(base_T_camera)
+    uv, valid = project_ground(camera, camera_T_base, base_pts)
+    inside = valid & (uv[:, 0] >= 0) & (uv[:, 0] <= in_w - 1) & (uv[:, 1] >= 0) & (uv[:, 1] <= in_h - 1)
+    fov = cv2.resize(inside.reshape(th, tw).astype(np.uint8), (td.shape[1], td.shape[0]),
+                     interpolation=cv2.INTER_NEAREST)
+    contours, _ = cv2.findContours(fov, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+    cv2.drawContours(td, contours, -1, (255, 255, 255), 2)
+    cv2.drawContours(td, contours, -1, (255, 128, 0), 1)
+    sheet = np.hstack([image, ip, td])
+    for x, text in ((8, "camera + projected survey"), (in_w + 8, "image-plane target"),
+                    (2 * in_w + 8, "top-down target + FOV")):
+        cv2.putText(sheet, text, (x, 22), cv2.FONT_HERSHEY_SIMPLEX, 0.6, (0, 0, 0), 3, cv2.LINE_AA)
+        cv2.putText(sheet, text, (x, 22), cv2.FONT_HERSHEY_SIMPLEX, 0.6, (255, 255, 255), 1, cv2.LINE_AA)
+    return sheet
+
+
+def show(data_dir: Path, out_dir: Path, runs: list[str] | None = None, frames: int = 4) -> ShowResult:
+    """Write ``frames`` evenly spaced sheets per labelled run (all runs, or ``runs``) into ``out_dir``."""
+    from costmap_data.io import atomic_path
+    from costmap_data.shards import layout
+    from costmap_data.shards.reader import list_shards, open_shard
+    from costmap_data.track import builtin_track, load_survey
+
+    labeled = Path(data_dir) / "labeled"
+    available = sorted(p.name for p in labeled.iterdir() if p.is_dir() and not p.name.startswith(".")) \
+        if labeled.is_dir() else []
+    if not available:
+        raise InputError("no labelled runs", path=labeled, hint="run `costmap-data label` first")
+    chosen = runs or available
+    missing = [r for r in chosen if r not in available]
+    if missing:
+        raise InputError(f"no labelled run(s) {', '.join(missing)}; available: {', '.join(available)}",
+                         path=labeled)
+    result = ShowResult(sheets={})
+    track_cache: dict[str, object | None] = {}
+    for run in chosen:
+        shards = list_shards(labeled / run, layout.SHARD)
+        refs = []
+        for path in shards:
+            with open_shard(path, "costmap-data/labeled") as shard:
+                refs.extend((path, i) for i in range(shard.frames))
+        if not refs:
+            continue
+        pick = np.unique(np.linspace(0, len(refs) - 1, min(frames, len(refs))).astype(int))
+        result.sheets[run] = []
+        for k in pick:
+            path, i = refs[k]
+            with open_shard(path, "costmap-data/labeled") as shard:
+                survey = str(shard.attrs.get("survey", "builtin"))
+                if survey not in track_cache:
+                    track_cache[survey] = builtin_track() if survey == "builtin" else \
+                        load_survey(Path(survey)).track if Path(survey).exists() else None
+                sheet = render_sheet(shard, i, track_cache[survey])
+            target = Path(out_dir) / f"{run}_{k:05d}.png"
+            with atomic_path(target) as tmp:
+                ok, buf = cv2.imencode(".png", sheet)
+                tmp.write_bytes(buf.tobytes())
+            result.sheets[run].append(target)
+    return result

@@ -1,0 +1,146 @@
+"""Per-frame training targets from a pose, the rig and the survey's cost raster.
+
+Top-down target: the cost map cut out in front of the vehicle on the :class:`~costmap_data.geometry.topdown.
+TopdownGrid` (heading-aligned, bottom-row centre = vehicle), one ``cv2.warpAffine`` of the raster per frame.
+
+Image-plane target: the cost of the ground point that each output pixel sees. The output pixels' viewing rays
+are fixed in the camera frame (undistorted once, exactly, through the camera model); per frame they are rotated
+into ``map`` and intersected with the ground plane z = 0, i.e. the paper's flat-ground homography
+``img_H_map = K [r1 r2 t]`` inverted with the lens distortion handled exactly. One ``cv2.remap`` per frame.
+Pixels whose ray does not meet the ground ahead (sky, horizon) are white (1.0) and not *known*.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from costmap_data.geometry.camera import CameraModel
+from costmap_data.geometry.homography import img_H_map as homography_img_H_map
+from costmap_data.geometry.rig import Rig
+from costmap_data.geometry.rotations import invert_se3
+from costmap_data.geometry.topdown import TopdownGrid
+from costmap_data.label.config import LabelConfig
+from costmap_data.track import CostMap
+
+WHITE = 1.0
+"""Target value of 'no track' (the paper's white), and of pixels that see no ground."""
+
+
+@dataclass
+class FrameTargets:
+    """Targets of one frame. All (H, W) arrays are float32 in [0, 1] or uint8 {0, 1}."""
+
+    topdown: np.ndarray
+    topdown_known: np.ndarray
+    imageplane: np.ndarray
+    imageplane_known: np.ndarray
+    img_H_map: np.ndarray
+    """(3, 3) map ground (X, Y, 1) -> network-input pixels (u, v, 1), undistorted pinhole."""
+    img_H_base: np.ndarray
+    """(3, 3) base_link ground (x, y, 1) -> network-input pixels (u, v, 1), undistorted pinhole."""
+
+
+def raster_affine(costmap: CostMap) -> np.ndarray:
+    """(2, 3) affine taking map (x, y) metres to raster (col, row) pixel coordinates, cell centres at integers.
+
+    Cell (row i, col j) of ``channel0`` covers x in [xmin + j/ppm, xmin + (j+1)/ppm), likewise y with rows.
+    """
+    ppm = float(costmap.pixels_per_meter)
+    xmin, ymin = float(costmap.x_bounds[0]), float(costmap.y_bounds[0])
+    return np.array([[ppm, 0.0, -xmin * ppm - 0.5], [0.0, ppm, -ymin * ppm - 0.5]])
+
+
+def _compose(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Compose 2x3 affines: (a ∘ b)(p) = a(b(p))."""
+    a3 = np.vstack([a, [0.0, 0.0, 1.0]])
+    b3 = np.vstack([b, [0.0, 0.0, 1.0]])
+    return (a3 @ b3)[:2]
+
+
+class TargetBuilder:
+    """Builds :class:`FrameTargets` for poses ``map_T_base``; precomputes everything that is pose-independent."""
+
+    def __init__(self, rig: Rig, costmap: CostMap, config: LabelConfig) -> None:
+        self.rig = rig
+        self.config = config
+        self.costmap = costmap
+        cost = np.clip(costmap.channel0, 0.0, WHITE).astype(np.float32)
+        # Channel 0: cost; channel 1: 1 inside the raster. One warp gives the target and its 'known' mask,
+        # and the border value (WHITE, 0) marks everything outside the survey's raster as white and unknown.
+        self._raster = np.ascontiguousarray(np.dstack([cost, np.ones_like(cost)]))
+        self._map_to_raster = raster_affine(costmap)
+        self.grid = TopdownGrid(config.td_size[0], config.td_size[1], config.td_resolution)
+        # Top-down: output pixel (c, r) -> base (x fwd, y left), affine.
+        gw, gh, res = self.grid.width, self.grid.height, self.grid.resolution
+        # x_fwd = (H - 1 - r) * res, y_left = ((W - 1) / 2 - c) * res
+        self._base_from_td = np.array([[0.0, -res, (gh - 1) * res], [-res, 0.0, (gw - 1) / 2 * res]])
+        # Image plane: rays of the output pixels in the camera optical frame, (Ho, Wo, 3).
+        ow, oh = config.output_size
+        self.output_camera: CameraModel = rig.camera.scaled(ow, oh)
+        self.input_camera: CameraModel = rig.camera.scaled(*config.input_size)
+        self._rays_cam = self.output_camera.pixel_rays().reshape(-1, 3).astype(np.float64)
+
+    # ------------------------------------------------------------------ top-down
+    def topdown(self, map_T_base: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Top-down target and known mask for one pose: ((H, W) float32, (H, W) uint8)."""
+        yaw = float(np.arctan2(map_T_base[1, 0], map_T_base[0, 0]))
+        c, s = np.cos(yaw), np.sin(yaw)
+        map_from_base = np.array([[c, -s, map_T_base[0, 3]], [s, c, map_T_base[1, 3]]])
+        m = _compose(self._map_to_raster, _compose(map_from_base, self._base_from_td))
+        size = (self.grid.width, self.grid.height)
+        flags = cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP
+        out = cv2.warpAffine(self._raster, m, size, flags=flags, borderMode=cv2.BORDER_CONSTANT,
+                             borderValue=(WHITE, 0.0, 0.0, 0.0))
+        return np.ascontiguousarray(out[..., 0]), (out[..., 1] > 0.999).astype(np.uint8)
+
+    # --------------------------------------------------------------- image plane
+    def ground_points(self, map_T_base: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Map ground points seen by the output pixels: ((Ho, Wo, 2) metres, (Ho, Wo) bool seen)."""
+        map_T_cam = map_T_base @ self.rig.base_T_camera
+        rot, origin = map_T_cam[:3, :3], map_T_cam[:3, 3]
+        d = self._rays_cam @ rot.T  # (P, 3) ray directions in map
+        dz = d[:, 2]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t = -origin[2] / dz
+        seen = (dz < -1e-9) & (t > 0) & (t * np.hypot(d[:, 0], d[:, 1]) < self.config.max_ground_range)
+        t = np.where(seen, t, 0.0)
+        pts = origin[:2] + t[:, None] * d[:, :2]
+        ow, oh = self.config.output_size
+        return pts.reshape(oh, ow, 2), seen.reshape(oh, ow)
+
+    def imageplane(self, map_T_base: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Image-plane target and known mask for one pose: ((Ho, Wo) float32, (Ho, Wo) uint8)."""
+        pts, seen = self.ground_points(map_T_base)
+        a = self._map_to_raster
+        mapx = (a[0, 0] * pts[..., 0] + a[0, 2]).astype(np.float32)
+        mapy = (a[1, 1] * pts[..., 1] + a[1, 2]).astype(np.float32)
+        mapx[~seen] = -1e6
+        mapy[~seen] = -1e6
+        out = cv2.remap(self._raster, mapx, mapy, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT,
+                        borderValue=(WHITE, 0.0, 0.0, 0.0))
+        target = np.ascontiguousarray(out[..., 0])
+        known = seen & (out[..., 1] > 0.999)
+        target[~seen] = WHITE
+        return target, known.astype(np.uint8)
+
+    # ----------------------------------------------------------------- homography
+    def homographies(self, map_T_base: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``img_H_map`` and ``img_H_base`` at the network input size, each (3, 3).
+
+        Kept unnormalised (``K [r1 r2 t]`` with metric t), so the projective w of a ground point is its depth
+        along the optical axis: w <= 0 means behind the camera. (Dividing by H[2,2] could flip that sign.)
+        """
+        k = self.input_camera.K
+        camera_T_map = invert_se3(map_T_base @ self.rig.base_T_camera)
+        camera_T_base = invert_se3(self.rig.base_T_camera)
+        return homography_img_H_map(k, camera_T_map), homography_img_H_map(k, camera_T_base)
+
+    def build(self, map_T_base: np.ndarray) -> FrameTargets:
+        """All targets of one frame for the pose ``map_T_base`` (4, 4)."""
+        td, td_known = self.topdown(map_T_base)
+        ip, ip_known = self.imageplane(map_T_base)
+        h_map, h_base = self.homographies(map_T_base)
+        return FrameTargets(td, td_known, ip, ip_known, h_map, h_base)
