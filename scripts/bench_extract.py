@@ -13,6 +13,7 @@ Prints ratios (extract / floor; 2 workers / 1 worker). Usage: ``python scripts/b
 from __future__ import annotations
 
 import argparse
+import os
 import shutil
 import tempfile
 import time
@@ -86,6 +87,8 @@ def run_extract(bags: list[Path], out: Path, check: str, workers: int) -> float:
     from costmap_data.bags.extract import extract
 
     shutil.rmtree(out, ignore_errors=True)
+    for bag in bags:  # a new mtime: no cached input hash from an earlier timing in this process
+        os.utime(bag, ns=(time.time_ns(), time.time_ns()))
     t = time.perf_counter()
     result = extract(bags, out, ExtractConfig(image_check=check), workers=workers)
     took = time.perf_counter() - t

@@ -24,7 +24,7 @@ import tempfile
 import threading
 from collections import Counter
 from collections.abc import Callable, Sequence
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -37,6 +37,7 @@ from costmap_data.errors import CostmapDataError
 REPORT = "extract_report.json"
 STAGE = "extract"
 SERIES_ROLES = ("imu", "gps", "odom", "chassis", "camera_info")
+IMU_TYPE = "sensor_msgs/msg/Imu"
 
 ProgressFn = Callable[[str, int, int], None]
 """``progress(run_id, done, total)``: messages of the role topics read so far, of ``total``."""
@@ -123,13 +124,17 @@ def _swap(tmp: Path, final: Path) -> None:
 def _extract_into(source: BagSource, out: Path, config: ExtractConfig, progress: ProgressFn | None) -> RunResult:
     from costmap_data.bags.frames import COMPRESSED, FrameSink, parse_compressed
     from costmap_data.bags.reader import open_bag
-    from costmap_data.bags.series import Collector
+    from costmap_data.bags.series import Collector, parse_imu
     from costmap_data.io import atomic_write_json
     from costmap_data.shards.layout import FRAMES, RAW_FRAMES, RAW_SERIES, SERIES
     from costmap_data.shards.writer import InputRecord, ShardSetWriter, write_file
 
     decode_errors = _decode_errors()
-    records = [InputRecord.of(p) for p in source.paths]
+    # The inputs' sha256 (recorded in every shard) is computed in a thread while the log is read; frames are
+    # buffered (up to FrameSink.max_buffer_bytes) until it is known, because the frame writer records it.
+    hasher = ThreadPoolExecutor(max_workers=1, thread_name_prefix="hash-inputs")
+    hashing = hasher.submit(lambda: [InputRecord.of(p) for p in source.paths])
+    hasher.shutdown(wait=False)
     warnings: list[str] = []
     with open_bag(source, config.typestore) as reader:
         warnings.extend(reader.warnings)
@@ -140,12 +145,13 @@ def _extract_into(source: BagSource, out: Path, config: ExtractConfig, progress:
         cam = roles["camera"]
         if cam.topic is not None and cam.msgtype is not None:
             def make_writer(folder: Path, attrs: dict[str, Any]) -> ShardSetWriter:
-                return ShardSetWriter(folder, FRAMES, RAW_FRAMES, config=config, inputs=records,
+                return ShardSetWriter(folder, FRAMES, RAW_FRAMES, config=config, inputs=hashing.result(),
                                       max_shard_bytes=config.max_shard_bytes, attrs=attrs)
 
             sink = FrameSink(out, cam.topic, cam.msgtype, config.use_log_time,
                              config.image_check.value == "decode", make_writer,
-                             threads=min(4, os.cpu_count() or 1) if config.image_check.value == "decode" else 1)
+                             threads=min(4, os.cpu_count() or 1) if config.image_check.value == "decode" else 1,
+                             ready=hashing.done)
         for role in SERIES_ROLES:
             c = roles[role]
             if c.topic is not None and c.msgtype is not None:
@@ -171,6 +177,14 @@ def _extract_into(source: BagSource, out: Path, config: ExtractConfig, progress:
                     else:
                         assert sink is not None
                         sink.add(decoded, msg.log_time_ns)
+                        continue
+                if msg.msgtype == IMU_TYPE and not to_sink:
+                    try:
+                        header_ns, frame_id, row = parse_imu(msg.data, reader.is_ros1)
+                    except ValueError:
+                        pass  # not the standard layout: decode it the slow way below
+                    else:
+                        collectors[msg.topic].add_row(row, header_ns, frame_id, "", msg.log_time_ns)
                         continue
                 try:
                     decoded = reader.deserialize(msg.data, msg.msgtype)
@@ -252,7 +266,7 @@ def _extract_into(source: BagSource, out: Path, config: ExtractConfig, progress:
     if not any(m.count for m in reader.topics.values()):
         warnings.append("the log holds no messages")
 
-    write_file(out / SERIES, RAW_SERIES, config=config, inputs=records, groups=groups, group_attrs=group_attrs,
+    write_file(out / SERIES, RAW_SERIES, config=config, inputs=hashing.result(), groups=groups, group_attrs=group_attrs,
                attrs={"source": source.label, "run": source.run_id})
     report = {
         "source": source.label,

@@ -101,6 +101,8 @@ class FrameSink:
     decode: bool
     make_writer: Callable[[Path, dict[str, Any]], Any]
     threads: int = 2
+    ready: Callable[[], bool] = lambda: True
+    max_buffer_bytes: int = 256 << 20
     dropped: Counter[str] = field(default_factory=Counter)
     first_error: dict[str, str] = field(default_factory=dict)
     out_of_order: int = 0
@@ -114,6 +116,7 @@ class FrameSink:
         self.queue: deque[tuple[Future[tuple[bytes, FrameInfo]] | tuple[bytes, FrameInfo] | FrameError,
                                 int, int, int]] = deque()
         self.batch: list[tuple[int, int, int, bytes, FrameInfo]] = []
+        self.buffered = 0
         self.stamps: list[int] = []
         self.writer: Any = None
         self.last: int | None = None
@@ -158,8 +161,11 @@ class FrameSink:
             self.sorted = False
         self.last = stamp if self.last is None else max(self.last, stamp)
         self.batch.append((stamp, header, log_ns, data, info))
+        self.buffered += len(data)
         self.stamps.append(stamp)
-        if len(self.batch) >= BATCH:
+        if len(self.batch) >= BATCH and (
+            self.writer is not None or self.buffered > self.max_buffer_bytes or self.ready()
+        ):
             self._flush()
 
     def _flush(self) -> None:
@@ -179,6 +185,7 @@ class FrameSink:
             "height": np.array([r[4].height for r in rows], np.int32),
         })
         self.batch = []
+        self.buffered = 0
 
     def close(self) -> list[Path]:
         """Finish: write the last frames, re-sort if needed; returns the shard paths."""

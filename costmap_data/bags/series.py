@@ -110,6 +110,43 @@ def camera_info_row(msg: Any) -> dict[str, Any]:
     }
 
 
+_IMU_DOUBLES = 4 + 9 + 3 + 9 + 3 + 9
+
+
+def parse_imu(raw: bytes | memoryview, is_ros1: bool) -> tuple[int, str, dict[str, Any]]:
+    """(header stamp ns, frame_id, row) of a serialised ``sensor_msgs/Imu`` without the generic decoder.
+
+    After the header the message is 37 float64 (orientation 4, its covariance 9, angular velocity 3, covariance
+    9, linear acceleration 3, covariance 9); CDR aligns them to 8 bytes. Raises ValueError when the size does
+    not add up (big-endian CDR, an unexpected definition): the caller then deserialises normally.
+    """
+    buf = memoryview(raw).cast("B")
+    if is_ros1:
+        if len(buf) < 16:
+            raise ValueError("too short")
+        sec, nsec = int.from_bytes(buf[4:8], "little"), int.from_bytes(buf[8:12], "little")
+        n = int.from_bytes(buf[12:16], "little")
+        frame_id = bytes(buf[16:16 + n])
+        pos = 16 + n
+    else:
+        if len(buf) < 16 or bytes(buf[:2]) != b"\x00\x01":
+            raise ValueError("not little-endian CDR")
+        buf = buf[4:]
+        sec, nsec = int.from_bytes(buf[0:4], "little", signed=True), int.from_bytes(buf[4:8], "little")
+        n = int.from_bytes(buf[8:12], "little")
+        frame_id = bytes(buf[12:12 + n]).rstrip(b"\0")
+        pos = (12 + n + 7) & ~7
+    if len(buf) - pos != 8 * _IMU_DOUBLES:
+        raise ValueError("size does not match sensor_msgs/Imu")
+    v = np.frombuffer(buf[pos:], "<f8")
+    row = {
+        "orientation": v[0:4].tolist(), "orientation_covariance": v[4:13].copy(),
+        "angular_velocity": v[13:16].tolist(), "angular_velocity_covariance": v[16:25].copy(),
+        "linear_acceleration": v[25:28].tolist(), "linear_acceleration_covariance": v[28:37].copy(),
+    }
+    return sec * 1_000_000_000 + nsec, frame_id.decode("utf-8"), row
+
+
 ROW_MAKERS: dict[str, Callable[[Any], dict[str, Any]]] = {
     "imu": imu_row, "gps": gps_row, "odom": odom_row, "chassis": chassis_row, "camera_info": camera_info_row,
 }
@@ -187,13 +224,19 @@ class Collector:
     def add(self, msg: Any, log_ns: int) -> None:
         """Add one decoded message (raises ValueError/AttributeError for a malformed one)."""
         row = self.make(msg)
-        stamp = self.chooser.choose(header_stamp_ns(msg), log_ns)
+        header = getattr(msg, "header", None)
+        self.add_row(row, header_stamp_ns(msg), str(getattr(header, "frame_id", "")),
+                     str(getattr(msg, "child_frame_id", "")), log_ns)
+
+    def add_row(self, row: dict[str, Any], header_ns: int | None, frame_id: str, child_frame_id: str,
+                log_ns: int) -> None:
+        """Add one row made without a decoded message (see :func:`parse_imu`)."""
+        stamp = self.chooser.choose(header_ns, log_ns)
         if stamp is None:
             self.dropped["zero_header_stamp"] += 1
             return
         if not self.rows:
-            self.frame_id = str(getattr(getattr(msg, "header", None), "frame_id", ""))
-            self.child_frame_id = str(getattr(msg, "child_frame_id", ""))
+            self.frame_id, self.child_frame_id = frame_id, child_frame_id
         self.rows.append(row)
         self.stamps.append(stamp)
 

@@ -218,3 +218,64 @@ def test_autorally_topics_detected_among_distractors(tmp_path: Path) -> None:
         choose_roles(topics, TopicRoles(imu="/nope"))
     with pytest.raises(TopicRoleError, match="cannot use"):
         choose_roles(topics, TopicRoles(imu=GPS))
+
+
+@pytest.mark.parametrize("ros1", [True, False])
+@pytest.mark.parametrize("frame_id", ["", "i", "imu", "imu_link", "base_imu_x"])
+def test_imu_fast_path_equals_generic_rows(ros1: bool, frame_id: str) -> None:
+    from costmap_data.bags.series import imu_row, parse_imu
+
+    store = make_typestore("ros1_noetic" if ros1 else "ros2_humble")
+    rng = np.random.default_rng(len(frame_id))
+    msg = build(store, TYPES[IMU], {
+        **stamp(T0 + 987), "header.frame_id": frame_id, "orientation.x": 0.1, "orientation.w": 0.99,
+        "angular_velocity.y": -0.5, "linear_acceleration.z": 9.81,
+        "orientation_covariance": rng.normal(size=9), "angular_velocity_covariance": rng.normal(size=9),
+        "linear_acceleration_covariance": rng.normal(size=9)})
+    raw = (store.serialize_ros1 if ros1 else store.serialize_cdr)(msg, TYPES[IMU])
+    header_ns, fid, row = parse_imu(raw, ros1)
+    assert header_ns == T0 + 987 and fid == frame_id
+    expect = imu_row(msg)
+    assert row.keys() == expect.keys()
+    for key in row:
+        np.testing.assert_array_equal(row[key], expect[key])
+    with pytest.raises(ValueError):
+        parse_imu(raw[:-8], ros1)
+
+
+def test_metadata_promising_more_than_reader_yields_is_a_warning(tmp_path: Path) -> None:
+    import yaml
+
+    syn = make_log(tmp_path / "bags", "sqlite3")
+    meta_path = syn.path / "metadata.yaml"
+    meta = yaml.safe_load(meta_path.read_text())
+    for entry in meta["rosbag2_bagfile_information"]["topics_with_message_count"]:
+        if entry["topic_metadata"]["name"] == GPS:
+            entry["message_count"] = 7  # the storage holds 3
+    meta_path.write_text(yaml.safe_dump(meta))
+    (run,) = extract([syn.path], tmp_path / "DATA", ExtractConfig()).runs
+    report = json.loads((tmp_path / "DATA" / "raw" / "run1" / REPORT).read_text())
+    assert report["topics"][GPS] == {"type": TYPES[GPS], "messages": 7, "extracted": 3, "dropped": 4,
+                                     "reasons": {"not_yielded": 4}}
+    warning = f"{GPS}: the log's metadata promises 7 messages but the reader yielded 3"
+    assert any(w.startswith(warning) for w in report["warnings"])
+    assert any(w.startswith(warning) for w in run.warnings)  # the CLI prints these
+
+
+def test_undecodable_message_dropped_rest_extracted(tmp_path: Path) -> None:
+    from rosbags.rosbag1 import Writer
+
+    store = make_typestore("ros1_noetic")
+    good = build(store, TYPES[CHASSIS], {**stamp(T0), "steering": 0.5})
+    (tmp_path / "bags").mkdir()
+    with Writer(tmp_path / "bags" / "bad.bag") as w:
+        conn = w.add_connection(CHASSIS, TYPES[CHASSIS], typestore=store)
+        w.write(conn, T0, store.serialize_ros1(good, TYPES[CHASSIS]))
+        w.write(conn, T0 + 1, b"\x01\x02\x03")  # cut-off payload
+        w.write(conn, T0 + 2, store.serialize_ros1(build(store, TYPES[CHASSIS], {**stamp(T0 + 5)}), TYPES[CHASSIS]))
+    (run,) = extract([tmp_path / "bags"], tmp_path / "DATA", ExtractConfig()).runs
+    assert run.status == "done"
+    report = json.loads((tmp_path / "DATA" / "raw" / "bad" / REPORT).read_text())
+    assert report["topics"][CHASSIS]["extracted"] == 2
+    assert report["topics"][CHASSIS]["reasons"] == {"undecodable": 1}
+    assert any("could not be decoded" in w for w in report["warnings"])
