@@ -1,0 +1,95 @@
+"""The evaluation's figures, built from labelled frames and a :class:`~costmap_data.evaluate.model_io.Predictor`.
+
+- ``frames.png``: one row each for the best, median and worst frame: input | truth | prediction | error.
+- ``reprojection.png``: the paper's comparison: input | image-plane map (prediction, or truth for a top-down
+  run) | that map projected onto the ground into the top-down frame (the camera's field of view is all it
+  covers) | the top-down map (prediction for a top-down run, truth otherwise).
+- ``ablation_<n>.png``: per box size, the sensitivity map over the input image (black = no error increase,
+  white = the largest).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from costmap_data.evaluate.figures import (
+    cost_image,
+    error_image,
+    hstack_rows,
+    label,
+    overlay_heatmap,
+    save_png,
+)
+
+ROW_HEIGHT = 256
+
+
+def _frame(ref: Any) -> dict[str, Any]:
+    from costmap_data.evaluate.evaluate import _pose
+    from costmap_data.shards.reader import open_shard
+
+    with open_shard(ref.path, "costmap-data/labeled") as shard:
+        i = ref.index
+        keys = ("topdown", "topdown_score_mask", "imageplane", "imageplane_score_mask", "img_H_map")
+        d: dict[str, Any] = {k: np.asarray(shard[k][i]) for k in keys}
+        d["image"] = np.asarray(shard["image"][i], np.uint8)
+        d["src"] = tuple(int(v) for v in shard.attrs["camera_size"])
+        d["pose"] = _pose(shard, i)
+    return d
+
+
+def _input_panel(predictor: Any, d: Mapping[str, Any]) -> np.ndarray:
+    import cv2
+
+    img = predictor.decode([d["image"]], d["src"])[0]
+    scale = ROW_HEIGHT / img.shape[0]
+    return cv2.resize(img, (int(round(img.shape[1] * scale)), ROW_HEIGHT), interpolation=cv2.INTER_AREA)
+
+
+def frame_grid(path: Path, predictor: Any, picks: Mapping[str, Any], reprojector: Any) -> Path:
+    """Input | truth | prediction | error rows for the picked frames (e.g. best, median, worst)."""
+    rows = []
+    t = predictor.target
+    for name, ref in picks.items():
+        d = _frame(ref)
+        pred = predictor.predict_encoded([d["image"]], d["src"])[0]
+        rows.append([
+            label(_input_panel(predictor, d), f"{name}: {ref.run} #{ref.index} score {ref.score:.3f}"),
+            label(cost_image(d[t], ROW_HEIGHT), f"truth ({t})"),
+            label(cost_image(pred, ROW_HEIGHT), "prediction"),
+            label(error_image(pred, d[t], d[f"{t}_score_mask"], ROW_HEIGHT), "|error| on track"),
+        ])
+    return save_png(path, hstack_rows(rows))
+
+
+def reprojection_figure(path: Path, predictor: Any, ref: Any, reprojector: Any) -> Path:
+    """The paper's reprojection comparison for one frame."""
+    d = _frame(ref)
+    pred = predictor.predict_encoded([d["image"]], d["src"])[0]
+    if predictor.target == "imageplane":
+        ip, ip_name, td, td_name = pred, "image-plane prediction", d["topdown"], "top-down truth"
+    else:
+        ip, ip_name, td, td_name = d["imageplane"], "image-plane truth", pred, "top-down prediction"
+    projected, covered = reprojector.project(ip, d["img_H_map"], d["pose"])
+    row = [
+        label(_input_panel(predictor, d), f"{ref.run} #{ref.index}"),
+        label(cost_image(ip, ROW_HEIGHT), ip_name),
+        label(cost_image(projected, ROW_HEIGHT, covered), "projected to the ground (FOV)"),
+        label(cost_image(td, ROW_HEIGHT), td_name),
+    ]
+    return save_png(path, hstack_rows([row]))
+
+
+def ablation_figure(path: Path, predictor: Any, encoded: np.ndarray, src: tuple[int, int],
+                    sensitivities: Sequence[Any]) -> Path:
+    """Sensitivity maps of one frame, one panel per box size, over the network's input image."""
+    img = predictor.decode([encoded], src)[0]
+    h, w = img.shape[:2]
+    panels = [label(img.copy(), "input")]
+    for s in sensitivities:
+        panels.append(label(overlay_heatmap(img, s.heatmap((w, h))), f"box {s.box}px"))
+    return save_png(path, hstack_rows([panels]))
