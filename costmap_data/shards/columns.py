@@ -36,6 +36,12 @@ class Column:
         return self.dtype
 
 
+def _frozen(values: Any) -> list[Any]:
+    """A list of the values with bytearray/memoryview copied to bytes: the writer hashes and writes them later
+    (on another thread), so a caller reusing its buffer must not change what gets stored."""
+    return [bytes(v) if isinstance(v, bytearray | memoryview) else v for v in values]
+
+
 def is_bytes(v: Any) -> bool:
     return isinstance(v, bytes | bytearray | memoryview)
 
@@ -58,7 +64,7 @@ def column_from_batch(name: str, values: Any) -> tuple[Column, Any, int]:
     """Infer a column from a batch; returns it, the normalised values and the row count."""
     if isinstance(values, list | tuple) and values and (is_bytes(values[0]) or isinstance(values[0], str)):
         kind = dg.BYTES if is_bytes(values[0]) else dg.STR
-        return Column(name, kind, np.dtype(object), ()), list(values), len(values)
+        return Column(name, kind, np.dtype(object), ()), _frozen(values), len(values)
     kind, arr = kind_of_value(name, values)
     if kind != dg.FIXED or arr is None or arr.ndim == 0:
         raise ShardError(f"dataset {name!r}: a batch needs a leading frame axis (an array or a list)")
@@ -83,7 +89,7 @@ def normalise(col: Column, values: Any) -> tuple[Any, int]:
             arr = arr.astype(col.dtype)
         return arr, int(arr.shape[0])
     want = is_bytes if col.kind == dg.BYTES else (lambda v: isinstance(v, str))
-    vals = list(values)
+    vals = _frozen(values)
     for v in vals:
         if not want(v):
             raise ShardError(f"dataset {col.name!r}: expected {col.kind} per frame, got {type(v).__name__}")

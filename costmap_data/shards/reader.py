@@ -277,7 +277,7 @@ def is_complete(path: Path) -> bool:
     """Whether ``path`` opens as HDF5 and carries the ``complete`` marker."""
     try:
         with _h5open(path) as h5:
-            return bool(h5.attrs.get("complete", False) is True or h5.attrs.get("complete", False) == np.True_)
+            return py_value(h5.attrs.get("complete")) is True
     except OSError:
         return False
 

@@ -21,6 +21,7 @@ import os
 import tempfile
 import uuid
 from collections.abc import Mapping, Sequence
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 from types import TracebackType
@@ -80,6 +81,7 @@ class _Open:
     written: int = 0
     payload: int = 0
     digests: dict[str, Any] | None = None
+    hashing: list[Future[None]] | None = None
     nbytes: dict[str, int] | None = None
 
 
@@ -131,6 +133,7 @@ class ShardSetWriter:
         self._done: list[_Open] = []
         self._frames = 0
         self._closed = False
+        self._pool: ThreadPoolExecutor | None = None
         self.folder.mkdir(parents=True, exist_ok=True)
         remove_temporaries(self.folder, pattern)
 
@@ -184,6 +187,7 @@ class ShardSetWriter:
             self._flush()
             if self._cur is not None and self._cur.frames:
                 self._finish_current()
+            self._stop_hasher()
             count = len(self._done)
             for shard in self._done:
                 import h5py
@@ -232,7 +236,18 @@ class ShardSetWriter:
         if self._closed:
             raise ShardError("shard writer is already closed")
 
+    def _hasher(self) -> ThreadPoolExecutor:
+        if self._pool is None:
+            self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="shard-digest")
+        return self._pool
+
+    def _stop_hasher(self) -> None:
+        if self._pool is not None:
+            self._pool.shutdown(wait=True, cancel_futures=True)
+            self._pool = None
+
     def _abort(self) -> None:
+        self._stop_hasher()
         shards = self._done + ([self._cur] if self._cur is not None else [])
         for shard in shards:
             if shard.h5 is not None:
@@ -316,7 +331,11 @@ class ShardSetWriter:
             ds = cur.h5[name]
             ds.resize(b, axis=0)
             write_rows(ds, a, col, values)
-            dg.update_digest(cur.digests[name], col.kind, values)
+            # hashlib releases the GIL: hashing on a helper thread overlaps the HDF5 write (one thread, so the
+            # blocks of each dataset are fed in order)
+            cur.hashing = (cur.hashing or []) + [
+                self._hasher().submit(dg.update_digest, cur.digests[name], col.kind, values)
+            ]
             cur.nbytes[name] += dg.payload_bytes(col.kind, values)
         cur.written = b
         self._pending, self._pending_bytes = [], 0
@@ -326,6 +345,9 @@ class ShardSetWriter:
         if cur is None or cur.h5 is None or self._cols is None:
             return
         assert cur.digests is not None and cur.nbytes is not None
+        for job in cur.hashing or []:
+            job.result()
+        cur.hashing = None
         try:
             _finish_datasets(cur.h5, self._cols, cur.digests, cur.nbytes)
             _set_dataset_attrs(cur.h5, self._dataset_attrs)
