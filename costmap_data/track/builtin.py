@@ -12,6 +12,8 @@ sqrt(mu g R) = 5.6 m/s), width 2.5 m +- 0.3 m.
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
 from costmap_data.geometry.geodesy import MARIETTA_DATUM
@@ -87,7 +89,15 @@ def width_profile(s: np.ndarray, lap: float = LAP_M, width: float = WIDTH_M) -> 
 
 
 def builtin_track() -> Track:
-    """The default track: Marietta-like oval (70 m lap, 2.2-2.8 m wide, tightest radius 4.5 m), datum Marietta."""
+    """The default track: Marietta-like oval (70 m lap, 2.2-2.8 m wide, tightest radius 4.5 m), datum Marietta.
+
+    Each call returns an independent copy of one cached, validated track.
+    """
+    return _builtin_prototype().copy()
+
+
+@functools.lru_cache(maxsize=1)
+def _builtin_prototype() -> Track:
     center, theta = oval_centerline()
     s = np.arange(len(center)) * (LAP_M / len(center))
     half = 0.5 * width_profile(s)

@@ -18,8 +18,9 @@ MIN_VERTICES = 3
 MIN_AREA_M2 = 1e-2
 """A ring enclosing less than this is degenerate (all points on a line, or a speck)."""
 
-INTERSECTION_CHECK_SEGMENTS = 1200
-"""Rings with more vertices are resampled to this many before the (pairwise) self-intersection test."""
+INTERSECTION_CHECK_SPACING_M = 0.05
+"""Rings with vertices closer than this on average are resampled at this spacing before the intersection tests,
+so loops of survey noise smaller than a few centimetres are not reported as crossings."""
 
 
 def as_ring(points: Any, what: str, path: Path | str | None = None) -> np.ndarray:
@@ -166,48 +167,50 @@ def _cross(o: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 
 def _crossing_pairs(
-    a0: np.ndarray, a1: np.ndarray, b0: np.ndarray, b1: np.ndarray, same: bool, chunk: int = 256
+    a0: np.ndarray, a1: np.ndarray, b0: np.ndarray, b1: np.ndarray, same: bool
 ) -> tuple[int, int] | None:
-    """First pair (i, j) of properly crossing segments a_i, b_j (adjacent segments skipped when ``same``)."""
-    n, m = len(a0), len(b0)
-    bmin = np.minimum(b0, b1)
-    bmax = np.maximum(b0, b1)
-    for lo in range(0, n, chunk):
-        hi = min(n, lo + chunk)
-        p0 = a0[lo:hi, None, :]
-        p1 = a1[lo:hi, None, :]
-        amin = np.minimum(p0, p1)
-        amax = np.maximum(p0, p1)
-        box = np.all((amin <= bmax[None]) & (amax >= bmin[None]), axis=-1)
-        if not box.any():
-            continue
-        d1 = _cross(p0, p1, b0[None])
-        d2 = _cross(p0, p1, b1[None])
-        d3 = _cross(b0[None], b1[None], p0)
-        d4 = _cross(b0[None], b1[None], p1)
-        hit = box & (d1 * d2 < 0) & (d3 * d4 < 0)
-        if same:
-            i = np.arange(lo, hi)[:, None]
-            j = np.arange(m)[None, :]
-            gap = np.abs(i - j)
-            hit &= (gap > 1) & (gap < m - 1)
-        if hit.any():
-            i, j = np.argwhere(hit)[0]
-            return int(lo + i), int(j)
-    return None
+    """First pair (i, j) of properly crossing segments a_i, b_j (adjacent segments skipped when ``same``).
+
+    Candidate pairs are those whose midpoints are closer than the two longest segments' half lengths summed
+    (a KD-tree query); only those are tested exactly.
+    """
+    from scipy.spatial import cKDTree
+
+    mid_a, mid_b = 0.5 * (a0 + a1), 0.5 * (b0 + b1)
+    len_a, len_b = np.hypot(*(a1 - a0).T), np.hypot(*(b1 - b0).T)
+    radius = 0.5 * (len_a.max() + len_b.max()) * (1.0 + 1e-9)
+    tree_a = cKDTree(mid_a)
+    if same:
+        pairs = tree_a.query_pairs(radius, output_type="ndarray")
+    else:
+        hits = tree_a.query_ball_tree(cKDTree(mid_b), radius)
+        pairs = np.array([(i, j) for i, js in enumerate(hits) for j in js], dtype=np.int64).reshape(-1, 2)
+    if len(pairs) == 0:
+        return None
+    i, j = pairs[:, 0], pairs[:, 1]
+    if same:
+        m = len(a0)
+        gap = np.abs(i - j)
+        ok = (gap > 1) & (gap < m - 1)
+        i, j = i[ok], j[ok]
+    p0, p1, q0, q1 = a0[i], a1[i], b0[j], b1[j]
+    hit = (_cross(p0, p1, q0) * _cross(p0, p1, q1) < 0) & (_cross(q0, q1, p0) * _cross(q0, q1, p1) < 0)
+    if not hit.any():
+        return None
+    order = np.lexsort((j[hit], i[hit]))[0]
+    return int(i[hit][order]), int(j[hit][order])
 
 
 def _check_ring(ring: np.ndarray) -> np.ndarray:
-    if len(ring) <= INTERSECTION_CHECK_SEGMENTS:
-        return ring
-    return resample(ring, count=INTERSECTION_CHECK_SEGMENTS)
+    count = int(np.ceil(perimeter(ring) / INTERSECTION_CHECK_SPACING_M))
+    return ring if len(ring) <= count else resample(ring, count=count)
 
 
 def find_self_intersection(ring: np.ndarray) -> np.ndarray | None:
     """A point where the ring crosses itself, or ``None``.
 
-    Rings with more than :data:`INTERSECTION_CHECK_SEGMENTS` vertices are resampled first, so loops smaller than
-    about ``perimeter / INTERSECTION_CHECK_SEGMENTS`` (survey noise) are not reported.
+    Densely sampled rings are resampled at :data:`INTERSECTION_CHECK_SPACING_M` first, so loops of survey noise
+    smaller than that are not reported.
     """
     r = _check_ring(ring)
     a0, a1 = _segments(r)

@@ -27,8 +27,9 @@ Real surveys are often not closed exactly (AutoRally's Marietta boundaries leave
 CLOSING_GAP_SEGMENTS = 20.0
 """... and longer than this many typical (median) segments: a coarse polygon's closing edge is not a gap."""
 
-CENTERLINE_GRID_M = 0.05
-"""Cell size of the distance grid whose zero level (equal distance to both boundaries) gives the centreline."""
+CENTERLINE_GRID_M = 0.1
+"""Cell size of the distance grid whose zero level (equal distance to both boundaries) gives the centreline
+(linear interpolation of the smooth distance difference: well below 1 mm off the exact equidistant line)."""
 
 CENTERLINE_SPACING_M = 0.02
 """Spacing of the stored fine centreline (resampled from the contour)."""
@@ -65,8 +66,10 @@ class Track:
     ``inner`` ``(N, 2)`` and ``outer`` ``(M, 2)``: closed rings (last point != first point), stored
     counter-clockwise. ``datum`` is the WGS84 origin of the frame when known (GeoJSON surveys, the builtin
     track), ``None`` for boundaries given only in local metres. Construction validates: shapes, finite values,
-    at least 3 distinct points, non-degenerate area, closing gap, no self-intersection, the two boundaries do
-    not cross and the inner one lies inside the outer one; failures raise :class:`BoundaryError`.
+    at least 3 distinct points, non-degenerate area; survey ends that overlap (the surveyor drove past the
+    start, or began with a lead-in) are trimmed (:func:`polyline.trim_overlap`); then the closing gap, no
+    self-intersection, the two boundaries do not cross and the inner one lies inside the outer one. Failures
+    raise :class:`BoundaryError`.
     """
 
     inner: np.ndarray
@@ -89,6 +92,16 @@ class Track:
             raise BoundaryError(f"inner and outer boundaries cross near x={cross[0]:.2f}, y={cross[1]:.2f} m")
         if not bool(polyline.contains(self.outer, self.inner[:1])[0]):
             raise BoundaryError("inner boundary lies outside the outer boundary", hint="are inner and outer swapped?")
+
+    def copy(self) -> Track:
+        """An independent copy (arrays copied, already validated, derived geometry such as the centreline kept)."""
+        new = object.__new__(Track)
+        new.inner = self.inner.copy()
+        new.outer = self.outer.copy()
+        new.name = self.name
+        new.datum = self.datum
+        new._cache = dict(self._cache)
+        return new
 
     # -- centreline -----------------------------------------------------------------------------------------
     def _fine_centerline(self) -> np.ndarray:
@@ -150,9 +163,9 @@ class Track:
         return polyline.interpolate(self._fine_centerline(), s)
 
     def heading_at(self, s: Any) -> np.ndarray:
-        """Centreline direction (rad) at arc lengths ``s`` (central difference over 0.2 m)."""
+        """Centreline direction (rad) at arc lengths ``s`` (central difference over 0.5 m)."""
         s_arr = np.asarray(s, dtype=np.float64)
-        d = self.point_at(s_arr + 0.1) - self.point_at(s_arr - 0.1)
+        d = self.point_at(s_arr + 0.25) - self.point_at(s_arr - 0.25)
         return np.arctan2(d[..., 1], d[..., 0])
 
     def curvature(self, spacing: float = 0.1, smooth_m: float = 3.0) -> np.ndarray:

@@ -44,7 +44,11 @@ def test_equidistant_centerline_follows_the_analytic_one(track: Track) -> None:
 
 def test_builtin_is_deterministic_and_rasterises(track: Track) -> None:
     again = builtin_track()
-    assert np.array_equal(again.inner, track.inner) and np.array_equal(again.outer, track.outer)
+    assert again is not track and np.array_equal(again.inner, track.inner) and np.array_equal(again.outer, track.outer)
+    again.inner[0] += 1.0  # copies are independent
+    assert not np.array_equal(builtin_track().inner, again.inner)
+    fresh = Track(track.inner, track.outer)  # built from scratch, same geometry
+    assert fresh.length == pytest.approx(track.length, abs=1e-9)
     cm = rasterize_track(track, pixels_per_meter=10.0, margin=3.0)
     c = track.centerline(0.5)
     assert cm.sample(c[:, 0], c[:, 1]).max() < 0.06

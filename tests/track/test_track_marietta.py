@@ -72,3 +72,15 @@ def test_gazebo_boundaries_load(tmp_path: Path) -> None:
     survey = load_survey(Path(shutil.copy(GAZEBO / "track_boundaries.npz", tmp_path)), pixels_per_meter=5.0)
     assert survey.track is not None and survey.datum is None
     assert 40.0 < survey.track.length < 120.0
+
+
+def test_real_survey_geojson_round_trip(real: tuple[Path, Path], tmp_path: Path) -> None:
+    from costmap_data.geometry.geodesy import MARIETTA_DATUM
+    from costmap_data.track import write_geojson
+
+    boundaries, _ = real
+    track = load_track(boundaries)
+    write_geojson(track, tmp_path / "marietta.geojson", MARIETTA_DATUM)
+    back = load_track(tmp_path / "marietta.geojson")
+    assert back.inner.shape == track.inner.shape and back.outer.shape == track.outer.shape  # nothing re-trimmed
+    assert np.abs(back.inner - track.inner).max() < 1e-3 and np.abs(back.outer - track.outer).max() < 1e-3

@@ -148,6 +148,8 @@ def test_costmap_surveys_txt_npz_and_folder(tmp_path: Path, annulus: Track) -> N
     assert s.track is None and np.allclose(s.costmap.channel0, 0.5)
     with pytest.raises(TrackFileError, match="holds no boundaries"):
         load_track(tmp_path / "map.npz")
+    with pytest.raises(TrackFileError, match="has no WGS84 datum"):
+        s.enu()
 
     full = load_survey(None, pixels_per_meter=5.0)
     assert full.track is not None and full.datum == MARIETTA_DATUM and full.source.startswith("builtin:")
