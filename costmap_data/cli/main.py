@@ -33,6 +33,10 @@ def root(
     STATE["debug"] = debug
 
 
+PIPELINE_ORDER = ("synth", "info", "extract", "sync", "label", "train", "predict", "evaluate", "drive", "shards")
+"""Command modules in the order a user runs them (``--help`` lists commands in registration order)."""
+
+
 def _register() -> None:
     """Attach every command module that exists. Each module exposes ``register(app)``."""
     import importlib
@@ -40,7 +44,10 @@ def _register() -> None:
 
     import costmap_data.cli as pkg
 
-    for info in sorted(pkgutil.iter_modules(pkg.__path__), key=lambda i: i.name):
+    def rank(name: str) -> tuple[int, str]:
+        return (PIPELINE_ORDER.index(name) if name in PIPELINE_ORDER else len(PIPELINE_ORDER), name)
+
+    for info in sorted(pkgutil.iter_modules(pkg.__path__), key=lambda i: rank(i.name)):
         if info.name in ("main", "common") or info.name.startswith("_"):
             continue
         module = importlib.import_module(f"costmap_data.cli.{info.name}")
