@@ -189,3 +189,13 @@ def test_a_fresh_process_reads_compressed_shards_through_the_reader_alone(tmp_pa
     res = subprocess.run([sys.executable, "-c", code, str(tmp_path / "shard-00000.h5")], capture_output=True, text=True)
     assert res.returncode == 0, res.stderr
     assert res.stdout.split() == [repr(float(target.astype(np.float64).sum())), "2"]
+
+
+def test_reused_byte_buffers_store_what_was_appended(tmp_path: Path) -> None:
+    buf = bytearray(b"frame-0")
+    with ShardSetWriter(tmp_path, SHARD, LABELED, config={}, inputs=[]) as w:
+        for i in range(3):
+            buf[-1:] = str(i).encode()
+            w.append({"image": buf, "view": memoryview(buf)})
+    s = open_shard(tmp_path / "shard-00000.h5")
+    assert s.read("image") == [b"frame-0", b"frame-1", b"frame-2"] == s.read("view")

@@ -125,3 +125,22 @@ def test_missing_path_raises(tmp_path: Path) -> None:
 
     with pytest.raises(ShardError, match="no such file or folder"):
         validate_path(tmp_path / "none")
+
+
+def test_group_contract_of_series_and_truth(tmp_path: Path) -> None:
+    series = fx.series(tmp_path)
+    truth = fx.truth(tmp_path)
+    with h5py.File(series, "r+") as h5:
+        del h5["imu/orientation"]
+        del h5["gps"].attrs["topic"]
+    with h5py.File(truth, "r+") as h5:
+        del h5["imu"]
+    problems = validate_shard(series, checksums=False)
+    assert (
+        f"{series}: groups/gps/attrs: 'topic' is a required property (JSON Schema raw-series.schema.json)" in problems
+    )
+    assert (
+        f"{series}: groups/imu/datasets: 'orientation' is a required property (JSON Schema raw-series.schema.json)"
+        in problems
+    )
+    assert validate_shard(truth) == [f"{truth}: groups: 'imu' is a required property (JSON Schema truth.schema.json)"]
