@@ -4,6 +4,8 @@ Writes a synthetic ROS1 bag (rosbags' writer) with ``--frames`` camera frames of
 (~100-200 KB, a few distinct images cycled) plus IMU at 4x the camera rate, then measures:
 
 - floor: ``AnyReader.messages()`` over every message (raw bytes, no deserialisation) — the library's limit;
+- write / sha256: the floor plus writing the camera bytes to one file with fsync; one sha256 of the bag (the
+  shards record their inputs' sha256) — what any extract that stores and fingerprints the bytes must also pay;
 - extract with ``--image-check header`` (JPEG pass-through, structure parsed) and ``decode`` (default), 1 worker;
 - two copies of the bag with ``--workers 1`` and ``--workers 2`` (speed-up of the process pool).
 
@@ -82,6 +84,31 @@ def floor(path: Path) -> float:
     return time.perf_counter() - t
 
 
+def write_floor(path: Path, out: Path) -> float:
+    """Seconds to iterate ``path`` with rosbags and write every camera payload to one file, then fsync."""
+    from rosbags.highlevel import AnyReader
+
+    t = time.perf_counter()
+    with AnyReader([path]) as r, open(out, "wb") as fh:
+        cams = [c for c in r.connections if c.msgtype.endswith("CompressedImage")]
+        for _conn, _t, data in r.messages(connections=cams):
+            fh.write(data)
+        fh.flush()
+        os.fsync(fh.fileno())
+    took = time.perf_counter() - t
+    out.unlink()
+    return took
+
+
+def hash_floor(path: Path) -> float:
+    """Seconds to sha256 the bag once (every shard records its inputs' sha256)."""
+    from costmap_data.io import sha256_file
+
+    t = time.perf_counter()
+    sha256_file(path)
+    return time.perf_counter() - t
+
+
 def run_extract(bags: list[Path], out: Path, check: str, workers: int) -> float:
     from costmap_data.bags.config import ExtractConfig
     from costmap_data.bags.extract import extract
@@ -116,11 +143,13 @@ def main() -> None:
         best = {}
         for name, fn in [
             ("floor", lambda: floor(bag)),
+            ("write", lambda: write_floor(bag, tmp / "copy.bin")),
+            ("sha256", lambda: hash_floor(bag)),
             ("header", lambda: run_extract([bag], tmp / "out", "header", 1)),
             ("decode", lambda: run_extract([bag], tmp / "out", "decode", 1)),
         ]:
             best[name] = min(fn() for _ in range(args.repeat))
-        for name in ("floor", "header", "decode"):
+        for name in ("floor", "write", "sha256", "header", "decode"):
             s = best[name]
             ratio = "" if name == "floor" else f"  ratio to floor {best['floor'] / s:.2f}"
             print(f"{name:8s} {s:6.2f} s  {args.frames / s:7.0f} frames/s  {mb / s:7.0f} MB/s{ratio}")

@@ -14,6 +14,7 @@ Every failure of the underlying libraries becomes a :class:`BagReadError` naming
 
 from __future__ import annotations
 
+import functools
 import shutil
 import struct
 import tempfile
@@ -145,6 +146,12 @@ def default_typestore_name(typestore: str, is_ros1: bool) -> str:
     return "ros1_noetic" if is_ros1 else "ros2_humble"
 
 
+@functools.lru_cache(maxsize=8)
+def shared_typestore(name: str) -> Any:
+    """:func:`make_typestore`, built once per process; callers must not register types into it."""
+    return make_typestore(name)
+
+
 def make_typestore(name: str) -> Any:
     """A rosbags type store (``Stores`` value ``name``) plus the project's extra types (AutoRally chassis)."""
     from rosbags.typesys import Stores, get_types_from_msg, get_typestore
@@ -212,7 +219,7 @@ def _open_rosbags(source: BagSource, typestore: str, stack: ExitStack) -> BagRea
     from rosbags.highlevel import AnyReader
 
     is_ros1 = source.kind is BagKind.ros1
-    default = make_typestore(default_typestore_name(typestore, is_ros1))
+    default = shared_typestore(default_typestore_name(typestore, is_ros1))
     paths = _storage_paths(source, stack)
     if is_ros1 and any(p.is_file() and p.stat().st_size == 0 for p in paths):
         raise BagReadError("the file is empty (0 bytes)", path=source.root,
