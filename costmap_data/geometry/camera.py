@@ -50,6 +50,7 @@ class CameraModel:
     R: F64 | None = None
     P: F64 | None = None
     _rays: dict[tuple[int, int], F64] = field(default_factory=dict, repr=False, compare=False)
+    _max_radius: float = field(default=float("inf"), init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         if self.distortion_model not in SUPPORTED_MODELS:
@@ -72,6 +73,7 @@ class CameraModel:
         self.P = _readonly(self.P, (3, 4))
         if not (self.K[0, 0] > 0 and self.K[1, 1] > 0):
             raise GeometryError(f"focal lengths must be positive, got fx={self.K[0, 0]}, fy={self.K[1, 1]}")
+        self._max_radius = self._monotonic_radius()
 
     # -- intrinsics -------------------------------------------------------------------------------------------
     @property
@@ -123,6 +125,10 @@ class CameraModel:
         return np.stack([xd, yd], axis=-1)
 
     def max_radius(self) -> float:
+        """Largest ideal radius ``r`` (normalised) up to which ``project`` is valid (see ``_monotonic_radius``)."""
+        return self._max_radius
+
+    def _monotonic_radius(self) -> float:
         """Largest ideal radius ``r`` (normalised) up to which radial distortion ``r * radial(r)`` increases.
 
         Beyond it plumb_bob folds back and far-off-axis points would land inside the image, so ``project``

@@ -1,0 +1,338 @@
+"""The camera renderer of the synthetic world: what the car's camera sees from a pose, fast.
+
+Every pixel's ray goes through the exact camera model (plumb_bob distortion included): the rays are computed once
+(:meth:`CameraModel.pixel_rays`), and per frame one 3x3 transform of them gives, for every pixel, the homogeneous
+texel of the ground point it sees (ground = plane z = 0 of ``map``), so the ground is a few ``cv2.remap`` calls
+from a Gaussian pyramid of the ground albedo (level chosen per band of rows by the pixel footprint, i.e. mip
+mapping). Above the horizon a sky gradient; distant landmarks (buildings, trees) are 3-D boxes and billboards whose
+outlines are clipped, densified and projected through the same camera model, so they parallax with the pose. Then
+haze, lighting / exposure / white balance, vignetting and sensor noise. No per-pixel Python.
+
+The ground rendered on track is exactly where the cost map's channel0 < 1, and the dark pipe band (0.12 m) is
+centred on the surveyed boundaries, so labels projected through the same camera and pose agree with the image.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+from costmap_data.geometry.errors import GeometryError
+from costmap_data.geometry.rig import Rig
+from costmap_data.geometry.rotations import invert_se3
+from costmap_data.sim.render_world import (
+    Appearance,
+    GroundRaster,
+    Landmark,
+    World,
+    grain_pyramid,
+    ground_albedo,
+)
+
+__all__ = ["Appearance", "Renderer", "World"]
+
+F32 = NDArray[np.float32]
+U8 = NDArray[np.uint8]
+
+MAX_GROUND_RANGE = 1500.0
+"""Ground farther than this (m) is drawn as haze (keeps texel coordinates bounded)."""
+NOISE_PAD = 48
+"""Extra rows/columns of the precomputed noise bank; each frame uses a random window of it."""
+SKY_LUT = 256
+EDGE_STEPS = 10
+"""Segments per landmark edge: straight 3-D edges bend under lens distortion, so outlines are densified."""
+NEAR_Z = 0.3
+"""Near clipping plane for landmarks (m, optical z)."""
+
+
+def _clip_near(poly: NDArray[np.float64], z_near: float) -> NDArray[np.float64]:
+    """Sutherland-Hodgman clip of a 3-D polygon ``(N, 3)`` (optical frame) to ``z >= z_near``."""
+    out: list[NDArray[np.float64]] = []
+    n = len(poly)
+    for i in range(n):
+        a, b = poly[i], poly[(i + 1) % n]
+        ina, inb = a[2] >= z_near, b[2] >= z_near
+        if ina:
+            out.append(a)
+        if ina != inb:
+            t = (z_near - a[2]) / (b[2] - a[2])
+            out.append(a + t * (b - a))
+    return np.array(out) if out else np.zeros((0, 3))
+
+
+def _densify(poly: NDArray[np.float64], steps: int) -> NDArray[np.float64]:
+    t = np.arange(steps)[:, None] / steps
+    nxt = np.roll(poly, -1, axis=0)
+    return (poly[:, None, :] + t[None] * (nxt - poly)[:, None, :]).reshape(-1, 3)
+
+
+class Renderer:
+    """Renders BGR frames of a world from vehicle poses.
+
+    ``rig``: camera model and ``base_T_camera``; ``image_size`` ``(width, height)`` renders the camera scaled to
+    that size (e.g. ``(640, 512)``), default the calibration's size. Construction precomputes rays, the ground
+    albedo pyramid (~0.5-1 s); :meth:`render` is then ~10-30 ms per frame on one core.
+    """
+
+    def __init__(
+        self, rig: Rig, track: Any, costmap: Any, world: World, image_size: tuple[int, int] | None = None,
+        ground_resolution: float = 0.02,
+    ) -> None:
+        cam = rig.camera
+        w, h = image_size if image_size is not None else cam.size
+        self.width, self.height = int(w), int(h)
+        self.camera = cam if (self.width, self.height) == cam.size else cam.scaled(self.width, self.height)
+        self.base_T_camera = np.asarray(rig.base_T_camera, dtype=np.float64)
+        self.world = world
+        rays = cam.pixel_rays(self.width, self.height)
+        if not np.all(np.isfinite(rays)):
+            raise GeometryError("camera model has pixels whose ray cannot be computed (distortion not invertible)")
+        self._xy1 = np.ascontiguousarray((rays / rays[..., 2:3]).astype(np.float32))  # (H, W, 3) = (xu, yu, 1)
+        self._inv_norm = np.ascontiguousarray(rays[..., 2].astype(np.float32))  # 1 / |(xu, yu, 1)|
+        self._max_norm = float(1.0 / self._inv_norm.min())
+        self.ground: GroundRaster = ground_albedo(world, track, costmap, ground_resolution)
+        self._grain = grain_pyramid(world)
+        self._grain_mosaic = [np.ascontiguousarray(np.tile(g, (2, 2))) for g in self._grain]
+        self._grain_k = self.ground.resolution / world.grain_resolution
+        u, v = np.meshgrid(np.linspace(-1, 1, self.width, dtype=np.float32),
+                           np.linspace(-1, 1, self.height, dtype=np.float32))
+        self._r2 = (u * u + v * v) / 2.0  # 0 at the centre, 1 at the corners
+        bank_rng = np.random.default_rng([int(world.seed), 0x401_5E])
+        self._noise = bank_rng.standard_normal(
+            (self.height + NOISE_PAD, self.width + NOISE_PAD, 3), dtype=np.float32).astype(np.float16)
+        self._view_half_angle = float(np.arccos(np.clip(rays[..., 2].min(), -1.0, 1.0)))
+        lms = world.landmarks
+        self._lm_centres = np.array([[lm.x, lm.y, lm.height / 2] for lm in lms]).reshape(-1, 3)
+        self._lm_radii = np.array([0.5 * np.sqrt(lm.width ** 2 + lm.depth ** 2 + lm.height ** 2) for lm in lms])
+        self._cache_key: tuple[float, ...] | None = None
+        self._cache: dict[str, Any] = {}
+
+    # -- per-appearance state ---------------------------------------------------------------------------------
+    def material_colors(self, appearance: Appearance) -> dict[str, NDArray[np.float64]]:
+        """Expected BGR (0..255) of the plain materials under ``appearance`` (before grain, vignetting, noise)."""
+        g = appearance.gains()
+        return {k: np.asarray(v, dtype=np.float64) * g for k, v in self.world.palette.items()}
+
+    def _prepare(self, appearance: Appearance) -> dict[str, Any]:
+        key = appearance.key()
+        if key == self._cache_key:
+            return self._cache
+        g = appearance.gains()
+        scal = (float(g[0]), float(g[1]), float(g[2]), 0.0)
+        pal = self.material_colors(appearance)
+        levels = [cv2.multiply(lv, scal) for lv in self.ground.levels]
+        outside = tuple(float(v) for v in np.asarray(self.ground.outside) * g)
+        # sky colour vs sqrt(sin(elevation)): haze at the horizon, horizon colour, then zenith
+        t = np.linspace(0.0, 1.0, SKY_LUT)[:, None]
+        hz, hor, zen = pal["haze"], pal["sky_horizon"], pal["sky_zenith"]
+        up = np.clip((t - 0.15) / 0.85, 0.0, 1.0) ** 0.8
+        lut = np.where(t < 0.15, hz + (hor - hz) * (t / 0.15), hor + (zen - hor) * up)
+        sky_lut = np.clip(lut, 0, 255).astype(np.uint8)[None]  # (1, SKY_LUT, 3)
+        vig = np.clip(255.0 * (1.0 - appearance.vignetting * self._r2), 0, 255).astype(np.uint8)
+        noise = self._noise.astype(np.float32) * np.float32(appearance.noise_sigma)
+        pos = np.clip(np.rint(noise), 0, 255).astype(np.uint8)
+        neg = np.clip(np.rint(-noise), 0, 255).astype(np.uint8)
+        sun = np.array([np.cos(appearance.sun_elevation) * np.cos(appearance.sun_azimuth),
+                        np.cos(appearance.sun_elevation) * np.sin(appearance.sun_azimuth),
+                        np.sin(appearance.sun_elevation)])
+        self._cache = {
+            "levels": levels, "outside": outside, "sky_lut": sky_lut, "vig": cv2.merge([vig, vig, vig]),
+            "noise_pos": pos, "noise_neg": neg, "gains": g, "haze": pal["haze"], "sun": sun,
+            "haze_distance": appearance.haze_distance,
+        }
+        self._cache_key = key
+        return self._cache
+
+    # -- rendering ----------------------------------------------------------------------------------------------
+    def render(self, map_T_base: NDArray[np.float64], appearance: Appearance, rng: np.random.Generator) -> U8:
+        """The camera frame ``(H, W, 3)`` uint8 BGR seen from the vehicle pose ``map_T_base`` (4, 4).
+
+        Deterministic given the inputs and the generator's state (``rng`` draws only the sensor noise).
+        """
+        T = np.asarray(map_T_base, dtype=np.float64)
+        if T.shape != (4, 4):
+            raise GeometryError(f"map_T_base must be 4x4, got shape {T.shape}")
+        st = self._prepare(appearance)
+        map_T_cam = T @ self.base_T_camera
+        R, c = map_T_cam[:3, :3], map_T_cam[:3, 3]
+        H, W = self.height, self.width
+        out = np.empty((H, W, 3), np.uint8)
+        gr = self.ground
+        cz = float(c[2])
+        if cz > 1e-3:
+            # homogeneous texel (col * w, row * w, w) of the ground point of each ray; w = -d_z (> 0 on ground)
+            M = np.array([[cz / gr.resolution, 0.0, -(c[0] - gr.x0) / gr.resolution],
+                          [0.0, cz / gr.resolution, -(c[1] - gr.y0) / gr.resolution],
+                          [0.0, 0.0, -1.0]])
+        else:  # camera at or below the ground plane: nothing of the ground is visible
+            M = np.diag([1.0, 1.0, -1.0])
+        hom = cv2.transform(self._xy1, (M @ R).astype(np.float32))
+        sin_dep = cv2.multiply(np.ascontiguousarray(hom[..., 2]), self._inv_norm)  # sine of the ray's depression
+        ground = sin_dep > cz / MAX_GROUND_RANGE if cz > 1e-3 else np.zeros((H, W), bool)
+        rows_g = np.flatnonzero(ground.any(axis=1))
+        rows_s = np.flatnonzero((~ground).any(axis=1))
+        if len(rows_g):
+            self._draw_ground(out, hom, sin_dep, ground, int(rows_g[0]), st, cz)
+        if len(rows_s):
+            r1 = int(rows_s[-1]) + 1
+            idx = (np.sqrt(np.clip(sin_dep[:r1], -1.0, 0.0) * np.float32(-1.0)) * np.float32(SKY_LUT - 1))
+            idx8 = idx.astype(np.uint8)
+            sky = cv2.LUT(cv2.merge([idx8, idx8, idx8]), st["sky_lut"])
+            cv2.copyTo(sky, (~ground[:r1]).view(np.uint8), out[:r1])
+        self._draw_landmarks(out, map_T_cam, st)
+        cv2.multiply(out, st["vig"], out, scale=1.0 / 255.0)
+        oy, ox = (int(v) for v in rng.integers(0, NOISE_PAD + 1, 2))
+        cv2.add(out, st["noise_pos"][oy:oy + H, ox:ox + W], out)
+        cv2.subtract(out, st["noise_neg"][oy:oy + H, ox:ox + W], out)
+        return out
+
+    def _draw_ground(self, out: U8, hom: F32, sin_dep: F32, ground: NDArray[np.bool_], r0: int,
+                     st: dict[str, Any], cz: float) -> None:
+        W = self.width
+        gr = self.ground
+        hb = hom[r0:]
+        mixed = np.flatnonzero(~ground[r0:].all(axis=1))  # rows with sky (or far haze) beside ground
+        if len(mixed):
+            wmin = np.float32(cz / (MAX_GROUND_RANGE * self._max_norm))
+            view = hb[int(mixed[0]):int(mixed[-1]) + 1, :, 2]
+            np.maximum(view, wmin, out=view)  # keep their texel coordinates bounded
+        coords = cv2.convertPointsFromHomogeneous(hb.reshape(-1, 1, 3)).reshape(len(hb), W, 2)
+        # footprint per row (level-0 texels) from the row and column steps at a few columns: the albedo level
+        # follows the finer of the two (keeps thin pipes and marks crossing the view), the grain level their
+        # geometric mean (the grain is noise; blurring it more avoids shimmer)
+        cols = np.linspace(0, W - 2, 9).astype(int)
+        d_r = np.linalg.norm(coords[1:, cols] - coords[:-1, cols], axis=-1)
+        d_r = np.concatenate([d_r, d_r[-1:]], axis=0)
+        d_c = np.linalg.norm(coords[:, cols + 1] - coords[:, cols], axis=-1)
+        on = ground[r0:, cols]
+        fp_min = np.where(on, np.minimum(d_r, d_c), 0.0).max(axis=1)
+        fp_gm = np.where(on, np.sqrt(d_r * d_c), 0.0).max(axis=1)
+        n_m, n_g = len(st["levels"]) - 1, len(self._grain) - 1
+        lev_m = np.minimum(np.floor(np.log2(np.maximum(fp_min, 1.0))).astype(int), n_m)
+        lev_g = np.minimum(np.floor(np.log2(np.maximum(fp_gm * self._grain_k, 1.0))).astype(int), n_g)
+        change = (np.diff(lev_m) != 0) | (np.diff(lev_g) != 0)
+        bounds = np.flatnonzero(change) + 1
+        starts = np.concatenate([[0], bounds]).astype(int)
+        ends = np.concatenate([bounds, [len(lev_m)]]).astype(int)
+        g_res = self.world.grain_resolution
+        for a, b in zip(starts, ends, strict=True):
+            lg, lm = int(lev_g[a]), int(lev_m[a])
+            cm = coords[a:b]
+            if lm:
+                sm = 0.5 ** lm
+                cm_l = cv2.transform(cm, np.array([[sm, 0, 0.5 * sm - 0.5], [0, sm, 0.5 * sm - 0.5]], np.float32))
+            else:
+                cm_l = cm
+            band = cv2.remap(st["levels"][lm], cm_l, None, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT,
+                             borderValue=st["outside"])
+            # grain texel (level lg) = ((x0 + col * res) / g_res + 0.5) * 2^-lg - 0.5, shifted by whole periods
+            sg = 0.5 ** lg
+            scale = self._grain_k * sg
+            off = (np.array([gr.x0, gr.y0]) / g_res + 0.5) * sg - 0.5
+            edge = np.concatenate([cm[0], cm[-1], cm[:, 0], cm[:, -1]])[::7]
+            edge = edge[np.all(np.isfinite(edge), axis=1)]
+            lo, hi = edge.min(axis=0) * scale + off, edge.max(axis=0) * scale + off
+            tiles = self._grain_mosaic[lg]
+            period = self._grain[lg].shape[0]
+            if np.all(hi - lo < period - 2):
+                off = off - np.floor(lo / period) * period
+                src, border = tiles, cv2.BORDER_REPLICATE  # coordinates stay inside the 2x2 mosaic: fast path
+            else:
+                src, border = self._grain[lg], cv2.BORDER_WRAP
+            cg = cv2.transform(cm, np.array([[scale, 0, off[0]], [0, scale, off[1]]], np.float32))
+            grain = cv2.remap(src, cg, None, cv2.INTER_LINEAR, borderMode=border)
+            cv2.multiply(band, cv2.cvtColor(grain, cv2.COLOR_GRAY2BGR), band, scale=1.0 / 128.0)
+            out[r0 + a:r0 + b] = band
+        # haze over the far ground: rows whose farthest ground pixel is beyond 3 % of the haze distance
+        L = float(st["haze_distance"])
+        sd = sin_dep[r0:]
+        far_rows = np.flatnonzero((ground[r0:] & (sd < cz / (0.03 * L))).any(axis=1))
+        if len(far_rows):
+            r1 = int(far_rows[-1]) + 1
+            dist = np.float32(cz) / np.maximum(sd[:r1], np.float32(1e-6))
+            f = np.exp(dist * np.float32(-1.0 / L))  # fraction of the ground colour that remains
+            f[~ground[r0:r0 + r1]] = 1.0
+            part = out[r0:r0 + r1]
+            haze = np.empty_like(part)
+            haze[:] = np.clip(st["haze"], 0, 255).astype(np.uint8)
+            part[:] = cv2.blendLinear(part, haze, f, np.float32(1.0) - f)
+
+    def _draw_landmarks(self, out: U8, map_T_cam: NDArray[np.float64], st: dict[str, Any]) -> None:
+        """Landmarks far to near (painter's order); only those whose bounding sphere meets the view cone."""
+        if not self.world.landmarks:
+            return
+        cam_T_map = invert_se3(map_T_cam)
+        c = map_T_cam[:3, 3]
+        rel = self._lm_centres - c
+        dist = np.linalg.norm(rel, axis=1)
+        cos_axis = rel @ map_T_cam[:3, 2] / np.maximum(dist, 1e-9)
+        ang = np.arccos(np.clip(cos_axis, -1.0, 1.0))
+        visible = (ang < self._view_half_angle + np.arcsin(np.clip(self._lm_radii / np.maximum(dist, 1e-9), 0, 1)))
+        visible |= dist < self._lm_radii  # camera inside the bounding sphere: draw (clipping handles it)
+        polys: list[NDArray[np.float64]] = []
+        colours: list[NDArray[np.float64]] = []
+        for i in np.flatnonzero(visible)[np.argsort(-dist[visible])]:
+            lm = self.world.landmarks[int(i)]
+            haze = 1.0 - np.exp(-float(np.hypot(*rel[i, :2])) / float(st["haze_distance"]))
+            for poly_map, colour in self._landmark_faces(lm, c, st["sun"]):
+                pc = _clip_near(poly_map @ cam_T_map[:3, :3].T + cam_T_map[:3, 3], NEAR_Z)
+                if len(pc) < 3:
+                    continue
+                col = np.asarray(colour) * st["gains"]
+                polys.append(_densify(pc, EDGE_STEPS))
+                colours.append(col + (st["haze"] - col) * haze)
+        if not polys:
+            return
+        uv, ok = self.camera.project(np.concatenate(polys))
+        splits = np.cumsum([len(p) for p in polys])[:-1]
+        for puv, pok, col in zip(np.split(uv, splits), np.split(ok, splits), colours, strict=True):
+            if not pok.all():
+                continue
+            if (puv[:, 0].max() < -1 or puv[:, 0].min() > self.width or puv[:, 1].max() < -1
+                    or puv[:, 1].min() > self.height):
+                continue
+            pts = np.round(np.clip(puv, -1e4, 1e4) * 16).astype(np.int32)
+            cv2.fillPoly(out, [pts], tuple(float(v) for v in np.clip(col, 0, 255)), cv2.LINE_AA, 4)
+
+    def _landmark_faces(self, lm: Landmark, cam: NDArray[np.float64], sun: NDArray[np.float64]) -> list[Any]:
+        faces: list[Any] = []
+        if lm.kind == "building":
+            cy, sy = np.cos(lm.yaw), np.sin(lm.yaw)
+            ax, ay = np.array([cy, sy]) * lm.width / 2, np.array([-sy, cy]) * lm.depth / 2
+            base = np.array([lm.x, lm.y])
+            corners = [base + ax + ay, base - ax + ay, base - ax - ay, base + ax - ay]
+            for i in range(4):
+                p, q = corners[i], corners[(i + 1) % 4]
+                mid = (p + q) / 2
+                normal = np.append(mid - base, 0.0)
+                normal /= np.linalg.norm(normal)
+                if np.dot(normal[:2], cam[:2] - mid) <= 0:  # back face
+                    continue
+                shade = 0.55 + 0.45 * max(0.0, float(normal @ sun))
+                poly = np.array([[*p, 0.0], [*q, 0.0], [*q, lm.height], [*p, lm.height]])
+                faces.append((poly, np.asarray(lm.color) * shade))
+            if cam[2] > lm.height:
+                roof = np.array([[*p, lm.height] for p in corners])
+                faces.append((roof, np.asarray(lm.roof_color) * (0.6 + 0.4 * sun[2])))
+            return faces
+        # tree: trunk and crown billboards facing the camera
+        view = np.array([lm.x - cam[0], lm.y - cam[1]])
+        view /= np.linalg.norm(view) + 1e-12
+        side = np.array([-view[1], view[0], 0.0])
+        r = lm.width / 2
+        tw = max(0.15, 0.06 * lm.width)
+        top = lm.height - 1.2 * r
+        base = np.array([lm.x, lm.y, 0.0])
+        trunk = np.array([base - side * tw, base + side * tw, base + side * tw + [0, 0, top],
+                          base - side * tw + [0, 0, top]])
+        faces.append((trunk, np.asarray(lm.roof_color) * 0.8))
+        centre = np.array([lm.x, lm.y, lm.height - r])
+        ang = np.linspace(0, 2 * np.pi, len(lm.shape), endpoint=False)
+        up = np.array([0.0, 0.0, 1.0])
+        crown = centre + r * lm.shape[:, None] * (np.cos(ang)[:, None] * side + np.sin(ang)[:, None] * up)
+        lit = 0.7 + 0.3 * max(0.0, float(sun[2]))
+        faces.append((crown, np.asarray(lm.color) * lit))
+        return faces
