@@ -279,3 +279,25 @@ def test_undecodable_message_dropped_rest_extracted(tmp_path: Path) -> None:
     assert report["topics"][CHASSIS]["extracted"] == 2
     assert report["topics"][CHASSIS]["reasons"] == {"undecodable": 1}
     assert any("could not be decoded" in w for w in report["warnings"])
+
+
+@pytest.mark.parametrize("compression", ["file", "message"])
+def test_bare_storage_files_without_metadata(tmp_path: Path, compression: str) -> None:
+    from conftest import messages, write_ros2
+
+    store = make_typestore("ros2_humble")
+    msgs, syn = messages(store)
+    write_ros2(tmp_path / "rec", msgs, store, "sqlite3", compression)
+    (tmp_path / "rec" / "metadata.yaml").unlink()  # as if the recorder died: `ros2 bag reindex` territory
+    files = sorted(p.name for p in (tmp_path / "rec").iterdir())
+    assert files == (["rec.db3.zstd"] if compression == "file" else ["rec.db3"])
+    (run,) = extract([tmp_path / "rec"], tmp_path / "DATA", ExtractConfig()).runs
+    assert run.status == "done", run.error
+    assert run.frames == 5 and run.series["imu"] == 10
+    assert frames_equal(tmp_path / "DATA" / "raw" / "rec", syn)
+    assert any("ros2 bag reindex" in w for w in run.warnings)
+
+
+def frames_equal(run_dir: Path, syn) -> bool:
+    frames = read_frames(run_dir)
+    return frames["image"] == [b for _, b in syn.frames] and frames["stamp_ns"] == [t for t, _ in syn.frames]
