@@ -155,7 +155,8 @@ def _extract_into(source: BagSource, out: Path, config: ExtractConfig, progress:
         for role in SERIES_ROLES:
             c = roles[role]
             if c.topic is not None and c.msgtype is not None:
-                collectors[c.topic] = Collector(role, c.topic, c.msgtype, config.use_log_time)
+                collectors[c.topic] = Collector(role, c.topic, c.msgtype, config.use_log_time,
+                                                reader.topics[c.topic].count)
         fast_camera = cam.msgtype == COMPRESSED
         read: Counter[str] = Counter()
         undecodable: Counter[str] = Counter()

@@ -202,24 +202,76 @@ def order_stamps(stamps: np.ndarray) -> StampOrder:
     return StampOrder(order[first], out_of_order, int(np.count_nonzero(~first)))
 
 
+class _Columns:
+    """Growable column store: fixed-shape columns in preallocated numpy buffers, ragged ones in lists.
+
+    A row that does not fit (wrong shape) raises ValueError before anything of it is stored.
+    """
+
+    RAGGED = frozenset({"D"})
+
+    def __init__(self, capacity: int) -> None:
+        self.n = 0
+        self.capacity = max(16, int(capacity))
+        self.fixed: dict[str, np.ndarray] = {}
+        self.fill: dict[str, Any] = {}
+        self.ragged: dict[str, list[Any]] = {}
+
+    def _column(self, name: str, value: Any) -> np.ndarray:
+        arr = np.asarray(value)
+        dtype: Any = _DTYPES.get(name) or (np.bool_ if arr.dtype == np.bool_ else np.float64)
+        fill = False if dtype is np.bool_ else (0 if np.issubdtype(dtype, np.integer) else np.nan)
+        self.fill[name] = fill
+        buf = np.full((self.capacity, *arr.shape), fill, dtype=dtype)
+        self.fixed[name] = buf
+        return buf
+
+    def append(self, row: dict[str, Any]) -> None:
+        i = self.n
+        if i == self.capacity:
+            self.capacity *= 2
+            for name, buf in self.fixed.items():
+                grown = np.full((self.capacity, *buf.shape[1:]), self.fill[name], dtype=buf.dtype)
+                grown[:i] = buf[:i]
+                self.fixed[name] = grown
+        ragged = {}
+        for name, value in row.items():
+            if name.startswith("_") or name in self.RAGGED:
+                ragged[name] = value
+                continue
+            buf = self.fixed.get(name)
+            if buf is None:
+                buf = self._column(name, value)
+            buf[i] = value
+        for name, value in ragged.items():
+            self.ragged.setdefault(name, [None] * i).append(value)
+        for col in self.ragged.values():
+            if len(col) == i:
+                col.append(None)
+        self.n = i + 1
+
+
 @dataclass
 class Collector:
-    """Rows of one role topic; ``dropped`` counts reasons of messages not kept."""
+    """Rows of one role topic, stored by column; ``dropped`` counts reasons of messages not kept.
+
+    ``expected`` (the log's message count for the topic) sizes the column buffers up front.
+    """
 
     role: str
     topic: str
     msgtype: str
     use_log_time: bool
-    rows: list[dict[str, Any]] = field(default_factory=list)
+    expected: int = 0
     stamps: list[int] = field(default_factory=list)
     dropped: Counter[str] = field(default_factory=Counter)
     frame_id: str = ""
     child_frame_id: str = ""
-    first_error: str = ""
 
     def __post_init__(self) -> None:
         self.chooser = StampChooser(self.topic, self.use_log_time)
         self.make = ROW_MAKERS[self.role]
+        self.columns = _Columns(self.expected)
 
     def add(self, msg: Any, log_ns: int) -> None:
         """Add one decoded message (raises ValueError/AttributeError for a malformed one)."""
@@ -235,37 +287,29 @@ class Collector:
         if stamp is None:
             self.dropped["zero_header_stamp"] += 1
             return
-        if not self.rows:
+        self.columns.append(row)
+        if not self.stamps:
             self.frame_id, self.child_frame_id = frame_id, child_frame_id
-        self.rows.append(row)
         self.stamps.append(stamp)
 
     def finish(self) -> tuple[dict[str, np.ndarray], dict[str, Any], StampOrder]:
         """Arrays (``stamp_ns`` first) in stamp order without duplicates, group attrs, and the stamp order."""
         order = order_stamps(np.asarray(self.stamps, np.int64))
-        keep = order.keep.tolist()
+        keep = order.keep
         attrs: dict[str, Any] = {"topic": self.topic, "msgtype": self.msgtype, "frame_id": self.frame_id}
         if self.role == "odom":
             attrs["child_frame_id"] = self.child_frame_id
-        rows = [self.rows[i] for i in keep]
-        arrays: dict[str, np.ndarray] = {"stamp_ns": np.asarray(self.stamps, np.int64)[order.keep]}
-        names = [k for k in (rows[0] if rows else {}) if not k.startswith("_")]
-        if self.role == "chassis":  # fields may differ between messages of odd types: take the union
-            names = sorted({k for r in rows for k in r}, key=lambda k: (k not in ("steering", "throttle"), k))
-        for name in names:
-            if self.role == "camera_info" and name == "D":
-                width = max((len(r["D"]) for r in rows), default=0)
-                d = np.full((len(rows), width), np.nan)
-                for i, r in enumerate(rows):
-                    d[i, : len(r["D"])] = r["D"]
-                arrays["D"] = d
-                continue
-            values = [r.get(name, np.nan) for r in rows]
-            dtype: Any = _DTYPES.get(name)
-            if dtype is None and all(isinstance(v, bool) for v in values):
-                dtype = np.bool_
-            arrays[name] = np.asarray(values, dtype=dtype or np.float64)
+        cols = self.columns
+        arrays: dict[str, np.ndarray] = {"stamp_ns": np.asarray(self.stamps, np.int64)[keep]}
+        for name, buf in cols.fixed.items():
+            arrays[name] = buf[: cols.n][keep]
+        if "D" in cols.ragged:
+            rows = [np.asarray(cols.ragged["D"][i], np.float64).reshape(-1) for i in keep.tolist()]
+            d = np.full((len(rows), max((r.size for r in rows), default=0)), np.nan)
+            for i, r in enumerate(rows):
+                d[i, : r.size] = r
+            arrays["D"] = d
         if self.role == "camera_info":
-            models = sorted({r["_distortion_model"] for r in rows})
+            models = sorted({str(cols.ragged["_distortion_model"][i]) for i in keep.tolist()})
             attrs["distortion_model"] = models[0] if len(models) == 1 else ",".join(models)
         return arrays, attrs, order
