@@ -239,10 +239,10 @@ class _Columns:
             if name.startswith("_") or name in self.RAGGED:
                 ragged[name] = value
                 continue
-            buf = self.fixed.get(name)
-            if buf is None:
-                buf = self._column(name, value)
-            buf[i] = value
+            target = self.fixed.get(name)
+            if target is None:
+                target = self._column(name, value)
+            target[i] = value
         for name, value in ragged.items():
             self.ragged.setdefault(name, [None] * i).append(value)
         for col in self.ragged.values():
