@@ -101,7 +101,7 @@ class CostMap:
     @property
     def shape(self) -> tuple[int, int]:
         """``(H, W)``."""
-        return self.channel0.shape  # type: ignore[return-value]
+        return self.channel0.shape
 
     @property
     def resolution(self) -> float:
@@ -128,24 +128,31 @@ class CostMap:
         value is used; outside ``x_bounds`` x ``y_bounds`` (and for NaN points) it is :attr:`outside_value`.
         """
         xa, ya = np.broadcast_arrays(np.asarray(x, dtype=np.float64), np.asarray(y, dtype=np.float64))
+        shape = xa.shape
+        xf, yf = xa.ravel(), ya.ravel()
         height, width = self.shape
-        col, row = self.to_pixel(xa, ya)
-        inside = (
-            (xa >= self.x_bounds[0]) & (xa <= self.x_bounds[1]) & (ya >= self.y_bounds[0]) & (ya <= self.y_bounds[1])
-        )
-        col = np.clip(np.where(inside, col, 0.0), 0.0, width - 1)
-        row = np.clip(np.where(inside, row, 0.0), 0.0, height - 1)
-        c0 = np.minimum(np.floor(col).astype(np.int64), max(width - 2, 0))
-        r0 = np.minimum(np.floor(row).astype(np.int64), max(height - 2, 0))
-        c1 = np.minimum(c0 + 1, width - 1)
-        r1 = np.minimum(r0 + 1, height - 1)
-        fc = col - c0
-        fr = row - r0
-        img = self.channel0
-        top = img[r0, c0] * (1.0 - fc) + img[r0, c1] * fc
-        bottom = img[r1, c0] * (1.0 - fc) + img[r1, c1] * fc
-        value = top * (1.0 - fr) + bottom * fr
-        return np.where(inside, value, self.outside_value).astype(np.float32)
+        ppm = self.pixels_per_meter
+        (x_lo, x_hi), (y_lo, y_hi) = self.x_bounds, self.y_bounds
+        inside = (xf >= x_lo) & (xf <= x_hi) & (yf >= y_lo) & (yf <= y_hi)  # NaN -> False
+        col = np.where(inside, (xf - x_lo) * ppm - 0.5, 0.0)
+        row = np.where(inside, (yf - y_lo) * ppm - 0.5, 0.0)
+        np.clip(col, 0.0, width - 1, out=col)
+        np.clip(row, 0.0, height - 1, out=row)
+        c0 = col.astype(np.int64)  # floor: col >= 0
+        r0 = row.astype(np.int64)
+        fc = (col - c0).astype(np.float32)
+        fr = (row - r0).astype(np.float32)
+        dc = (c0 < width - 1).astype(np.int64)
+        dr = np.where(r0 < height - 1, width, 0)
+        idx = r0 * width + c0
+        img = self.channel0.ravel()
+        v00, v01 = img[idx], img[idx + dc]
+        v10, v11 = img[idx + dr], img[idx + dr + dc]
+        top = v00 + (v01 - v00) * fc
+        bottom = v10 + (v11 - v10) * fc
+        value = top + (bottom - top) * fr
+        value[~inside] = self.outside_value
+        return value.reshape(shape)
 
     def on_track(self) -> np.ndarray:
         """``(H, W)`` bool: pixels with channel0 < 1 (the track surface)."""

@@ -22,7 +22,7 @@ import math
 import numpy as np
 
 from costmap_data.track.costmap import COST_CAP, CostMap
-from costmap_data.track.distance import grid_distance, grid_inside
+from costmap_data.track.distance import exact_distance, grid_inside, seed_field
 from costmap_data.track.errors import TrackError
 from costmap_data.track.track import Track
 
@@ -86,14 +86,19 @@ def rasterize(
     gx0 = x_lo + (0.5 - pad_lo[0]) * h
     gy0 = y_lo + (0.5 - pad_lo[1]) * h
 
-    d_in = grid_distance(track.inner, gx0, gy0, h, shape)
-    d_out = grid_distance(track.outer, gx0, gy0, h, shape)
-    in_outer = grid_inside(track.outer, gx0, gy0, h, shape, d_out)
-    in_inner = grid_inside(track.inner, gx0, gy0, h, shape, d_in)
+    field_in = seed_field(track.inner, gx0, gy0, h, shape)
+    field_out = seed_field(track.outer, gx0, gy0, h, shape)
     crop = np.s_[pad_lo[1] : pad_lo[1] + height, pad_lo[0] : pad_lo[0] + width]
-    d_in, d_out, in_outer, in_inner = d_in[crop], d_out[crop], in_outer[crop], in_inner[crop]
-
+    in_outer = grid_inside(track.outer, gx0, gy0, h, shape, field_out.approx)[crop]
+    in_inner = grid_inside(track.inner, gx0, gy0, h, shape, field_in.approx)[crop]
     on_surface = in_outer & ~in_inner
+    # Exact distances where the cost is not simply the cap: the surface and a band around it.
+    band = (cap - 1.0) * outside_ramp_m + 3.0 * h
+    need = np.zeros(shape, dtype=bool)
+    need[crop] = on_surface | (np.minimum(field_in.approx, field_out.approx)[crop] < band)
+    d_in = exact_distance(field_in, need)[crop]
+    d_out = exact_distance(field_out, need)[crop]
+
     total = np.maximum(d_in + d_out, 1e-12)
     on_cost = np.abs(d_in - d_out) / total
     off_cost = 1.0 + np.minimum(d_in, d_out) / outside_ramp_m

@@ -246,8 +246,7 @@ def read_geojson(path: Path) -> tuple[Track, Datum, tuple[str, ...]]:
         e, n, _ = enu.to_enu(ll[:, 1], ll[:, 0], alt)
         return np.column_stack([e, n])
 
-    top = doc.get("properties") if isinstance(doc.get("properties"), dict) else {}
-    name = str(top.get("name", path.stem))
+    name = str(top_props.get("name", path.stem)) if isinstance(top_props, dict) else path.stem
     try:
         track = Track(to_map(inner_ll), to_map(outer_ll), name=name, datum=datum)
     except BoundaryError as err:

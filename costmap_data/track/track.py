@@ -107,7 +107,7 @@ class Track:
     def _fine_centerline(self) -> np.ndarray:
         if "centerline" not in self._cache:
             self._cache["centerline"] = _equidistant_line(self.inner, self.outer)
-        return self._cache["centerline"]  # type: ignore[no-any-return]
+        return self._cache["centerline"]
 
     def centerline(self, spacing: float = 0.1) -> np.ndarray:
         """``(K, 2)`` centreline points every ~``spacing`` m, closed ring, counter-clockwise, from ``s = 0``."""
@@ -125,7 +125,7 @@ class Track:
         if key not in self._cache:
             ring = {"centerline": self._fine_centerline(), "inner": self.inner, "outer": self.outer}[which]
             self._cache[key] = polyline.RingProjector(ring)
-        return self._cache[key]  # type: ignore[no-any-return]
+        return self._cache[key]
 
     def widths(self, spacing: float = 0.1) -> np.ndarray:
         """``(K,)`` track width (m) at each point of ``centerline(spacing)``: distance to inner + to outer."""
