@@ -38,29 +38,51 @@ class TrackLike(Protocol):
 class DriverConfig(StageConfig):
     """How the simulated human drives. Speeds in m/s, accelerations in m/s², lengths in m, times in s."""
 
-    spacing_m: float = Field(0.1, gt=0.0, le=1.0, description="Resampling step of the centreline and racing line.")
-    lookahead_m: float = Field(1.0, gt=0.0, description="Pure-pursuit lookahead at standstill.")
-    lookahead_per_speed_s: float = Field(0.22, ge=0.0, description="Extra lookahead per m/s of speed.")
-    lat_accel_comfort: float = Field(4.5, gt=0.0, description="Mean lateral acceleration the driver accepts.")
-    lat_accel_variation: float = Field(0.08, ge=0.0, le=0.5, description="Per-lap relative std of that limit.")
-    decel_comfort: float = Field(3.5, gt=0.0, description="Braking deceleration used to plan slowing for corners.")
-    speed_variation: float = Field(0.05, ge=0.0, le=0.3, description="Per-lap relative std of the target speed.")
-    speed_kp: float = Field(0.5, ge=0.0, description="Throttle per m/s of speed error.")
-    speed_ki: float = Field(0.25, ge=0.0, description="Throttle per m of integrated speed error.")
-    throttle_per_speed: float = Field(0.045, ge=0.0, description="Feed-forward throttle per m/s of target speed.")
-    speed_preview_s: float = Field(0.35, ge=0.0, description="How far ahead (in time) the target speed is read.")
-    corner_cut: float = Field(0.45, ge=0.0, le=1.0, description="Mean share of free half-width used to cut corners.")
-    corner_cut_std: float = Field(0.15, ge=0.0, description="Per-lap std of that share.")
-    weave_m: float = Field(0.15, ge=0.0, description="Amplitude scale of the slow per-lap weave of the line.")
-    wide_line_probability: float = Field(0.15, ge=0.0, le=1.0, description="Chance that a given corner is taken wide.")
-    wide_line_share: float = Field(0.6, ge=0.0, le=1.0, description="Share of the outside half-width a wide line uses.")
-    edge_margin_m: float = Field(0.5, ge=0.0, description="Closest the planned line comes to a boundary.")
-    lap_blend_m: float = Field(8.0, gt=0.0, description="Distance over which one lap's line blends into the next.")
-    steer_lag_s: float = Field(0.06, gt=0.0, description="Time constant of the steering hands.")
-    throttle_lag_s: float = Field(0.12, gt=0.0, description="Time constant of the throttle foot.")
-    steer_noise: float = Field(0.02, ge=0.0, description="Std of the steering tremor (normalised steering units).")
-    steer_noise_tau_s: float = Field(0.4, gt=0.0, description="Correlation time of the steering tremor.")
-    start_speed: float = Field(1.0, ge=0.0, description="vx of the initial state.")
+    spacing_m: float = Field(
+        default=0.1, gt=0.0, le=1.0, description="Resampling step of the centreline and racing line."
+    )
+    lookahead_m: float = Field(default=1.0, gt=0.0, description="Pure-pursuit lookahead at standstill.")
+    lookahead_per_speed_s: float = Field(default=0.22, ge=0.0, description="Extra lookahead per m/s of speed.")
+    lat_accel_comfort: float = Field(default=4.5, gt=0.0, description="Mean lateral acceleration the driver accepts.")
+    lat_accel_variation: float = Field(
+        default=0.08, ge=0.0, le=0.5, description="Per-lap relative std of that limit."
+    )
+    decel_comfort: float = Field(
+        default=3.5, gt=0.0, description="Braking deceleration used to plan slowing for corners."
+    )
+    speed_variation: float = Field(
+        default=0.05, ge=0.0, le=0.3, description="Per-lap relative std of the target speed."
+    )
+    speed_kp: float = Field(default=0.5, ge=0.0, description="Throttle per m/s of speed error.")
+    speed_ki: float = Field(default=0.25, ge=0.0, description="Throttle per m of integrated speed error.")
+    throttle_per_speed: float = Field(
+        default=0.045, ge=0.0, description="Feed-forward throttle per m/s of target speed."
+    )
+    speed_preview_s: float = Field(
+        default=0.35, ge=0.0, description="How far ahead (in time) the target speed is read."
+    )
+    corner_cut: float = Field(
+        default=0.45, ge=0.0, le=1.0, description="Mean share of free half-width used to cut corners."
+    )
+    corner_cut_std: float = Field(default=0.15, ge=0.0, description="Per-lap std of that share.")
+    weave_m: float = Field(default=0.15, ge=0.0, description="Amplitude scale of the slow per-lap weave of the line.")
+    wide_line_probability: float = Field(
+        default=0.15, ge=0.0, le=1.0, description="Chance that a given corner is taken wide."
+    )
+    wide_line_share: float = Field(
+        default=0.6, ge=0.0, le=1.0, description="Share of the outside half-width a wide line uses."
+    )
+    edge_margin_m: float = Field(default=0.5, ge=0.0, description="Closest the planned line comes to a boundary.")
+    lap_blend_m: float = Field(
+        default=8.0, gt=0.0, description="Distance over which one lap's line blends into the next."
+    )
+    steer_lag_s: float = Field(default=0.06, gt=0.0, description="Time constant of the steering hands.")
+    throttle_lag_s: float = Field(default=0.12, gt=0.0, description="Time constant of the throttle foot.")
+    steer_noise: float = Field(
+        default=0.02, ge=0.0, description="Std of the steering tremor (normalised steering units)."
+    )
+    steer_noise_tau_s: float = Field(default=0.4, gt=0.0, description="Correlation time of the steering tremor.")
+    start_speed: float = Field(default=1.0, ge=0.0, description="vx of the initial state.")
 
 
 def _resample_closed(points: np.ndarray, spacing: float) -> np.ndarray:

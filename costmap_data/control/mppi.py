@@ -1,0 +1,198 @@
+"""Model predictive path integral control (Williams et al.; paper eq. 1-2), vectorised over rollouts in torch.
+
+One :meth:`MPPI.command`:
+
+1. sample ``K`` control sequences around the plan ``U`` (T, 2): ``V_k = clamp(U + eps_k)`` with
+   ``eps ~ N(0, diag(steering_std, throttle_std)^2)``; rollout 0 is the plan itself (no noise) and the last
+   ``zero_mean_fraction`` of the rollouts are sampled around zero, as AutoRally does;
+2. roll every sequence through the dynamics from the current state (T steps of ``dt``);
+3. cost every rollout, ``S_k = reduce_t q(x_t) + gamma * reduce_t U_t' Sigma^-1 eps_t`` (see :mod:`costs`);
+4. weight ``w_k = exp(-(S_k - min S) / lambda) / eta`` and set ``U = sum_k w_k V_k`` (the exponentially
+   weighted average of eq. 2, computed on the clamped sequences the rollouts actually used);
+5. optionally smooth ``U`` with AutoRally's Savitzky-Golay filter (taps -3, 12, 17, 12, -3 over 35, with the two
+   previously executed controls before the plan), return ``U_0`` and shift the plan by one step (warm start),
+   appending ``(init_steering, init_throttle)``.
+
+Tensors are float32 on ``device``; states are in the frame of the cost map sampler (``map`` for a survey map,
+any consistent odometry frame for a body-frame network map).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from contextlib import contextmanager
+from typing import Any
+
+import numpy as np
+import torch
+
+from costmap_data.control.config import HorizonReduce, MPPIConfig, ShiftFill
+from costmap_data.control.costs import CostMapSampler, RolloutCosts, running_costs
+from costmap_data.control.dynamics import Dynamics, _step_loop
+from costmap_data.errors import ControlError
+from costmap_data.sim.vehicle import CONTROL_DIM, STATE_DIM
+
+SAVITZKY_GOLAY = (-3.0 / 35.0, 12.0 / 35.0, 17.0 / 35.0, 12.0 / 35.0, -3.0 / 35.0)
+COST_CAP = 1e12
+"""AutoRally replaces rollout costs above this (or NaN) by this value."""
+
+
+@contextmanager
+def _cpu_threads(threads: int | None) -> Iterator[None]:
+    """Run the block with ``threads`` torch intra-op threads, restoring the previous count afterwards."""
+    if threads is None or threads == torch.get_num_threads():
+        yield
+        return
+    previous = torch.get_num_threads()
+    torch.set_num_threads(threads)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(previous)
+
+
+class MPPI:
+    """Sampling-based MPC around a warm-started plan; see the module docstring for one iteration."""
+
+    def __init__(self, config: MPPIConfig | None = None, dynamics: Dynamics | None = None,
+                 device: torch.device | str = "cpu") -> None:
+        from costmap_data.control.dynamics import BicycleDynamics
+
+        self.cfg = cfg = config or MPPIConfig()
+        self.device = torch.device(device)
+        self.dynamics = (dynamics or BicycleDynamics(compile=cfg.compile)).to(self.device)
+        k, t = cfg.rollouts, cfg.horizon
+        dev, f32 = self.device, torch.float32
+        self.generator = torch.Generator(device=self.device)
+        self.generator.manual_seed(cfg.seed)
+        self.std = torch.tensor([cfg.steering_std, cfg.throttle_std], device=dev, dtype=f32)
+        self.low = torch.tensor([cfg.steering_min, cfg.throttle_min], device=dev, dtype=f32)
+        self.high = torch.tensor([cfg.steering_max, cfg.throttle_max], device=dev, dtype=f32)
+        init = torch.tensor([cfg.init_steering, cfg.init_throttle], device=dev, dtype=f32)
+        self.init_u = init.clamp(self.low, self.high)
+        self.zero_mean = int(cfg.zero_mean_fraction * k)
+        self._threads = cfg.threads if self.device.type == "cpu" else None
+        self._noise = torch.empty((t, k, CONTROL_DIM), device=dev, dtype=f32)
+        self._controls = torch.empty((t, k, CONTROL_DIM), device=dev, dtype=f32)
+        self.plan = torch.empty((t, CONTROL_DIM), device=dev, dtype=f32)
+        self.history = torch.empty((2, CONTROL_DIM), device=dev, dtype=f32)
+        self.last_costs: RolloutCosts | None = None
+        self.last_weights: torch.Tensor | None = None
+        self.reset()
+
+    # --- lifecycle ------------------------------------------------------------------------------------------
+    def reset(self) -> None:
+        """Forget the plan: every step back to ``(init_steering, init_throttle)``."""
+        self.plan[:] = self.init_u
+        self.history[:] = self.init_u
+        self.last_costs = None
+        self.last_weights = None
+
+    # --- the steps of one iteration (public so they can be tested one by one) ---------------------------------
+    def sample(self, noise: torch.Tensor | None = None) -> torch.Tensor:
+        """Control sequences ``V`` (T, K, 2) around the plan. ``noise``: standard normal (T, K, 2) to use."""
+        eps = self._noise
+        if noise is None:
+            torch.randn(eps.shape, generator=self.generator, out=eps)
+        else:
+            if tuple(noise.shape) != tuple(eps.shape):
+                raise ControlError(f"noise must have shape {tuple(eps.shape)}, got {tuple(noise.shape)}")
+            eps.copy_(noise)
+        eps.mul_(self.std)
+        v = self._controls
+        torch.add(eps, self.plan[:, None, :], out=v)
+        v[:, 0] = self.plan  # the nominal rollout
+        if self.zero_mean:
+            v[:, -self.zero_mean :] = eps[:, -self.zero_mean :]
+        torch.clamp(v, self.low, self.high, out=v)
+        return v
+
+    def rollout(self, state: torch.Tensor, controls: torch.Tensor) -> torch.Tensor:
+        """States (T, K, 7) after each step of ``controls`` (T, K, 2) from ``state`` (7,)."""
+        fast = getattr(self.dynamics, "rollout", None)
+        with _cpu_threads(self._threads):
+            if fast is not None:
+                return fast(state, controls, self.cfg.dt)
+            return _step_loop(self.dynamics, state, controls, self.cfg.dt)
+
+    def evaluate(self, states: torch.Tensor, controls: torch.Tensor, cost_map: CostMapSampler) -> RolloutCosts:
+        """Cost terms of every rollout (see :mod:`costmap_data.control.costs`)."""
+        cfg = self.cfg
+        with _cpu_threads(self._threads):
+            track, speed, crash, slip, crashed, c_m = running_costs(states, cost_map, cfg)
+        eps = controls - self.plan[:, None, :]  # the noise the rollouts really used (after clamping)
+        control = cfg.control_cost * (self.plan[:, None, :] * eps / (self.std * self.std)).sum(-1)
+        reduce = (lambda a: a.mean(0)) if cfg.horizon_reduce is HorizonReduce.MEAN else (lambda a: a.sum(0))
+        terms = [reduce(a) for a in (track, speed, crash, slip, control)]
+        total = torch.nan_to_num(terms[0] + terms[1] + terms[2] + terms[3] + terms[4], nan=COST_CAP,
+                                 posinf=COST_CAP).clamp(max=COST_CAP)
+        return RolloutCosts(total=total, track=terms[0], speed=terms[1], crash=terms[2], slip=terms[3],
+                            control=terms[4], crashed=crashed[-1], track_cost_max=c_m.amax(0))
+
+    def weights(self, total: torch.Tensor) -> torch.Tensor:
+        """Normalised importance weights (K,): exp(-(S - min S) / lambda) / eta."""
+        w = torch.exp(-(total - total.min()) / self.cfg.temperature)
+        return w / w.sum()
+
+    def update(self, weights: torch.Tensor, controls: torch.Tensor) -> torch.Tensor:
+        """New plan (T, 2) = sum_k w_k V_k; stored as :attr:`plan` and returned."""
+        self.plan.copy_(torch.einsum("k,tkc->tc", weights, controls))
+        return self.plan
+
+    def smooth(self) -> None:
+        """AutoRally's Savitzky-Golay smoothing of the plan, preceded by the two executed controls."""
+        last = self.plan[-1:].expand(2, CONTROL_DIM)
+        padded = torch.cat([self.history, self.plan, last], dim=0)  # (T + 4, 2)
+        t = self.plan.shape[0]
+        out = torch.zeros_like(self.plan)
+        for i, c in enumerate(SAVITZKY_GOLAY):
+            out.add_(padded[i : i + t], alpha=c)
+        self.plan.copy_(out)
+
+    # --- the controller -------------------------------------------------------------------------------------
+    def _state_tensor(self, state: Any) -> torch.Tensor:
+        s = torch.as_tensor(np.asarray(state, dtype=np.float32) if not isinstance(state, torch.Tensor) else state)
+        s = s.to(device=self.device, dtype=torch.float32).reshape(-1)
+        if s.shape != (STATE_DIM,):
+            raise ControlError(f"MPPI state must have {STATE_DIM} values (x, y, yaw, roll, vx, vy, yaw_rate), "
+                               f"got shape {tuple(s.shape)}")
+        if not torch.isfinite(s).all():
+            raise ControlError(f"MPPI state is not finite: {s.tolist()}")
+        return s
+
+    @torch.no_grad()
+    def optimise(self, state: Any, cost_map: CostMapSampler, noise: torch.Tensor | None = None) -> torch.Tensor:
+        """Run ``iterations`` MPPI updates of the plan from ``state`` without executing anything; returns the plan."""
+        s = self._state_tensor(state)
+        with _cpu_threads(self._threads):
+            for _ in range(self.cfg.iterations):
+                controls = self.sample(noise)
+                states = self.rollout(s, controls)
+                self.last_costs = self.evaluate(states, controls, cost_map)
+                self.last_weights = self.weights(self.last_costs.total)
+                self.update(self.last_weights, controls)
+        return self.plan
+
+    @torch.no_grad()
+    def command(self, state: Any, cost_map: CostMapSampler, noise: torch.Tensor | None = None) -> np.ndarray:
+        """Optimise from ``state`` (7,) on ``cost_map`` and return the control to apply now, (2,) float64.
+
+        The plan is then shifted by one step (warm start for the next call, ``dt`` later).
+        """
+        self.optimise(state, cost_map, noise)
+        if self.cfg.smooth:
+            self.smooth()
+        u0 = self.plan[0].clone()
+        self.history[0] = self.history[1]
+        self.history[1] = u0
+        self.plan[:-1] = self.plan[1:].clone()
+        if self.cfg.shift_fill is ShiftFill.INIT:
+            self.plan[-1] = self.init_u
+        return u0.cpu().numpy().astype(np.float64)
+
+    @torch.no_grad()
+    def planned_trajectory(self, state: Any) -> np.ndarray:
+        """States (T + 1, 7) of the current plan rolled out from ``state`` (for plots and diagnostics)."""
+        s = self._state_tensor(state)
+        states = self.rollout(s, self.plan[:, None, :].clone())[:, 0]
+        return torch.cat([s[None], states], dim=0).cpu().numpy().astype(np.float64)
