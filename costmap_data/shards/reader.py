@@ -253,24 +253,49 @@ def open_shard(path: Path | str, schema: str | None = None) -> Shard:
 def list_shards(folder: Path | str, pattern: str, *, strict: bool = False) -> list[Path]:
     """Complete shards named by ``pattern`` in ``folder``, sorted by index; never temporaries.
 
-    A file with a matching name that is unreadable or lacks the ``complete`` marker is left out, or with
-    ``strict=True`` raises :class:`ShardError` (``validate`` reports such files).
+    A file with a matching name that is unreadable or lacks the ``complete`` marker is left out. With
+    ``strict=True`` such a file raises :class:`ShardError`, and so does a numbered set that is not whole (an index
+    missing, a count that differs from the recorded ``shard_count``, shards of two different writes); ``validate``
+    reports the same problems.
     """
     folder = Path(folder)
     if not folder.is_dir():
         return []
     rx = pattern_regex(pattern)
-    found: list[tuple[int, Path]] = []
+    found: list[tuple[int, Path, Any, Any]] = []
     for p in folder.iterdir():
         m = rx.match(p.name)
         if not m or not p.is_file():
             continue
-        if not is_complete(p):
+        meta = _set_meta(p)
+        if meta is None:
             if strict:
                 raise ShardError(f"incomplete or unreadable shard: {RERUN}", path=p)
             continue
-        found.append((int(m.group("index")) if m.groupdict().get("index") else 0, p))
-    return [p for _, p in sorted(found)]
+        found.append((int(m.group("index")) if m.groupdict().get("index") else 0, p, *meta))
+    found.sort(key=lambda f: f[0])
+    if strict and found and "{index" in pattern:
+        indices = [f[0] for f in found]
+        counts, ids = {f[2] for f in found}, {f[3] for f in found}
+        if len(ids) > 1 or len(counts) > 1 or indices != list(range(len(found))) or counts != {len(found)}:
+            raise ShardError(
+                f"shard set {pattern} is not whole: indices {indices}, shard_count {sorted(map(str, counts))}, "
+                f"{len(ids)} write(s); {RERUN}",
+                path=folder,
+            )
+    return [f[1] for f in found]
+
+
+def _set_meta(path: Path) -> tuple[Any, Any] | None:
+    """``(shard_count, set_id)`` of a complete shard (``None`` entries for single files); ``None`` if the file is
+    unreadable or incomplete."""
+    try:
+        with _h5open(path) as h5:
+            if py_value(h5.attrs.get("complete")) is not True:
+                return None
+            return py_value(h5.attrs.get("shard_count")), py_value(h5.attrs.get("set_id"))
+    except OSError:
+        return None
 
 
 def is_complete(path: Path) -> bool:

@@ -143,3 +143,13 @@ def test_forked_child_reopens_its_own_handle(tmp_path: Path) -> None:
     os.waitpid(pid, 0)
     assert result == b"\x00"
     assert s.file is parent_handle and s.read("stamp_ns").tolist() == [0, 1, 2]
+
+
+def test_strict_listing_refuses_a_set_that_is_not_whole(tmp_path: Path) -> None:
+    with ShardSetWriter(tmp_path, SHARD, LABELED, config={}, inputs=[], max_shard_frames=1) as w:
+        w.append_batch({"stamp_ns": np.arange(3)})
+    assert len(list_shards(tmp_path, SHARD, strict=True)) == 3
+    (tmp_path / "shard-00001.h5").unlink()  # e.g. a writer killed between its renames
+    assert [p.name for p in list_shards(tmp_path, SHARD)] == ["shard-00000.h5", "shard-00002.h5"]
+    with pytest.raises(ShardError, match=r"shard set shard-\{index:05d\}.h5 is not whole: indices \[0, 2\]"):
+        list_shards(tmp_path, SHARD, strict=True)
