@@ -31,6 +31,9 @@ CENTERLINE_GRID_M = 0.1
 """Cell size of the distance grid whose zero level (equal distance to both boundaries) gives the centreline
 (linear interpolation of the smooth distance difference: well below 1 mm off the exact equidistant line)."""
 
+CENTERLINE_MAX_CELLS = 4_000_000
+"""Larger tracks get a coarser centreline grid so it stays below this many cells."""
+
 CENTERLINE_SPACING_M = 0.02
 """Spacing of the stored fine centreline (resampled from the contour)."""
 
@@ -234,13 +237,18 @@ def _equidistant_line(inner: np.ndarray, outer: np.ndarray) -> np.ndarray:
     """The zero level of ``d_inner - d_outer`` on a fine grid: a closed CCW ring starting near ``inner[0]``."""
     from contourpy import LineType, contour_generator
 
-    from costmap_data.track.distance import grid_distance
+    from costmap_data.track.distance import exact_distance, seed_field
 
-    h = CENTERLINE_GRID_M
-    lo = outer.min(axis=0) - 2 * h
-    hi = outer.max(axis=0) + 2 * h
+    lo = outer.min(axis=0)
+    hi = outer.max(axis=0)
+    h = max(CENTERLINE_GRID_M, float(np.sqrt((hi - lo).prod() / CENTERLINE_MAX_CELLS)))
+    lo, hi = lo - 2 * h, hi + 2 * h
     shape = (int(np.ceil((hi[1] - lo[1]) / h)) + 1, int(np.ceil((hi[0] - lo[0]) / h)) + 1)
-    f = grid_distance(inner, lo[0], lo[1], h, shape) - grid_distance(outer, lo[0], lo[1], h, shape)
+    field_in = seed_field(inner, lo[0], lo[1], h, shape)
+    field_out = seed_field(outer, lo[0], lo[1], h, shape)
+    # Exact distances only near the zero level; elsewhere the approximate ones (within ~1.5 h) keep the sign.
+    near = np.abs(field_in.approx - field_out.approx) < 6.0 * h
+    f = exact_distance(field_in, near) - exact_distance(field_out, near)
     xs = lo[0] + h * np.arange(shape[1])
     ys = lo[1] + h * np.arange(shape[0])
     lines = contour_generator(xs, ys, f, line_type=LineType.Separate).lines(0.0)
