@@ -162,9 +162,11 @@ class ShardSetWriter:
                 col, vals, n = column_from_batch(name, values)
                 cols[name], norm[name] = col, vals
                 counts.add(n)
+            if len(counts) != 1:
+                raise ShardError(f"batch datasets have different frame counts {sorted(counts)}")
             if counts == {0}:
                 return
-            self._cols = cols
+            self._cols = cols  # the first non-empty batch fixes every dataset's dtype and frame shape
         else:
             if set(batch) != set(self._cols):
                 missing, extra = sorted(set(self._cols) - set(batch)), sorted(set(batch) - set(self._cols))

@@ -156,6 +156,12 @@ def test_writer_rejects_inconsistent_frames(tmp_path: Path) -> None:
         ShardSetWriter(tmp_path, SHARD, LABELED, config={}, inputs=[], attrs={"frames": 3})
     w.abort()
     assert list(tmp_path.iterdir()) == []
+    first = ShardSetWriter(tmp_path, SHARD, LABELED, config={}, inputs=[])
+    with pytest.raises(ShardError, match="different frame counts"):
+        first.append_batch({"x": np.zeros((2, 3)), "b": [b"1"]})
+    first.append({"y": 1})  # the refused first batch fixed no dataset
+    (path,) = first.close()
+    assert open_shard(path).keys() == ["y"]
 
 
 def test_exception_inside_writer_leaves_nothing(tmp_path: Path) -> None:
