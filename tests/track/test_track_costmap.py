@@ -106,3 +106,16 @@ def test_npz_errors(tmp_path: Path) -> None:
         CostMap.from_npz(garbage)
     with pytest.raises(TrackFileError, match=r"shape \(3, 3\) but bounds"):
         CostMap((0.0, 1.0), (0.0, 1.0), 10.0, np.zeros((3, 3)))
+
+
+def test_sample_matches_scipy_bilinear_reference() -> None:
+    from scipy import ndimage
+
+    rng = np.random.default_rng(3)
+    img = rng.uniform(0.0, 2.5, size=(37, 53)).astype(np.float32)
+    cm = CostMap((-3.0, 2.3), (10.0, 13.7), 10.0, img)
+    x = rng.uniform(-3.0, 2.3, 5000)
+    y = rng.uniform(10.0, 13.7, 5000)
+    col, row = cm.to_pixel(x, y)
+    ref = ndimage.map_coordinates(img.astype(np.float64), [row, col], order=1, mode="nearest", prefilter=False)
+    assert np.abs(cm.sample(x, y) - ref).max() < 1e-5

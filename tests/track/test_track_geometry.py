@@ -68,14 +68,21 @@ def test_bounds_and_orientation_normalised() -> None:
 
 
 def test_overlapping_survey_ends_are_trimmed() -> None:
-    inner, outer = annulus_boundaries()
-    # a survey that drives 10 % past its start, and one that starts with a lead-in from inside the track
-    over = circle(R_OUTER, 990, start=0.0)[:990]
-    over = np.vstack([over, circle(R_OUTER, 900)[:90] + 0.02])
-    lead = np.linspace(CENTER + [6.5, -0.5], outer[0], 20)
-    t = Track(np.vstack([lead[:-1] * 0 + inner[0], inner]), np.vstack([lead[:-1], over]))
+    inner, _ = annulus_boundaries()
+    # the outer survey starts with a lead-in from the middle of the track and drives 10 % past its start,
+    # 2 cm off its first pass (as AutoRally's Marietta survey does)
+    lead = np.linspace(CENTER + [6.5, -1.0], CENTER + [R_OUTER, 0.0], 20)[:-1]
+    lap = circle(R_OUTER, 900)
+    overshoot = circle(R_OUTER + 0.02, 900)[:90]
+    raw = np.vstack([lead, lap, overshoot])
+    ring, head, tail = pl.trim_overlap(raw)
+    assert head >= 19 and head + tail >= 19 + 85  # lead-in gone, the overshoot (or the lap's copy of it) gone
+    assert pl.closing_gap(ring) < 0.05
+    t = Track(inner, raw)
     assert pl.perimeter(t.outer) == pytest.approx(2 * np.pi * R_OUTER, rel=5e-3)
-    assert pl.closing_gap(t.outer) < 0.1
+    assert pl.find_self_intersection(t.outer) is None
+    # a ring without overlap is left alone
+    assert pl.trim_overlap(lap)[1:] == (0, 0)
 
 
 @pytest.mark.parametrize(

@@ -150,6 +150,9 @@ def test_costmap_surveys_txt_npz_and_folder(tmp_path: Path, annulus: Track) -> N
         load_track(tmp_path / "map.npz")
     with pytest.raises(TrackFileError, match="has no WGS84 datum"):
         s.enu()
+    written = write_survey(s, tmp_path / "only_map")  # a survey without boundaries writes just its cost map
+    assert list(written) == ["costmap"]
+    assert np.array_equal(load_survey(tmp_path / "only_map").costmap.channel0, s.costmap.channel0)
 
     full = load_survey(None, pixels_per_meter=5.0)
     assert full.track is not None and full.datum == MARIETTA_DATUM and full.source.startswith("builtin:")
