@@ -37,8 +37,15 @@ class Datum:
 
     def __post_init__(self) -> None:
         values = (self.lat, self.lon, self.alt)
-        if not all(isinstance(v, int | float) and math.isfinite(v) for v in values):
+        try:
+            lat, lon, alt = (float(v) for v in values)
+        except (TypeError, ValueError) as err:
+            raise GeodesyError(f"datum {values} must be three numbers (lat deg, lon deg, alt m)") from err
+        if isinstance(self.lat, bool) or not all(math.isfinite(v) for v in (lat, lon, alt)):
             raise GeodesyError(f"datum {values} must be three finite numbers (lat deg, lon deg, alt m)")
+        object.__setattr__(self, "lat", lat)
+        object.__setattr__(self, "lon", lon)
+        object.__setattr__(self, "alt", alt)
         if not -90.0 <= self.lat <= 90.0:
             raise GeodesyError(f"datum latitude {self.lat} is outside [-90, 90] degrees")
         if not -180.0 <= self.lon <= 360.0:

@@ -109,6 +109,10 @@ def test_datum_validation_and_dict_round_trip() -> None:
     with pytest.raises(GeodesyError, match="lat"):
         Datum.from_dict({"lon": 1.0})
     assert Datum.from_dict(CCRF_DATUM.to_dict()) == CCRF_DATUM
+    d32 = Datum(np.float32(33.5), np.int64(-84), "12.5")  # numpy scalars and numeric strings become floats
+    assert type(d32.lat) is float and d32 == Datum(33.5, -84.0, 12.5)
+    with pytest.raises(GeodesyError, match="three numbers"):
+        Datum("north", 0.0)
     assert Datum.from_dict({"latitude": 1.5, "longitude": 2.5}) == Datum(1.5, 2.5, 0.0)
     with pytest.raises(GeodesyError, match="latitude outside"):
         LocalENU(MARIETTA_DATUM).to_enu(95.0, 0.0, 0.0)
