@@ -83,15 +83,23 @@ def frame_problems(path: Path, doc: dict[str, Any]) -> list[str]:
 
 
 def kind_problems(path: Path, schema: str, doc: dict[str, Any], h5: Any) -> list[str]:
-    """Checks beyond JSON Schema: target sizes against ``output_size``, raw frames sorted by ``stamp_ns``."""
+    """Checks beyond JSON Schema: target grids against ``output_size``/``td_size`` ([width, height]), raw frames
+    sorted by ``stamp_ns``."""
     out = []
     if schema == LABELED:
-        size = doc["attrs"].get("output_size")
-        if isinstance(size, list) and len(size) == 2:
+        attrs = doc["attrs"]
+        # image-plane targets have the network's output_size; top-down ones td_size when recorded, else the same
+        for prefix, key in (
+            ("imageplane", "output_size"),
+            ("topdown", "td_size" if "td_size" in attrs else "output_size"),
+        ):
+            size = attrs.get(key)
+            if not (isinstance(size, list) and len(size) == 2):
+                continue
             want = [int(size[1]), int(size[0])]
             for name, d in doc["datasets"].items():
-                if name.startswith(("topdown", "imageplane")) and len(d["shape"]) == 3 and d["shape"][1:] != want:
-                    out.append(f"{path}: {name}: grid {d['shape'][1:]} (rows, cols) differs from output_size {size}")
+                if name.startswith(prefix) and len(d["shape"]) == 3 and d["shape"][1:] != want:
+                    out.append(f"{path}: {name}: grid {d['shape'][1:]} (rows, cols) differs from {key} {size}")
     if schema == RAW_FRAMES and "stamp_ns" in doc["datasets"]:
         try:
             stamps = h5["stamp_ns"][...]

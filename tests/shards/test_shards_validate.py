@@ -89,9 +89,13 @@ def test_frame_count_and_grid_size_mismatch(tmp_path: Path) -> None:
         h5.attrs["output_size"] = np.array([10, 9])
     problems = validate_shard(path, checksums=False)
     assert f"{path}: stamp_ns: 2 rows but the root frames is 3" in problems
-    assert any(
-        p.startswith(f"{path}: topdown: grid [8, 10] (rows, cols) differs from output_size [10, 9]") for p in problems
-    )
+    assert f"{path}: topdown: grid [8, 10] (rows, cols) differs from output_size [10, 9]" in problems
+    assert f"{path}: imageplane: grid [8, 10] (rows, cols) differs from output_size [10, 9]" in problems
+    with h5py.File(path, "r+") as h5:
+        h5.attrs["td_size"] = np.array([10, 8])  # the top-down grid has its own size when recorded
+    problems = validate_shard(path, checksums=False)
+    assert not any(p.startswith(f"{path}: topdown: grid") for p in problems)
+    assert f"{path}: imageplane: grid [8, 10] (rows, cols) differs from output_size [10, 9]" in problems
 
 
 def test_unsorted_raw_frames_and_refused_files_are_problems(tmp_path: Path) -> None:
