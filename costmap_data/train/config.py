@@ -47,6 +47,7 @@ class TrainConfig(StageConfig):
     betas: tuple[float, float] = Field((0.9, 0.999), description="Adam betas")
     device: Device = Field(Device.auto, description="auto, cpu or cuda")
     workers: int = Field(2, ge=0, description="DataLoader worker processes per training process (0: in-process)")
+    cache_mb: float = Field(1024.0, ge=0, description="decoded-frame cache per loading process in MB (0: off)")
     threads: int | None = Field(None, ge=1, description="torch CPU threads (None: torch's default)")
     val_every: int | None = Field(None, ge=1, description="steps between validations (None: the preset's)")
     val_frames: int = Field(0, ge=0, description="test frames per validation, evenly spaced (0: all)")

@@ -8,6 +8,10 @@ its frame count and attributes and closes it again; an item access opens the sha
 DataLoader worker) and keeps it open there. The per-process handle cache is dropped on pickling and whenever
 the process id changes, so no HDF5 handle ever crosses a fork.
 
+With ``cache_mb`` > 0 each process keeps decoded frames (uint8 image at the input size, float16 target, boolean
+masks; ~140 kB per frame at 160x128) up to that budget, so later epochs skip the shard read and the JPEG decode;
+the cache, like the handles, never crosses a fork or pickling.
+
 JPEG bytes are decoded straight at the input size with OpenCV's reduced decode (``IMREAD_REDUCED_COLOR_2/4/8``)
 when the source is an exact 2x/4x/8x multiple of it, else decoded in full and resized with ``INTER_AREA``.
 
@@ -205,6 +209,7 @@ class LabeledDataset(Dataset[dict[str, torch.Tensor]]):
         wb_clip: float = 0.1,
         normalization: Normalization | None = None,
         seed: int = 0,
+        cache_mb: float = 0.0,
     ) -> None:
         self.data_dir = Path(data_dir)
         self.manifest = read_manifest(self.data_dir)
@@ -222,6 +227,9 @@ class LabeledDataset(Dataset[dict[str, torch.Tensor]]):
         self.offsets = np.concatenate([[0], np.cumsum(counts, dtype=np.int64)]).astype(np.int64)
         self._rng = np.random.default_rng(seed)
         self._open: dict[int, Any] = {}
+        self.cache_bytes = int(cache_mb * 2**20)
+        self._cache: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = {}
+        self._cached_bytes = 0
         self._pid = os.getpid()
 
     # -------------------------------------------------------------- metadata
@@ -253,6 +261,7 @@ class LabeledDataset(Dataset[dict[str, torch.Tensor]]):
     def _shard(self, k: int) -> Any:
         if self._pid != os.getpid():  # forked: drop the parent's cache, never use its handles
             self._open, self._pid = {}, os.getpid()
+            self._cache, self._cached_bytes = {}, 0
         shard = self._open.get(k)
         if shard is None:
             from costmap_data.shards.reader import open_shard
@@ -278,6 +287,7 @@ class LabeledDataset(Dataset[dict[str, torch.Tensor]]):
     def __getstate__(self) -> dict[str, Any]:
         state = self.__dict__.copy()
         state["_open"] = {}
+        state["_cache"], state["_cached_bytes"] = {}, 0
         return state
 
     # -------------------------------------------------------------- items
@@ -304,17 +314,26 @@ class LabeledDataset(Dataset[dict[str, torch.Tensor]]):
             rng = np.random.default_rng(seed)
         else:
             index, rng = int(key), self._rng
-        raw = self.read_raw(index)
-        try:
-            img = decode_image(raw["image"], self.input_size).astype(np.float32)
-        except ValueError as err:
-            raise InputError(f"frame {raw['row']}: {err}", path=raw["path"], hint="re-run label") from err
+        entry = self._cache.get(index)
+        if entry is None:
+            raw = self.read_raw(index)
+            try:
+                decoded = decode_image(raw["image"], self.input_size)
+            except ValueError as err:
+                raise InputError(f"frame {raw['row']}: {err}", path=raw["path"], hint="re-run label") from err
+            entry = (decoded, raw["target"].astype(np.float16), raw["loss_mask"] > 0, raw["score_mask"] > 0)
+            size = sum(a.nbytes for a in entry)
+            if self._cached_bytes + size <= self.cache_bytes:
+                self._cache[index] = entry
+                self._cached_bytes += size
+        decoded, target, loss_mask, score_mask = entry
+        img = decoded.astype(np.float32)
         if self.augment:
             img = np.clip(img * white_balance_gains(rng, self.wb_sigma, self.wb_clip), 0.0, 255.0)
         x = ((img - self._mean) / self._std).transpose(2, 0, 1)
         return {
             "image": torch.from_numpy(np.ascontiguousarray(x)),
-            "target": torch.from_numpy(raw["target"][None]),
-            "loss_mask": torch.from_numpy((raw["loss_mask"] > 0)[None].astype(np.float32)),
-            "score_mask": torch.from_numpy((raw["score_mask"] > 0)[None].astype(np.float32)),
+            "target": torch.from_numpy(target[None].astype(np.float32)),
+            "loss_mask": torch.from_numpy(loss_mask[None].astype(np.float32)),
+            "score_mask": torch.from_numpy(score_mask[None].astype(np.float32)),
         }

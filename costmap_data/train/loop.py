@@ -292,7 +292,7 @@ def _train(data_dir: Path, run_dir: Path, cfg: TrainConfig, resume: bool, progre
     ckpt = _check_resume(run_dir, cfg, resume)
     netcfg = NetConfig.model_validate(ckpt["model_config"]) if ckpt else (net or net_config(cfg.preset, cfg.target))
     train_ds = LabeledDataset(data_dir, Split.train, cfg.target, netcfg.input_size, augment=True,
-                              wb_sigma=cfg.wb_sigma, wb_clip=cfg.wb_clip, seed=cfg.seed)
+                              wb_sigma=cfg.wb_sigma, wb_clip=cfg.wb_clip, seed=cfg.seed, cache_mb=cfg.cache_mb)
     if len(train_ds) == 0:
         raise TrainError("the manifest's train split has no frames", path=Path(data_dir) / "manifest.json",
                          hint="label runs into the train split")

@@ -162,3 +162,17 @@ def test_manifest_and_shard_problems_are_clear(labeled_data: Path, tmp_path: Pat
     (copy / "labeled" / "run_b" / "shard-00001.h5").unlink()
     with pytest.raises(InputError, match="shard not found"):
         LabeledDataset(copy, "train", "topdown", (80, 64))
+
+
+def test_decoded_frame_cache_is_bounded_and_gives_identical_items(labeled_data: Path) -> None:
+    plain = LabeledDataset(labeled_data, "train", "topdown", (160, 128), augment=True)
+    per_frame = 160 * 128 * 3 + 128 * 160 * (2 + 1 + 1)  # uint8 image, float16 target, two bool masks
+    cached = LabeledDataset(labeled_data, "train", "topdown", (160, 128), augment=True,
+                            cache_mb=5.5 * per_frame / 2**20)
+    for key in [(0, 7), (1, 8), (0, 9), (2, 3), (3, 3), (5, 1), (6, 2), (0, 7)]:
+        a, b = plain[key], cached[key]
+        assert all(torch.equal(a[k], b[k]) for k in a)
+    assert sorted(cached._cache) == [0, 1, 2, 3, 5]  # the budget holds 5 frames; frame 6 was not kept
+    assert pickle.loads(pickle.dumps(cached))._cache == {}  # noqa: S301 - our own object
+    plain.close()
+    cached.close()
