@@ -75,7 +75,7 @@ def _print_description(doc: dict[str, Any]) -> None:
         out.print(f"  attrs     {json.dumps(extra, sort_keys=True, default=str)}", soft_wrap=True, markup=False)
     table = Table(show_edge=False, pad_edge=False, box=None, header_style="bold")
     for col, justify in (("dataset", "left"), ("shape", "left"), ("dtype", "left"), ("chunks", "left"),
-                         ("codec", "left"), ("stored", "right"), ("ratio", "right")):  # fmt: skip
+                         ("codec", "left"), ("payload", "right"), ("stored", "right"), ("ratio", "right")):  # fmt: skip
         table.add_column(col, justify=justify, no_wrap=True)  # type: ignore[arg-type]
     rows = [("", doc["datasets"])] + [(f"{g}/", grp["datasets"]) for g, grp in doc["groups"].items()]
     for prefix, datasets in rows:
@@ -86,7 +86,8 @@ def _print_description(doc: dict[str, Any]) -> None:
                 d["dtype"],
                 "(" + ", ".join(map(str, d["chunks"])) + ")" if d["chunks"] else "contiguous",
                 d["codec"],
-                _size(d["stored_bytes"]),
+                _size(d["nbytes"]),
+                "(heap)" if d["dtype"] == "str" or d["dtype"].startswith("vlen") else _size(d["stored_bytes"]),
                 f"{d['ratio']:.2f}x" if d["ratio"] is not None else "-",
             )
     # piped or captured output defaults to 80 columns, which would elide shapes and codecs: render wider

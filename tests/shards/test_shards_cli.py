@@ -36,7 +36,7 @@ def test_inspect_shows_schema_frames_datasets_and_provenance(tmp_path: Path) -> 
     assert row.split()[8] == "lz4" and row.rstrip().endswith("x")
     assert float(row.split()[-1].rstrip("x")) > 50  # zeros compress well
     image_row = next(line for line in text.splitlines() if line.startswith("image"))
-    assert "vlen-uint8" in image_row and "none" in image_row
+    assert "vlen-uint8" in image_row and "none" in image_row and "(heap)" in image_row and " 4 B " in image_row
 
 
 def test_inspect_json_and_unreadable_files(tmp_path: Path) -> None:
