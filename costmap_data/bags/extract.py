@@ -124,7 +124,7 @@ def _swap(tmp: Path, final: Path) -> None:
 def _extract_into(source: BagSource, out: Path, config: ExtractConfig, progress: ProgressFn | None) -> RunResult:
     from costmap_data.bags.frames import COMPRESSED, FrameSink, parse_compressed
     from costmap_data.bags.reader import open_bag
-    from costmap_data.bags.series import Collector, parse_imu
+    from costmap_data.bags.series import Collector, imu_payload
     from costmap_data.io import atomic_write_json
     from costmap_data.shards.layout import FRAMES, RAW_FRAMES, RAW_SERIES, SERIES
     from costmap_data.shards.writer import InputRecord, ShardSetWriter, write_file
@@ -181,11 +181,11 @@ def _extract_into(source: BagSource, out: Path, config: ExtractConfig, progress:
                         continue
                 if msg.msgtype == IMU_TYPE and not to_sink:
                     try:
-                        header_ns, frame_id, row = parse_imu(msg.data, reader.is_ros1)
+                        header_ns, frame_id, payload = imu_payload(msg.data, reader.is_ros1)
                     except ValueError:
                         pass  # not the standard layout: decode it the slow way below
                     else:
-                        collectors[msg.topic].add_row(row, header_ns, frame_id, "", msg.log_time_ns)
+                        collectors[msg.topic].add_packed(payload, header_ns, frame_id, msg.log_time_ns)
                         continue
                 try:
                     decoded = reader.deserialize(msg.data, msg.msgtype)

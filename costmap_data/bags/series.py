@@ -113,8 +113,16 @@ def camera_info_row(msg: Any) -> dict[str, Any]:
 _IMU_DOUBLES = 4 + 9 + 3 + 9 + 3 + 9
 
 
-def parse_imu(raw: bytes | memoryview, is_ros1: bool) -> tuple[int, str, dict[str, Any]]:
-    """(header stamp ns, frame_id, row) of a serialised ``sensor_msgs/Imu`` without the generic decoder.
+IMU_SLICES = {
+    "orientation": slice(0, 4), "orientation_covariance": slice(4, 13), "angular_velocity": slice(13, 16),
+    "angular_velocity_covariance": slice(16, 25), "linear_acceleration": slice(25, 28),
+    "linear_acceleration_covariance": slice(28, 37),
+}
+"""Where each raw-series imu field sits among the 37 float64 after an Imu message's header."""
+
+
+def imu_payload(raw: bytes | memoryview, is_ros1: bool) -> tuple[int, str, bytes]:
+    """(header stamp ns, frame_id, the 37 little-endian float64 as bytes) of a serialised ``sensor_msgs/Imu``.
 
     After the header the message is 37 float64 (orientation 4, its covariance 9, angular velocity 3, covariance
     9, linear acceleration 3, covariance 9); CDR aligns them to 8 bytes. Raises ValueError when the size does
@@ -138,13 +146,14 @@ def parse_imu(raw: bytes | memoryview, is_ros1: bool) -> tuple[int, str, dict[st
         pos = (12 + n + 7) & ~7
     if len(buf) - pos != 8 * _IMU_DOUBLES:
         raise ValueError("size does not match sensor_msgs/Imu")
-    v = np.frombuffer(buf[pos:], "<f8")
-    row = {
-        "orientation": v[0:4].tolist(), "orientation_covariance": v[4:13].copy(),
-        "angular_velocity": v[13:16].tolist(), "angular_velocity_covariance": v[16:25].copy(),
-        "linear_acceleration": v[25:28].tolist(), "linear_acceleration_covariance": v[28:37].copy(),
-    }
-    return sec * 1_000_000_000 + nsec, frame_id.decode("utf-8"), row
+    return sec * 1_000_000_000 + nsec, frame_id.decode("utf-8"), bytes(buf[pos:])
+
+
+def parse_imu(raw: bytes | memoryview, is_ros1: bool) -> tuple[int, str, dict[str, Any]]:
+    """(header stamp ns, frame_id, row) of a serialised ``sensor_msgs/Imu`` (see :func:`imu_payload`)."""
+    header_ns, frame_id, payload = imu_payload(raw, is_ros1)
+    v = np.frombuffer(payload, "<f8")
+    return header_ns, frame_id, {name: v[sl].copy() for name, sl in IMU_SLICES.items()}
 
 
 ROW_MAKERS: dict[str, Callable[[Any], dict[str, Any]]] = {
@@ -272,6 +281,26 @@ class Collector:
         self.chooser = StampChooser(self.topic, self.use_log_time)
         self.make = ROW_MAKERS[self.role]
         self.columns = _Columns(self.expected)
+        self.packed: list[bytes] = []  # IMU fast path: 37 float64 per message, unpacked in bulk
+
+    def add_packed(self, payload: bytes, header_ns: int, frame_id: str, log_ns: int) -> None:
+        """Add one IMU message given as :func:`imu_payload` bytes (unpacked in bulk later)."""
+        stamp = self.chooser.choose(header_ns, log_ns)
+        if stamp is None:
+            self.dropped["zero_header_stamp"] += 1
+            return
+        if not self.stamps:
+            self.frame_id = frame_id
+        self.packed.append(payload)
+        self.stamps.append(stamp)
+
+    def _unpack(self) -> None:
+        if not self.packed:
+            return
+        v = np.frombuffer(b"".join(self.packed), "<f8").reshape(len(self.packed), _IMU_DOUBLES)
+        self.packed = []
+        for row in v:
+            self.columns.append({name: row[sl] for name, sl in IMU_SLICES.items()})
 
     def add(self, msg: Any, log_ns: int) -> None:
         """Add one decoded message (raises ValueError/AttributeError for a malformed one)."""
@@ -287,6 +316,7 @@ class Collector:
         if stamp is None:
             self.dropped["zero_header_stamp"] += 1
             return
+        self._unpack()  # keep rows in arrival order if both paths were used
         self.columns.append(row)
         if not self.stamps:
             self.frame_id, self.child_frame_id = frame_id, child_frame_id
@@ -294,6 +324,12 @@ class Collector:
 
     def finish(self) -> tuple[dict[str, np.ndarray], dict[str, Any], StampOrder]:
         """Arrays (``stamp_ns`` first) in stamp order without duplicates, group attrs, and the stamp order."""
+        if self.packed and not self.columns.n:  # only fast-path rows: build the columns in one go
+            v = np.frombuffer(b"".join(self.packed), "<f8").reshape(len(self.packed), _IMU_DOUBLES)
+            self.packed = []
+            self.columns.n = v.shape[0]
+            self.columns.fixed = {name: v[:, sl] for name, sl in IMU_SLICES.items()}
+        self._unpack()
         order = order_stamps(np.asarray(self.stamps, np.int64))
         keep = order.keep
         attrs: dict[str, Any] = {"topic": self.topic, "msgtype": self.msgtype, "frame_id": self.frame_id}

@@ -51,3 +51,21 @@ def test_zero_header_stamp_falls_back_to_log_time_for_the_topic() -> None:
 def test_order_stamps_keeps_first_logged_of_equal() -> None:
     order = order_stamps(np.array([5, 3, 5, 1, 3]))
     assert order.keep.tolist() == [3, 1, 0] and order.duplicates == 2 and order.out_of_order == 2
+
+
+def test_imu_packed_and_row_paths_mix_in_arrival_order() -> None:
+    from costmap_data.bags.series import IMU_SLICES
+
+    col = Collector("imu", "/i", "sensor_msgs/msg/Imu", False)
+    payload = np.arange(37, dtype="<f8")
+    col.add_packed(payload.tobytes(), 10, "imu", 0)
+    col.add_row({name: payload[sl] + 100 for name, sl in IMU_SLICES.items()}, 20, "imu", "", 0)
+    col.add_packed((payload + 200).tobytes(), 30, "imu", 0)
+    arrays, attrs, _ = col.finish()
+    assert arrays["orientation"][:, 0].tolist() == [0.0, 100.0, 200.0]
+    assert arrays["linear_acceleration_covariance"].shape == (3, 9) and attrs["frame_id"] == "imu"
+    only = Collector("imu", "/i", "sensor_msgs/msg/Imu", False)
+    only.add_packed(payload.tobytes(), 10, "", 0)
+    only.add_packed(payload.tobytes(), 10, "", 0)  # duplicate stamp
+    arrays, _, order = only.finish()
+    assert order.duplicates == 1 and arrays["angular_velocity"].tolist() == [[13.0, 14.0, 15.0]]
