@@ -28,16 +28,19 @@ def test_lap_width_radius_and_datum(track: Track) -> None:
     xmin, xmax, ymin, ymax = track.bounds()
     assert abs(xmin + xmax) < 0.5 and abs(ymin + ymax) < 0.5
     c = track.centerline(0.5)
-    ext = np.linalg.svd(c - c.mean(axis=0), compute_uv=False)
-    assert 1.6 < ext[0] / ext[1] < 3.0
+    c = c - c.mean(axis=0)
+    axes = np.linalg.svd(c, full_matrices=False)[2]
+    extent = np.ptp(c @ axes.T, axis=0)
+    assert 1.8 < extent[0] / extent[1] < 2.2  # Marietta's centreline: 24.4 m x 12.4 m
+    assert abs(abs(axes[0, 0]) - abs(axes[0, 1])) < 0.05  # long axis along NW-SE
 
 
 def test_equidistant_centerline_follows_the_analytic_one(track: Track) -> None:
     analytic, theta = oval_centerline()
     pos = track.nearest(analytic[::20])
     assert np.abs(pos.offset).max() < 0.01
-    # s = 0 is mid-straight, heading north-west (the long axis)
-    assert np.hypot(*(track.point_at(0.0) - analytic[0])) < 0.05
+    # s = 0 is mid-side, heading north-west (the long axis)
+    assert np.hypot(*(track.point_at(0.0) - analytic[0])) < 0.1  # the width varies: s = 0 moves a few cm
     assert np.cos(track.heading_at(0.0) - theta[0]) > 0.999
     assert track.length == pytest.approx(LAP_M, abs=0.05)
 
