@@ -206,8 +206,23 @@ class Shard:
         return hit
 
     def read(self, name: str, index: Any = slice(None)) -> Any:
-        """Read ``name[index]``: a numpy array, or ``bytes``/``list[bytes]`` (vlen bytes), ``str``/``list[str]``."""
+        """Read ``name[index]``: a numpy array, or ``bytes``/``list[bytes]`` (vlen bytes), ``str``/``list[str]``.
+
+        ``index``: an int, a slice, or a list / 1-D array of ints in any order and with repeats (a sampler's batch);
+        h5py itself only takes increasing indices, so those are read sorted and put back in the asked order.
+        """
         ds, kind = self._dataset(name)
+        if isinstance(index, list) or (isinstance(index, np.ndarray) and index.ndim == 1 and index.dtype.kind in "iu"):
+            rows = np.asarray(index, dtype=np.int64)
+            if rows.size and (rows.min() < -ds.shape[0] or rows.max() >= ds.shape[0]):
+                raise ShardError(f"{name}: index out of range for {ds.shape[0]} frames", path=self.path)
+            rows = np.where(rows < 0, rows + ds.shape[0], rows)
+            uniq, back = np.unique(rows, return_inverse=True)
+            got = self._read(ds, kind, uniq if uniq.size else slice(0, 0))
+            return got[back] if kind == dg.FIXED else [got[i] for i in back]
+        return self._read(ds, kind, index)
+
+    def _read(self, ds: Any, kind: str, index: Any) -> Any:
         if kind == dg.FIXED:
             return ds[index]
         if kind == dg.STR:
@@ -217,6 +232,9 @@ class Shard:
         if isinstance(data, np.ndarray) and data.dtype != object:
             return data.tobytes()
         return [np.asarray(x).tobytes() for x in data]
+
+    def __len__(self) -> int:
+        return self.frames
 
     def close(self) -> None:
         """Close this process's handle (a later access reopens it)."""

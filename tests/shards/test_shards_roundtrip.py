@@ -205,3 +205,19 @@ def test_reused_byte_buffers_store_what_was_appended(tmp_path: Path) -> None:
             w.append({"image": buf, "view": memoryview(buf)})
     s = open_shard(tmp_path / "shard-00000.h5")
     assert s.read("image") == [b"frame-0", b"frame-1", b"frame-2"] == s.read("view")
+
+
+def test_read_with_unsorted_repeated_and_negative_indices(tmp_path: Path) -> None:
+    with ShardSetWriter(tmp_path, SHARD, LABELED, config={}, inputs=[]) as w:
+        w.append_batch(
+            {"x": np.arange(10) * 10, "b": [bytes([i]) for i in range(10)], "s": [str(i) for i in range(10)]}
+        )
+    s = open_shard(tmp_path / "shard-00000.h5")
+    assert len(s) == 10
+    np.testing.assert_array_equal(s.read("x", [7, 2, 7, -1]), [70, 20, 70, 90])
+    np.testing.assert_array_equal(s.read("x", np.array([3, 1])), [30, 10])
+    assert s.read("b", [5, 0, 5]) == [b"\x05", b"\x00", b"\x05"]
+    assert s.read("s", [9, 8]) == ["9", "8"]
+    assert s.read("x", []).shape == (0,)
+    with pytest.raises(ShardError, match="index out of range for 10 frames"):
+        s.read("x", [10])
