@@ -4,7 +4,8 @@ What is observable. The camera stamps are the only clock that can disagree with 
 show when the camera really fired. Between consecutive frames the dominant image motion of a driving camera is
 horizontal and proportional to the change of yaw (a yaw of ``Δψ`` shifts distant scenery by ``≈ fx · Δψ``
 pixels); so the horizontal shift ``u_k`` between frames ``k`` and ``k+1`` measured by phase correlation
-(downscaled grey images, Hanning window) is compared with the pose track's yaw change over the same interval,
+(downscaled grey images, Hanning window, DFT-upsampled sub-pixel peak; optionally between frames ``k`` and
+``k + step`` for larger shifts) is compared with the pose track's yaw change over the same interval,
 evaluated at the *corrected* stamps ``t − τ``:
 
     u_k ≈ s · (ψ(t_{k+1} − τ) − ψ(t_k − τ)) + b
@@ -13,7 +14,8 @@ evaluated at the *corrected* stamps ``t − τ``:
 candidate ``τ`` on a grid (``step_ms`` over ``±search_ms``); the best ``τ`` is refined by a parabola through the
 three grid points around the minimum of the residual sum of squares, after one pass that drops outlier pairs
 (residuals above 3.5 robust σ). The uncertainty is the Gauss–Newton standard error
-``σ_τ = σ_res / sqrt(Σ (s · ∂Δψ/∂τ)²)`` with ``∂Δψ/∂τ = −(ω(t_{k+1} − τ) − ω(t_k − τ))``.
+``σ_τ = σ_res · sqrt(step / Σ (s · ∂Δψ/∂τ)²)`` with ``∂Δψ/∂τ = −(ω(t_{k+step} − τ) − ω(t_k − τ))``; the factor
+``step`` accounts for overlapping pairs sharing their images' noise.
 
 Convention: the camera clock runs ahead of the pose clock by ``τ`` (``camera_offset_ns``): an image stamped
 ``t`` was taken at pose time ``t − τ``, and the synced stamp is ``t − τ``.
@@ -69,30 +71,90 @@ def decode_gray(data: bytes | NDArray[np.uint8], reduce: int = 4) -> F64:
     return img.astype(np.float32)
 
 
-def horizontal_shifts(images: Iterable[F64]) -> tuple[F64, F64]:
-    """Horizontal (u) shift in pixels and phase-correlation response between each consecutive pair of images.
+def _spectrum(img: F64, window: F64 | None) -> NDArray[np.complex128]:
+    """Real FFT (H, W//2+1) of a grey image, windowed."""
+    return np.fft.rfft2(img if window is None else img * window)
 
-    ``images``: grey float arrays of one size. Returns ``(shift (K-1,), response (K-1,))``; a positive shift
-    means the content moved right (+u) from image ``k`` to ``k+1``.
+
+def _shift_from_spectra(fa: NDArray[np.complex128], fb: NDArray[np.complex128], shape: tuple[int, int],
+                        power: float) -> tuple[float, float, float]:
+    h, w = shape
+    raw = fb * np.conj(fa)
+    mag = np.maximum(np.abs(raw), 1e-12)
+    corr = np.fft.irfft2(raw / mag, s=shape)
+    iy, ix = np.unravel_index(int(np.argmax(corr)), corr.shape)
+    peak = float(corr[iy, ix])
+    u0 = ix if ix < w / 2 else ix - w
+    v0 = iy if iy < h / 2 else iy - h
+    ky = np.fft.fftfreq(h)
+    row = ((raw / mag**power) * np.exp(2j * np.pi * ky * v0)[:, None]).sum(axis=0)  # (W//2+1,) at v = v0
+    kx = np.arange(row.shape[0]) / w
+    weight = np.full(row.shape[0], 2.0)
+    weight[0] = 1.0
+    if w % 2 == 0:
+        weight[-1] = 1.0  # Nyquist column appears once in the full spectrum
+    row = row * weight
+
+    def surface(u: F64) -> F64:
+        return np.real(np.exp(2j * np.pi * np.outer(u, kx)) @ row)
+
+    centre = float(u0)
+    for half, n in ((1.0, 21), (0.1, 21)):  # coarse-to-fine: 0.1 px then 0.01 px
+        u = centre + np.linspace(-half, half, n)
+        vals = surface(u)
+        j = int(np.clip(np.argmax(vals), 1, n - 2))
+        c_m, c_0, c_p = vals[j - 1], vals[j], vals[j + 1]
+        den = c_m - 2 * c_0 + c_p
+        frac = 0.5 * (c_m - c_p) / den if den < 0 else 0.0
+        centre = float(u[j] + np.clip(frac, -1.0, 1.0) * (u[1] - u[0]))
+    return centre, float(v0), peak
+
+
+def phase_shift(a: F64, b: F64, window: F64 | None = None, *, power: float = 0.5) -> tuple[float, float, float]:
+    """Translation ``(du, dv)`` px of image ``b`` relative to ``a`` by phase correlation, and the peak height.
+
+    The integer peak of the phase-only correlation (cross-power spectrum divided by its magnitude) is refined
+    along u by evaluating the inverse transform of the cross spectrum weighted by ``|X|^-power`` directly (a
+    matrix DFT, as Guizar-Sicairos et al. 2008) on grids of 0.1 px then 0.01 px, each with a parabola through
+    its top three points. For a pure translation that peak sits at the shift: no pull towards whole pixels
+    (OpenCV's centroid: slope 0.68 against rendered sub-pixel shifts); ``power`` 0.5 keeps the high, noisy
+    frequencies (JPEG) from dominating as they do in the phase-only surface (measured residual 0.026 px vs
+    0.14 px at power 1 and 0.033 px with a bias at 0). ``dv`` is the integer peak row.
     """
+    a = np.asarray(a, dtype=np.float64)
+    return _shift_from_spectra(_spectrum(a, window), _spectrum(np.asarray(b, np.float64), window), a.shape, power)
+
+
+def horizontal_shifts(images: Iterable[F64], step: int = 1) -> tuple[F64, F64]:
+    """Horizontal (u) shift in pixels and phase-correlation peak between images ``k`` and ``k + step``.
+
+    ``images``: grey float arrays of one size. Returns ``(shift (K-step,), peak (K-step,))``; a positive shift
+    means the content moved right (+u). A longer ``step`` gives larger, relatively more precise shifts. Each
+    image is transformed once.
+    """
+    from collections import deque
+
     import cv2
 
     shifts: list[float] = []
-    resp: list[float] = []
-    prev = None
+    peaks: list[float] = []
+    recent: deque[NDArray[np.complex128]] = deque(maxlen=step)
     window = None
+    shape: tuple[int, int] | None = None
     for img in images:
-        cur = np.ascontiguousarray(img, dtype=np.float32)
+        cur = np.asarray(img, dtype=np.float64)
         if window is None:
-            window = cv2.createHanningWindow((cur.shape[1], cur.shape[0]), cv2.CV_32F)
-        if prev is not None:
-            if prev.shape != cur.shape:
-                raise SyncError(f"images change size within a run ({prev.shape} then {cur.shape})")
-            (du, _dv), r = cv2.phaseCorrelate(prev, cur, window)
+            window = cv2.createHanningWindow((cur.shape[1], cur.shape[0]), cv2.CV_64F)
+            shape = (cur.shape[0], cur.shape[1])
+        if cur.shape != shape:
+            raise SyncError(f"images change size within a run ({shape} then {cur.shape})")
+        spec = _spectrum(cur, window)
+        if len(recent) == step:
+            du, _dv, peak = _shift_from_spectra(recent[0], spec, cur.shape, 0.5)
             shifts.append(du)
-            resp.append(r)
-        prev = cur
-    return np.asarray(shifts, dtype=np.float64), np.asarray(resp, dtype=np.float64)
+            peaks.append(peak)
+        recent.append(spec)
+    return np.asarray(shifts, dtype=np.float64), np.asarray(peaks, dtype=np.float64)
 
 
 def _hermite(t: F64, y: F64, dy: F64, tq: F64) -> tuple[F64, F64]:
@@ -129,49 +191,51 @@ def estimate_offset(
     pose_yaw: F64,
     pose_yaw_rate: F64 | None = None,
     *,
+    step: int = 1,
     search_ms: float = 200.0,
     step_ms: float = 1.0,
     min_r2: float = 0.3,
 ) -> OffsetEstimate:
-    """Camera − pose offset from image shifts between consecutive frames and the pose yaw (module docstring).
+    """Camera − pose offset from image shifts between frames and the pose yaw (module docstring).
 
-    ``frame_ns`` (K,) raw camera stamps; ``shift_px`` (K-1,) horizontal shifts between frames k and k+1;
+    ``frame_ns`` (K,) raw camera stamps; ``shift_px`` (K-step,) horizontal shifts between frames k and k+step;
     ``pose_ns`` (N,) with the unwrapped yaw ``pose_yaw`` (N,) rad and optionally its rate (N,) rad/s.
     """
     from costmap_data.sync.interp import finite_difference
 
     frame_ns = np.asarray(frame_ns, dtype=np.int64)
     shift_px = np.asarray(shift_px, dtype=np.float64)
-    if len(shift_px) != len(frame_ns) - 1:
-        raise SyncError(f"need one shift per consecutive frame pair: {len(frame_ns)} frames, "
+    if step < 1 or len(shift_px) != len(frame_ns) - step:
+        raise SyncError(f"need one shift per frame pair (k, k+{step}): {len(frame_ns)} frames, "
                         f"{len(shift_px)} shifts")
     base = int(pose_ns[0])
     tp = (np.asarray(pose_ns, dtype=np.int64) - base) * 1e-9
     yaw = np.asarray(pose_yaw, dtype=np.float64)
     rate = finite_difference(pose_ns, yaw[:, None])[:, 0] if pose_yaw_rate is None else np.asarray(pose_yaw_rate)
     tf = (frame_ns - base) * 1e-9
-    dt = np.diff(tf)
+    ta, tb = tf[:-step], tf[step:]
+    dt = tb - ta
     med = float(np.median(dt)) if len(dt) else 0.0
     search = search_ms * 1e-3
     ok = (dt > 0.5 * med) & (dt < 1.5 * med) & np.isfinite(shift_px)
-    ok &= (tf[:-1] - search >= tp[0]) & (tf[1:] + search <= tp[-1])
+    ok &= (ta - search >= tp[0]) & (tb + search <= tp[-1])
     if ok.sum() < 20:
-        raise OffsetError(f"only {int(ok.sum())} consecutive frame pairs lie within the pose track's range "
+        raise OffsetError(f"only {int(ok.sum())} frame pairs lie within the pose track's range "
                           f"(±{search_ms:g} ms search); need at least 20",
                           hint="use a longer run or a smaller offset search range")
     taus = np.arange(-search, search + 0.5 * step_ms * 1e-3, step_ms * 1e-3)
 
     def fit(mask: NDArray[np.bool_]) -> tuple[int, F64, F64, F64]:
-        t0 = tf[:-1][mask][None, :] - taus[:, None]
-        t1 = tf[1:][mask][None, :] - taus[:, None]
+        t0 = ta[mask][None, :] - taus[:, None]
+        t1 = tb[mask][None, :] - taus[:, None]
         x = _hermite(tp, yaw, rate, t1)[0] - _hermite(tp, yaw, rate, t0)[0]
         r2, slope, icpt = _r2_curve(x, shift_px[mask])
         return int(np.argmax(r2)), r2, slope, icpt
 
     best, r2, slope, icpt = fit(ok)
     # one outlier pass at the coarse optimum
-    t0 = tf[:-1] - taus[best]
-    t1 = tf[1:] - taus[best]
+    t0 = ta - taus[best]
+    t1 = tb - taus[best]
     dpsi = _hermite(tp, yaw, rate, t1)[0] - _hermite(tp, yaw, rate, t0)[0]
     res = shift_px - (slope[best] * dpsi + icpt[best])
     mad = float(np.median(np.abs(res[ok] - np.median(res[ok])))) * 1.4826
@@ -193,7 +257,7 @@ def estimate_offset(
     frac = 0.5 * (e0 - e2) / curv if curv > 0 else 0.0
     tau = float(taus[best] + np.clip(frac, -1.0, 1.0) * step_ms * 1e-3)
     # Gauss-Newton standard error at the refined optimum
-    a0, a1 = tf[:-1][keep] - tau, tf[1:][keep] - tau
+    a0, a1 = ta[keep] - tau, tb[keep] - tau
     y0, w0 = _hermite(tp, yaw, rate, a0)
     y1, w1 = _hermite(tp, yaw, rate, a1)
     x = y1 - y0
@@ -203,7 +267,8 @@ def estimate_offset(
     dof = max(len(resid) - 3, 1)
     jac = -s * (w1 - w0)
     jac = jac - jac.mean()  # the intercept absorbs the mean
-    sigma = float(np.sqrt(np.sum(resid**2) / dof / max(np.sum(jac**2), 1e-300)))
+    # pairs (k, k+step) overlap, so neighbouring residuals share image noise: count ~1/step independent pairs
+    sigma = float(np.sqrt(np.sum(resid**2) / dof / max(np.sum(jac**2), 1e-300) * step))
     return OffsetEstimate(
         offset_ns=int(round(tau * 1e9)),
         sigma_ns=sigma * 1e9,

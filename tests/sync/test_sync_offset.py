@@ -39,20 +39,27 @@ def _data(offset_ns: int, seconds: float = 30.0, seed: int = 0):
     return stamp_ns, frames, pose_ns, _yaw(pose_ns * 1e-9)
 
 
-def test_phase_correlation_measures_the_rendered_rotation() -> None:
+def test_phase_correlation_measures_the_rendered_rotation_without_bias() -> None:
     rng = np.random.default_rng(1)
     pano = _panorama(1)
-    imgs = [_render(pano, y, rng) for y in (0.0, 0.02, 0.05)]
-    shift, resp = horizontal_shifts(imgs)
-    np.testing.assert_allclose(shift, [FX * 0.02, FX * 0.03], atol=0.1)
-    assert (resp > 0.3).all()
+    for px in (0.4, 2.0, 3.0):
+        imgs = []
+        for _ in range(12):
+            imgs += [_render(pano, 0.0, rng), _render(pano, px / FX, rng)]
+        shift, resp = horizontal_shifts(imgs)
+        pairs = shift[::2]  # image 2k -> 2k+1 moved by px; fresh pixel noise in every image
+        # no pull to whole pixels (OpenCV's centroid reads 0.68x); the fixed window costs ~2 % of scale
+        assert abs(pairs.mean() - px) < 0.03 * px + 0.03, (px, pairs.mean())
+        assert pairs.std() < 0.2 and (resp[::2] > 0.1).all()
+    shift3, _ = horizontal_shifts([_render(pano, y, rng) for y in (0.0, 0.02, 0.05)], step=2)
+    np.testing.assert_allclose(shift3, [FX * 0.05], atol=0.3)
 
 
-@pytest.mark.parametrize("offset_ms", [25.0, -40.0])
-def test_injected_offset_is_recovered_within_5ms(offset_ms: float) -> None:
+@pytest.mark.parametrize(("offset_ms", "step"), [(25.0, 3), (-40.0, 1)])
+def test_injected_offset_is_recovered_within_5ms(offset_ms: float, step: int) -> None:
     stamp_ns, frames, pose_ns, pose_yaw = _data(int(offset_ms * 1e6))
-    shift, _ = horizontal_shifts(frames)
-    est = estimate_offset(stamp_ns, shift, pose_ns, pose_yaw)
+    shift, _ = horizontal_shifts(frames, step)
+    est = estimate_offset(stamp_ns, shift, pose_ns, pose_yaw, step=step)
     assert abs(est.offset_ns / 1e6 - offset_ms) < 5.0
     assert 0 < est.sigma_ns / 1e6 < 2.0  # the quoted uncertainty is honest and informative
     assert abs(est.offset_ns / 1e6 - offset_ms) < 5 * est.sigma_ns / 1e6 + 0.5

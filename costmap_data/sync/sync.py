@@ -1,0 +1,236 @@
+"""The sync stage: ``DATA/raw/<run>/`` + survey (+ rig) → ``DATA/synced/<run>/`` with one pose per camera frame.
+
+Per run: the pose track in ``map`` (:mod:`costmap_data.sync.sources`), the camera offset (given, or estimated
+from image motion by :mod:`costmap_data.sync.offset`), interpolation at the corrected camera stamps
+(:mod:`costmap_data.sync.interp`), quality flags (:mod:`costmap_data.sync.flags`), then ``poses.h5`` (schema
+``costmap-data/synced``), ``sync_report.json`` and ``sync.png``, each written atomically, and ``stage.json``
+(:class:`costmap_data.stage.StageRun`) so a finished run with unchanged inputs and config is skipped.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Callable
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from costmap_data.errors import CostmapDataError, InputError, StageFailed
+from costmap_data.sync import _rot
+from costmap_data.sync.config import SyncConfig
+from costmap_data.sync.flags import REASONS, bracket_gap, camera_time_jumps, histogram, nearest_status, reasons
+from costmap_data.sync.inputs import RawRun, RigInfo, SurveyInfo, load_raw_run, load_rig_info, load_survey_info
+from costmap_data.sync.interp import interpolate
+from costmap_data.sync.offset import OffsetEstimate, decode_gray, estimate_offset, horizontal_shifts
+from costmap_data.sync.sources import MapTrack, gps_data, map_track
+
+ProgressFn = Callable[[str, int, int], None]
+"""``progress(run, done, total)``: called after each run (``done`` runs of ``total``)."""
+
+REPORT = "sync_report.json"
+PLOT = "sync.png"
+STAGE = "sync"
+
+
+@dataclass
+class RunReport:
+    """Outcome of one run: ``status`` is "done", "skipped" (up to date) or "failed" (``error`` says why)."""
+
+    run: str
+    status: str
+    error: str = ""
+    frames: int = 0
+    usable: int = 0
+    reasons: dict[str, int] = field(default_factory=dict)
+    pose_source: str = ""
+    camera_offset_ms: float = 0.0
+    offset_estimate: dict[str, float | int] | None = None
+    odom_to_map_rms_m: float | None = None
+    details: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass
+class SyncResult:
+    """Outcome of the stage: one :class:`RunReport` per run, sorted by run id."""
+
+    out_dir: Path
+    runs: list[RunReport]
+
+    @property
+    def failed(self) -> dict[str, str]:
+        """run -> reason, for runs that failed."""
+        return {r.run: r.error for r in self.runs if r.status == "failed"}
+
+    @property
+    def no_op(self) -> bool:
+        """Every run was already up to date."""
+        return bool(self.runs) and all(r.status == "skipped" for r in self.runs)
+
+
+def _fingerprint_config(config: SyncConfig) -> dict[str, Any]:
+    """The config as recorded for a run: without the settings that do not change its outputs."""
+    data = config.model_dump(mode="json")
+    for key in ("workers", "runs"):
+        data.pop(key, None)
+    return data
+
+
+def _estimate(raw: RawRun, mt: MapTrack, config: SyncConfig, jumps: np.ndarray) -> OffsetEstimate:
+    """Estimate the camera offset from up to ``offset_max_frames`` consecutive frames with the most turning."""
+    track = mt.track
+    yaw = np.unwrap(_rot.rpy(track.quaternion)[:, 2])
+    stamps = raw.stamp_ns
+    frame_yaw = np.interp((stamps - track.stamp_ns[0]) * 1e-9, (track.stamp_ns - track.stamp_ns[0]) * 1e-9, yaw)
+    turn = np.abs(np.diff(frame_yaw, prepend=frame_yaw[:1]))
+    turn[jumps] = 0.0
+    n = min(config.offset_max_frames, len(stamps))
+    window = np.convolve(turn, np.ones(n), mode="valid")
+    start = int(np.argmax(window))
+    stop = start + n
+    images = (decode_gray(b, config.offset_reduce) for b in raw.images(start, stop))
+    step = config.offset_frame_step
+    shifts, _ = horizontal_shifts(images, step)
+    keep_pair = ~(jumps[start:stop - step] | jumps[start + step:stop])
+    shifts = np.where(keep_pair, shifts, np.nan)
+    return estimate_offset(stamps[start:stop], shifts, track.stamp_ns, yaw, step=step,
+                           search_ms=config.offset_search_ms)
+
+
+def sync_run(raw_dir: Path, out_dir: Path, config: SyncConfig, survey: SurveyInfo, rig: RigInfo) -> RunReport:
+    """Synchronise one raw run into ``out_dir`` (poses.h5, sync_report.json, sync.png). Raises on failure."""
+    from costmap_data.io import atomic_path, atomic_write_json
+    from costmap_data.shards.layout import POSES, SYNCED
+    from costmap_data.shards.writer import write_file
+    from costmap_data.sync.plot import plot_run
+
+    raw = load_raw_run(raw_dir)
+    gps = gps_data(raw, survey, config)
+    mt = map_track(raw, survey, rig, config, gps)
+    cam_jump = camera_time_jumps(raw.header_ns, raw.log_ns, int(config.time_jump_ms * 1e6))
+    estimate = _estimate(raw, mt, config, cam_jump) if config.estimate_offset else None
+    offset_ns = estimate.offset_ns if estimate is not None else int(round(config.camera_offset_ms * 1e6))
+    stamp = raw.stamp_ns - offset_ns
+    at = interpolate(mt.track, stamp)
+    jump = at.jump | cam_jump
+    position = np.where(jump[:, None], np.nan, at.position)
+    quat = np.where(jump[:, None], np.nan, at.quaternion)
+    vel_world = np.where(jump[:, None], np.nan, at.velocity)
+    ang = np.where(jump[:, None], np.nan, at.angular_velocity)
+    good = np.isfinite(quat).all(1)
+    rpy = np.full((len(stamp), 3), np.nan)
+    rpy[good] = _rot.rpy(quat[good])
+    vel_body = np.full((len(stamp), 3), np.nan)
+    vel_body[good] = _rot.rotate(_rot.conj(quat[good]), vel_world[good])
+    status = nearest_status(gps.stamp_ns, gps.status, stamp) if gps is not None else np.full(len(stamp), -1, np.int8)
+    gps_gap = bracket_gap(gps.stamp_ns[gps.valid] if gps is not None else np.zeros(0, np.int64), stamp)
+    reason = reasons(inside=at.inside, jump=jump, gap_ns=at.gap_ns, max_gap_ns=int(config.max_gap_ms * 1e6),
+                     gps_status=status, gps_gap_ns=gps_gap, gps_max_gap_ns=int(config.gps_max_gap_ms * 1e6))
+    usable = reason == 0
+    rms = mt.odom_to_map_rms_m
+    codes_json = json.dumps({str(k): v for k, v in REASONS.items()})
+    datasets = {
+        "stamp_ns": stamp.astype(np.int64), "frame_index": np.arange(len(stamp), dtype=np.int64),
+        "position": position, "quaternion": quat, "rpy": rpy, "velocity_body": vel_body[:, :2].copy(),
+        "yaw_rate": ang[:, 2].copy(), "gap_ns": at.gap_ns.astype(np.int64), "nearest_ns": at.nearest_ns,
+        "gps_status": status.astype(np.int8), "usable": usable, "reason": reason,
+    }
+    attrs = {"camera_offset_ns": int(offset_ns), "odom_to_map_rms_m": float("nan") if rms is None else rms,
+             "pose_source": mt.source, "reason_codes": codes_json, "run": raw.run,
+             "camera_offset_sigma_ns": float("nan") if estimate is None else estimate.sigma_ns}
+    out_dir.mkdir(parents=True, exist_ok=True)
+    final = out_dir / POSES
+    with atomic_path(final) as tmp:
+        write_file(tmp, SYNCED, config=_fingerprint_config(config), inputs=raw.inputs, datasets=datasets,
+                   attrs=attrs, frames=len(stamp))
+        import h5py
+
+        with h5py.File(tmp, "r+") as h5:  # the contract puts the code table on the reason dataset itself
+            h5["reason"].attrs["reason_codes"] = codes_json
+    report = RunReport(
+        run=raw.run, status="done", frames=len(stamp), usable=int(usable.sum()), reasons=histogram(reason),
+        pose_source=mt.source, camera_offset_ms=offset_ns / 1e6,
+        offset_estimate=None if estimate is None else estimate.as_dict(), odom_to_map_rms_m=rms,
+        details={**mt.details, "camera_offset_given_ms": config.camera_offset_ms, "rig": rig.source,
+                 "gps_fixes": 0 if gps is None else int(gps.valid.sum()),
+                 "gps_messages": 0 if gps is None else len(gps.stamp_ns),
+                 "gap_ms_max_usable": float(at.gap_ns[usable].max() / 1e6) if usable.any() else None,
+                 "nearest_ms_max_usable": float(at.nearest_ns[usable].max() / 1e6) if usable.any() else None},
+    )
+    atomic_write_json(out_dir / REPORT, asdict(report))
+    t_s = (raw.stamp_ns - raw.stamp_ns[0]) * 1e-9
+    est = "" if estimate is None else f" (estimated {estimate.offset_ns / 1e6:.1f} ± {estimate.sigma_ns / 1e6:.1f})"
+    rms_text = "" if rms is None else f", odom→map RMS {rms * 100:.1f} cm"
+    plot_run(out_dir / PLOT, run=raw.run, rings=survey.rings, t_s=t_s, position=position, reason=reason,
+             gap_ms=np.where(at.gap_ns >= 0, at.gap_ns / 1e6, np.nan), nearest_ms=at.nearest_ns / 1e6,
+             gps_xy=None if gps is None else gps.position[gps.valid, :2],
+             title_extra=f"pose source {mt.source}, camera offset {offset_ns / 1e6:.1f} ms{est}{rms_text}")
+    return report
+
+
+def _run_one(args: tuple[Path, Path, SyncConfig], raise_errors: bool = False) -> RunReport:
+    """Worker: one run, with its own StageRun record; failures come back as a failed report (or raise)."""
+    from costmap_data.stage import StageRun
+
+    raw_dir, out_dir, config = args
+    inputs = [raw_dir, config.survey] + ([config.extrinsics] if config.extrinsics is not None else [])
+    record = StageRun(out_dir, STAGE, _fingerprint_config(config), inputs)
+    if record.up_to_date:
+        return RunReport(run=raw_dir.name, status="skipped")
+    try:
+        record.begin()
+        report = sync_run(raw_dir, out_dir, config, load_survey_info(config.survey), load_rig_info(config.extrinsics))
+    except CostmapDataError as err:
+        if raise_errors:
+            raise
+        return RunReport(run=raw_dir.name, status="failed", error=err.message)
+    from costmap_data.shards.layout import POSES
+
+    record.mark_item(raw_dir.name, [out_dir / POSES, out_dir / REPORT, out_dir / PLOT])
+    record.complete({"frames": report.frames, "usable": report.usable})
+    return report
+
+
+def sync(data_dir: Path, config: SyncConfig, progress: ProgressFn | None = None) -> SyncResult:
+    """Synchronise every run of ``data_dir/raw`` into ``data_dir/synced`` (module docstring).
+
+    Raises :class:`InputError` before any work when there is nothing to read, the run's own error (e.g.
+    :class:`~costmap_data.errors.SyncError`) when the only run fails, and :class:`StageFailed` (after writing
+    the others) when some of several runs fail.
+    """
+    data_dir = Path(data_dir)
+    raw_root = data_dir / "raw"
+    if not raw_root.is_dir():
+        raise InputError("no raw/ folder in the data folder", path=data_dir, hint="run costmap-data extract first")
+    if not Path(config.survey).exists():
+        raise InputError("survey not found", path=config.survey)
+    runs = sorted(p for p in raw_root.iterdir() if p.is_dir() and (p / "series.h5").exists())
+    if config.runs:
+        missing = sorted(set(config.runs) - {p.name for p in runs})
+        if missing:
+            raise InputError(f"runs {missing} are not under raw/", path=raw_root)
+        runs = [p for p in runs if p.name in set(config.runs)]
+    if not runs:
+        raise InputError("no raw runs (raw/<run>/series.h5)", path=raw_root, hint="run costmap-data extract first")
+    load_survey_info(config.survey)  # fail fast on a bad survey or rig, before any run
+    load_rig_info(config.extrinsics)
+    out_root = data_dir / "synced"
+    jobs = [(p, out_root / p.name, config) for p in runs]
+    reports: list[RunReport] = []
+    if config.workers > 1 and len(jobs) > 1:
+        with ProcessPoolExecutor(max_workers=min(config.workers, len(jobs))) as pool:
+            for i, rep in enumerate(pool.map(_run_one, jobs), start=1):
+                reports.append(rep)
+                if progress is not None:
+                    progress(rep.run, i, len(jobs))
+    else:
+        for i, job in enumerate(jobs, start=1):
+            reports.append(_run_one(job, raise_errors=len(jobs) == 1))
+            if progress is not None:
+                progress(reports[-1].run, i, len(jobs))
+    result = SyncResult(out_root, sorted(reports, key=lambda r: r.run))
+    if result.failed:
+        raise StageFailed(STAGE, result.failed)
+    return result
