@@ -90,9 +90,7 @@ class Renderer:
         rays = cam.pixel_rays(self.width, self.height)
         if not np.all(np.isfinite(rays)):
             raise GeometryError("camera model has pixels whose ray cannot be computed (distortion not invertible)")
-        self._xy1 = np.ascontiguousarray((rays / rays[..., 2:3]).astype(np.float32))  # (H, W, 3) = (xu, yu, 1)
-        self._inv_norm = np.ascontiguousarray(rays[..., 2].astype(np.float32))  # 1 / |(xu, yu, 1)|
-        self._max_norm = float(1.0 / self._inv_norm.min())
+        self._rays = np.ascontiguousarray(rays.astype(np.float32))  # (H, W, 3) unit rays, optical frame
         self.ground: GroundRaster = ground_albedo(world, track, costmap, ground_resolution)
         self._grain = grain_pyramid(world)
         self._grain_mosaic = [np.ascontiguousarray(np.tile(g, (2, 2))) for g in self._grain]
@@ -169,8 +167,9 @@ class Renderer:
                           [0.0, 0.0, -1.0]])
         else:  # camera at or below the ground plane: nothing of the ground is visible
             M = np.diag([1.0, 1.0, -1.0])
-        hom = cv2.transform(self._xy1, (M @ R).astype(np.float32))
-        sin_dep = cv2.multiply(np.ascontiguousarray(hom[..., 2]), self._inv_norm)  # sine of the ray's depression
+        A = (M @ R).astype(np.float32)
+        hom = cv2.transform(self._rays, A)
+        sin_dep = cv2.transform(self._rays, A[2:3])  # (H, W) = hom[..., 2]: sine of each ray's depression
         ground = sin_dep > cz / MAX_GROUND_RANGE if cz > 1e-3 else np.zeros((H, W), bool)
         rows_g = np.flatnonzero(ground.any(axis=1))
         rows_s = np.flatnonzero((~ground).any(axis=1))
@@ -192,11 +191,10 @@ class Renderer:
     def _draw_ground(self, out: U8, hom: F32, sin_dep: F32, ground: NDArray[np.bool_], r0: int,
                      st: dict[str, Any], cz: float) -> None:
         W = self.width
-        gr = self.ground
         hb = hom[r0:]
         mixed = np.flatnonzero(~ground[r0:].all(axis=1))  # rows with sky (or far haze) beside ground
         if len(mixed):
-            wmin = np.float32(cz / (MAX_GROUND_RANGE * self._max_norm))
+            wmin = np.float32(cz / MAX_GROUND_RANGE)
             view = hb[int(mixed[0]):int(mixed[-1]) + 1, :, 2]
             np.maximum(view, wmin, out=view)  # keep their texel coordinates bounded
         coords = cv2.convertPointsFromHomogeneous(hb.reshape(-1, 1, 3)).reshape(len(hb), W, 2)
@@ -212,12 +210,12 @@ class Renderer:
         fp_gm = np.where(on, np.sqrt(d_r * d_c), 0.0).max(axis=1)
         n_m, n_g = len(st["levels"]) - 1, len(self._grain) - 1
         lev_m = np.minimum(np.floor(np.log2(np.maximum(fp_min, 1.0))).astype(int), n_m)
-        lev_g = np.minimum(np.floor(np.log2(np.maximum(fp_gm * self._grain_k, 1.0))).astype(int), n_g)
+        lod_g = np.log2(np.maximum(fp_gm * self._grain_k, 1.0))
+        lev_g = np.minimum(np.floor(lod_g).astype(int), n_g)
         change = (np.diff(lev_m) != 0) | (np.diff(lev_g) != 0)
         bounds = np.flatnonzero(change) + 1
         starts = np.concatenate([[0], bounds]).astype(int)
         ends = np.concatenate([bounds, [len(lev_m)]]).astype(int)
-        g_res = self.world.grain_resolution
         for a, b in zip(starts, ends, strict=True):
             lg, lm = int(lev_g[a]), int(lev_m[a])
             cm = coords[a:b]
@@ -228,22 +226,16 @@ class Renderer:
                 cm_l = cm
             band = cv2.remap(st["levels"][lm], cm_l, None, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT,
                              borderValue=st["outside"])
-            # grain texel (level lg) = ((x0 + col * res) / g_res + 0.5) * 2^-lg - 0.5, shifted by whole periods
-            sg = 0.5 ** lg
-            scale = self._grain_k * sg
-            off = (np.array([gr.x0, gr.y0]) / g_res + 0.5) * sg - 0.5
-            edge = np.concatenate([cm[0], cm[-1], cm[:, 0], cm[:, -1]])[::7]
-            edge = edge[np.all(np.isfinite(edge), axis=1)]
-            lo, hi = edge.min(axis=0) * scale + off, edge.max(axis=0) * scale + off
-            tiles = self._grain_mosaic[lg]
-            period = self._grain[lg].shape[0]
-            if np.all(hi - lo < period - 2):
-                off = off - np.floor(lo / period) * period
-                src, border = tiles, cv2.BORDER_REPLICATE  # coordinates stay inside the 2x2 mosaic: fast path
-            else:
-                src, border = self._grain[lg], cv2.BORDER_WRAP
-            cg = cv2.transform(cm, np.array([[scale, 0, off[0]], [0, scale, off[1]]], np.float32))
-            grain = cv2.remap(src, cg, None, cv2.INTER_LINEAR, borderMode=border)
+            # trilinear grain: blend level lg and lg + 1 by the fractional level of each row (no seams)
+            grain = self._grain_band(cm, lg)
+            if lg < n_g:  # weights quantised to 1/8 and applied per run of rows
+                q = np.rint(np.clip(lod_g[a:b] - lg, 0.0, 1.0) * 8).astype(int)
+                runs = np.flatnonzero(np.diff(q)) + 1
+                for ra, rb in zip(np.r_[0, runs], np.r_[runs, b - a], strict=True):
+                    wq = q[ra] / 8.0
+                    if wq > 0:
+                        coarse = self._grain_band(cm[ra:rb], lg + 1)
+                        cv2.addWeighted(grain[ra:rb], 1.0 - wq, coarse, wq, 0.0, dst=grain[ra:rb])
             cv2.multiply(band, cv2.cvtColor(grain, cv2.COLOR_GRAY2BGR), band, scale=1.0 / 128.0)
             out[r0 + a:r0 + b] = band
         # haze over the far ground: rows whose farthest ground pixel is beyond 3 % of the haze distance
@@ -259,6 +251,25 @@ class Renderer:
             haze = np.empty_like(part)
             haze[:] = np.clip(st["haze"], 0, 255).astype(np.uint8)
             part[:] = cv2.blendLinear(part, haze, f, np.float32(1.0) - f)
+
+    def _grain_band(self, cm: F32, lg: int) -> U8:
+        """Grain (level ``lg``) at level-0 albedo texel coordinates ``cm`` (rows, W, 2)."""
+        gr = self.ground
+        # grain texel (level lg) = ((x0 + col * res) / g_res + 0.5) * 2^-lg - 0.5, shifted by whole periods
+        sg = 0.5 ** lg
+        scale = self._grain_k * sg
+        off = (np.array([gr.x0, gr.y0]) / self.world.grain_resolution + 0.5) * sg - 0.5
+        edge = np.concatenate([cm[0], cm[-1], cm[:, 0], cm[:, -1]])[::7]
+        edge = edge[np.all(np.isfinite(edge), axis=1)]
+        period = self._grain[lg].shape[0]
+        src, border = self._grain[lg], cv2.BORDER_WRAP
+        if len(edge):
+            lo, hi = edge.min(axis=0) * scale + off, edge.max(axis=0) * scale + off
+            if np.all(hi - lo < period - 2):  # the band fits the 2x2 mosaic: no wrapping needed (fast path)
+                off = off - np.floor(lo / period) * period
+                src, border = self._grain_mosaic[lg], cv2.BORDER_REPLICATE
+        cg = cv2.transform(cm, np.array([[scale, 0, off[0]], [0, scale, off[1]]], np.float32))
+        return cv2.remap(src, cg, None, cv2.INTER_LINEAR, borderMode=border)
 
     def _draw_landmarks(self, out: U8, map_T_cam: NDArray[np.float64], st: dict[str, Any]) -> None:
         """Landmarks far to near (painter's order); only those whose bounding sphere meets the view cone."""
