@@ -64,3 +64,14 @@ def test_bounds_must_be_whole_pixels_and_snap() -> None:
     cm = rasterize_track(track, pixels_per_meter=5.0, margin=2.0)
     assert cm.x_bounds == pytest.approx((CENTER[0] - R_OUTER - 2.0, CENTER[0] + R_OUTER + 2.0), abs=0.2)
     assert cm.shape == (round((cm.y_bounds[1] - cm.y_bounds[0]) * 5), round((cm.x_bounds[1] - cm.x_bounds[0]) * 5))
+
+
+def test_shifting_track_and_bounds_by_whole_pixels_shifts_the_raster(raster: tuple) -> None:
+    track, cm = raster
+    shift = np.array([0.3, -0.7])  # 3 and -7 pixels at 10 px/m
+    moved = Track(track.inner + shift, track.outer + shift)
+    cm2 = rasterize(moved, (-9.0 + 0.3, 11.0 + 0.3), (-12.0 - 0.7, 8.0 - 0.7), 10.0)
+    assert np.abs(cm2.channel0 - cm.channel0).max() < 1e-4
+    # and shifting only the bounds by whole pixels moves the content by as many rows / columns
+    cm3 = rasterize(track, (-8.0, 12.0), (-12.0, 8.0), 10.0)
+    assert np.abs(cm3.channel0[:, :-10] - cm.channel0[:, 10:]).max() < 1e-4

@@ -109,6 +109,20 @@ def test_geojson_polygon_with_hole_and_no_datum(tmp_path: Path, annulus: Track) 
     assert datum.alt == 0.0
 
 
+def test_geojson_role_polygons_accepted(tmp_path: Path, annulus: Track) -> None:
+    path = tmp_path / "written.geojson"
+    write_geojson(annulus, path)  # track without datum: Marietta's
+    doc = json.loads(path.read_text())
+    assert doc["properties"]["datum"] == MARIETTA_DATUM.to_dict()
+    for feat in doc["features"][:2]:  # inner and outer as Polygons, datum on a feature instead of the collection
+        feat["geometry"] = {"type": "Polygon", "coordinates": [feat["geometry"]["coordinates"]]}
+        feat["properties"]["datum"] = doc["properties"].pop("datum", MARIETTA_DATUM.to_dict())
+    path.write_text(json.dumps(doc))
+    track, datum, notes = read_geojson(path)
+    assert datum == MARIETTA_DATUM and notes == ()
+    assert np.abs(track.outer - annulus.outer).max() < 1e-3
+
+
 @pytest.mark.parametrize(
     ("doc", "message"),
     [
