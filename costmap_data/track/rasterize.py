@@ -11,8 +11,9 @@ exact distances (m) from a pixel centre to the inner and the outer boundary,
 - everything is clipped at ``cap`` (AutoRally's maps clip at 2.5).
 
 Against ``marietta/track_data.txt`` (rasterised from ``marietta/track_boundaries.npz`` at that file's bounds and
-20 px/m) this profile agrees on the on-track set (cost < 1) for 99.4 % of the pixels, with an on-track mean
-absolute difference of 0.068.
+20 px/m) this profile agrees on the on-track set (cost < 1) for 99.5 % of the pixels (IoU of the two surfaces
+96.4 %), with a mean absolute difference of 0.059 where both are on the track. A 1 m outside ramp fitted
+AutoRally's off-track values best of 0.6 / 0.8 / 1.0 / 1.2 m (mean |difference| off the track 0.055).
 """
 
 from __future__ import annotations
