@@ -224,16 +224,26 @@ def validate_set(folder: Path | str, pattern: str) -> list[str]:
     return out
 
 
+def _in_temporary(path: Path, root: Path) -> bool:
+    """Whether ``path`` is (inside) a temporary file or folder below ``root``."""
+    return any(part.startswith(".") and part.endswith(TMP_SUFFIX) for part in path.relative_to(root).parts)
+
+
 def validate_path(path: Path | str, *, checksums: bool = True) -> dict[str, list[str]]:
     """Validate a shard file, or every ``*.h5`` under a folder plus its shard sets. Returns
-    ``{file or set: problems}`` with an entry for every file checked (empty list = valid)."""
+    ``{file or set: problems}`` with an entry for every file checked (empty list = valid). Leftover temporaries
+    (``.<name>.*.tmp`` files or folders of an interrupted write) are problems too."""
     p = Path(path)
     if p.is_file():
         return {str(p): validate_shard(p, checksums=checksums)}
     if not p.is_dir():
         raise ShardError("no such file or folder", path=p, hint="pass a shard file or a folder of shards")
     results: dict[str, list[str]] = {}
-    files = sorted(f for f in p.rglob("*.h5") if f.is_file() and not f.name.endswith(TMP_SUFFIX))
+    files = sorted(f for f in p.rglob("*.h5") if f.is_file() and not _in_temporary(f, p))
+    for tmp in sorted(t for t in p.rglob(".*" + TMP_SUFFIX) if not _in_temporary(t.parent, p)):
+        results[str(tmp)] = [
+            f"{tmp}: leftover temporary of an interrupted write (not a shard); {RERUN} (its next run removes it)"
+        ]
     for f in files:
         results[str(f)] = validate_shard(f, checksums=checksums)
     for folder in sorted({f.parent for f in files}):

@@ -61,7 +61,9 @@ def test_sigkill_mid_shard_leaves_no_valid_shard_and_rerun_completes(tmp_path: P
     for p in left:
         problems = validate_shard(p)
         assert problems, f"{p} validates although its writer was killed"
-    assert validate_path(tmp_path) == {}  # no *.h5 file at all: nothing to accept
+    results = validate_path(tmp_path)  # no *.h5 at all; the temporaries are reported
+    assert sorted(results) == [str(p) for p in left]
+    assert all("leftover temporary of an interrupted write (not a shard)" in v[0] for v in results.values())
 
     rerun = _run(tmp_path, "finish")
     out, err = rerun.communicate(timeout=120)
