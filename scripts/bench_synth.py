@@ -36,7 +36,6 @@ def main(argv: list[str] | None = None) -> int:
         _APPEARANCE,
         _RENDER,
         SynthConfig,
-        _make_renderer,
         _run_rng,
         build_world,
         drive,
@@ -52,7 +51,7 @@ def main(argv: list[str] | None = None) -> int:
                        jpeg_quality=args.quality)
     t = time.perf_counter()
     world = build_world(base)
-    renderer = _make_renderer(world)
+    renderer = world.renderer()
     setup_s = time.perf_counter() - t
 
     # the frames of run 0, rendered once (timed) and JPEG-encoded alone (the floor, timed separately)
@@ -73,7 +72,7 @@ def main(argv: list[str] | None = None) -> int:
         encode_s += t2 - t1
     n = len(poses)
     floor_fps = n / encode_s
-    rows = [("jpeg encode alone (floor)", n / encode_s, 1.0), ("render alone", n / render_s, (n / render_s) / floor_fps)]
+    rows = [("jpeg encode alone (floor)", floor_fps, 1.0), ("render alone", n / render_s, n / render_s / floor_fps)]
     tmp = Path(tempfile.mkdtemp(prefix="bench_synth_"))
     try:
         for fmt in args.formats.split(","):

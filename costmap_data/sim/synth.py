@@ -95,7 +95,7 @@ class SynthConfig(StageConfig):
     camera_time_jump: TimeJump | None = Field(None, description="Optional step of the camera clock (sync tests).")
     gps_dropouts: list[GpsDropout] = Field(default_factory=list, description="Optional GPS outages (sync tests).")
     start_time_ns: int = Field(DEFAULT_START_NS, ge=0, description="Stamp of run 0's start (ns since the epoch).")
-    costmap_pixels_per_meter: float = Field(20.0, gt=0, le=200, description="Resolution of survey/costmap.npz.")
+    costmap_pixels_per_meter: float = Field(20.0, gt=0, le=200, description="Resolution of survey/costmap.npz (px/m).")
     costmap_margin_m: float = Field(5.0, ge=0, description="Margin around the track in survey/costmap.npz (m).")
     sensors: SensorConfig = Field(default_factory=SensorConfig, description="Sensor rates, noise, latencies.")
     topics: Topics = Field(default_factory=Topics, description="Topic names and frame ids.")
@@ -163,13 +163,23 @@ class SynthResult:
 # ------------------------------------------------------------------------------------------------ the world
 @dataclass
 class World:
-    """Everything the runs share: track, cost map, rig, the renderer's world, the datum."""
+    """Everything the runs share: track, cost map, rig, the renderer's world, the datum, the survey."""
 
     track: Any
     costmap: Any
     rig: Any
     scene: Any
     datum: Any
+    survey: Any = None
+    _renderer: Any = None
+
+    def renderer(self) -> Any:
+        """The camera renderer of this world (built once: rays, ground albedo pyramid)."""
+        if self._renderer is None:
+            from costmap_data.sim.render import Renderer
+
+            self._renderer = Renderer(self.rig, self.track, self.costmap, self.scene)
+        return self._renderer
 
 
 def _run_rng(seed: int, index: int, stream: int, *more: int) -> np.random.Generator:
@@ -190,41 +200,72 @@ def run_plan(config: SynthConfig, index: int) -> tuple[str, str, float]:
     return f"run-{index:03d}-{direction}-{speed:.1f}mps", direction, speed
 
 
+_WORLDS: dict[tuple[Any, ...], World] = {}
+"""Worlds built in this process, by what decides them (the survey file's identity included)."""
+_SURVEYS: dict[tuple[Any, ...], Any] = {}
+"""Surveys (track + rasterised cost map) loaded in this process."""
+_CACHE_SIZE = 3
+
+
+def _survey_key(config: SynthConfig) -> tuple[Any, ...]:
+    track: tuple[Any, ...] = ()
+    if config.track is not None:
+        p = Path(config.track)
+        st = p.stat()
+        track = (str(p.resolve()), st.st_size, st.st_mtime_ns)
+    return (track, config.costmap_pixels_per_meter, config.costmap_margin_m)
+
+
+def _cached(cache: dict[tuple[Any, ...], Any], key: tuple[Any, ...], make: Callable[[], Any]) -> Any:
+    if key not in cache:
+        if len(cache) >= _CACHE_SIZE:
+            cache.pop(next(iter(cache)))
+        cache[key] = make()
+    return cache[key]
+
+
 def build_world(config: SynthConfig) -> World:
-    """Load (or build) the track, rasterise its cost map, set up the rig and the renderer's scenery."""
+    """The world of ``config``, built once per process and then reused (it is never modified)."""
+    key = (*_survey_key(config), config.seed, config.image_size)
+    return _cached(_WORLDS, key, lambda: _build_world(config))  # type: ignore[no-any-return]
+
+
+def _build_world(config: SynthConfig) -> World:
+    """Load (or build) the survey (track + cost map), set up the rig and the renderer's scenery."""
     from costmap_data.geometry.geodesy import MARIETTA_DATUM
     from costmap_data.geometry.rig import default_rig
     from costmap_data.sim.render import World as Scene
-    from costmap_data.track import builtin_track, load_track, rasterize
+    from costmap_data.track import load_survey
 
-    track = builtin_track() if config.track is None else load_track(config.track)
-    datum = getattr(track, "datum", None) or MARIETTA_DATUM
-    pts = np.vstack([np.asarray(track.inner), np.asarray(track.outer)])
-    m = config.costmap_margin_m
-    x_bounds = (math.floor(pts[:, 0].min() - m), math.ceil(pts[:, 0].max() + m))
-    y_bounds = (math.floor(pts[:, 1].min() - m), math.ceil(pts[:, 1].max() + m))
-    costmap = rasterize(track, x_bounds, y_bounds, config.costmap_pixels_per_meter)
+    survey = _cached(_SURVEYS, _survey_key(config), lambda: load_survey(
+        config.track, pixels_per_meter=config.costmap_pixels_per_meter, margin=config.costmap_margin_m))
+    if survey.track is None:
+        raise ConfigError(
+            "this survey is a cost map without boundaries: synth needs the track's boundaries to drive on",
+            path=config.track, hint="pass track_boundaries.npz or a GeoJSON survey with inner and outer boundaries",
+        )
+    datum = survey.datum or survey.track.datum or MARIETTA_DATUM
     rig = default_rig()
     w, h = config.image_size
     if (rig.camera.width, rig.camera.height) != (w, h):
         rig = rig.scaled(w, h)
-    scene = Scene.generate(track, config.seed)
-    return World(track=track, costmap=costmap, rig=rig, scene=scene, datum=datum)
+    scene = Scene.generate(survey.track, config.seed)
+    return World(track=survey.track, costmap=survey.costmap, rig=rig, scene=scene, datum=datum, survey=survey)
 
 
 def write_survey_and_rig(out: Path, world: World) -> list[Path]:
     """``survey/track.geojson``, ``survey/costmap.npz``, ``rig/camera.yaml``, ``rig/extrinsics.yaml``."""
+    from dataclasses import replace
+
     from costmap_data.geometry.camera import save_camera_info_yaml
     from costmap_data.geometry.rig import save_extrinsics
-    from costmap_data.track import write_geojson
+    from costmap_data.track import write_survey
 
-    paths = [out / "survey" / "track.geojson", out / "survey" / "costmap.npz",
-             out / "rig" / "camera.yaml", out / "rig" / "extrinsics.yaml"]
-    write_geojson(world.track, paths[0], world.datum)
-    world.costmap.save_npz(paths[1])
-    save_camera_info_yaml(world.rig.camera, paths[2])
-    save_extrinsics(world.rig, paths[3])
-    return paths
+    written = write_survey(replace(world.survey, datum=world.datum), out / "survey")
+    rig = [out / "rig" / "camera.yaml", out / "rig" / "extrinsics.yaml"]
+    save_camera_info_yaml(world.rig.camera, rig[0])
+    save_extrinsics(world.rig, rig[1])
+    return [*written.values(), *rig]
 
 
 # ------------------------------------------------------------------------------------------- one run: motion
@@ -376,19 +417,12 @@ def synth_run(out: Path, world: World, config: SynthConfig, index: int, renderer
 _WORKER: dict[str, Any] = {}
 
 
-def _make_renderer(world: World) -> Any:
-    from costmap_data.sim.render import Renderer
-
-    return Renderer(world.rig, world.track, world.costmap, world.scene)
-
-
-def _worker_init(out: str, config_json: str, events: Any) -> None:
+def _worker_init(out: str, config_json: str, world: World, events: Any) -> None:
     import cv2
 
     cv2.setNumThreads(1)  # one process per core; OpenCV's own threads would oversubscribe
     config = SynthConfig.model_validate_json(config_json)
-    world = build_world(config)
-    _WORKER.update(out=Path(out), config=config, world=world, renderer=_make_renderer(world), events=events)
+    _WORKER.update(out=Path(out), config=config, world=world, renderer=world.renderer(), events=events)
 
 
 def _worker_run(index: int) -> RunSummary:
@@ -434,14 +468,15 @@ def synth(out: Path, config: SynthConfig, progress: ProgressFn | None = None) ->
         record.mark_item(summary.name, [out / summary.bag, out / summary.truth])
 
     if config.workers <= 1 or len(todo) <= 1:
-        renderer = _make_renderer(world) if todo else None
+        renderer = world.renderer() if todo else None
         for i in todo:
             try:
                 finished(synth_run(out, world, config, i, renderer, report))
             except CostmapDataError as err:
                 failed[plans[i][0]] = err.message
     else:
-        _run_pool(out, config, todo, plans, report, finished, failed)
+        world.renderer()  # built once here and shipped to the workers with the world (tens of MB, no rebuild)
+        _run_pool(out, config, world, todo, plans, report, finished, failed)
     if failed:
         raise StageFailed(STAGE, failed)
     runs = [summaries[i] for i in sorted(summaries)]
@@ -449,13 +484,13 @@ def synth(out: Path, config: SynthConfig, progress: ProgressFn | None = None) ->
     return SynthResult(out=out, runs=runs, message=f"synth: {len(runs)} run(s) in {out}")
 
 
-def _run_pool(out: Path, config: SynthConfig, todo: list[int], plans: list[tuple[str, str, float]],
+def _run_pool(out: Path, config: SynthConfig, world: World, todo: list[int], plans: list[tuple[str, str, float]],
               report: ProgressFn, finished: Callable[[RunSummary], None], failed: dict[str, str]) -> None:
     ctx = mp.get_context("spawn")  # no fork of a process that may hold threads (progress display)
     events = ctx.Queue()
     workers = min(config.workers, len(todo))
     with ProcessPoolExecutor(workers, mp_context=ctx, initializer=_worker_init,
-                             initargs=(str(out), config.model_dump_json(), events)) as pool:
+                             initargs=(str(out), config.model_dump_json(), world, events)) as pool:
         pending: dict[Future[RunSummary], int] = {pool.submit(_worker_run, i): i for i in todo}
 
         def drain(timeout: float) -> None:
