@@ -20,11 +20,11 @@ Typical use inside a stage function::
     run.complete({"frames": n})
 
 The fingerprint covers the stage name, the package version, the resolved config (canonical JSON) and the identity
-of every input: path, size and modification time of each file (for a folder: of every file under it, temporaries
-excluded). That is cheap for multi-GB bags; pass ``hash_inputs=True`` to use content sha256 instead (then a
-``touch`` does not trigger a rerun). A changed fingerprint starts the stage afresh: the items finished under the
-old fingerprint are not trusted. ``stage.json`` is rewritten atomically under a file lock, so worker processes
-of one stage may mark items concurrently.
+of every input: path (relative to the output folder), size and modification time of each file (for a folder: of
+every file under it, temporaries excluded). That is cheap for multi-GB bags; pass ``hash_inputs=True`` to use
+content sha256 instead (then a ``touch`` does not trigger a rerun). A changed fingerprint starts the stage
+afresh: the items finished under the old fingerprint are not trusted. ``stage.json`` is rewritten atomically
+under a file lock, so worker processes of one stage may mark items concurrently.
 """
 
 from __future__ import annotations
@@ -32,6 +32,7 @@ from __future__ import annotations
 import fcntl
 import hashlib
 import json
+import os
 import time
 from collections.abc import Iterator, Mapping, Sequence
 from contextlib import contextmanager
@@ -58,14 +59,22 @@ def _ignored(name: str) -> bool:
     return name.endswith(".tmp") or name == LOCK_FILE
 
 
-def input_identity(path: Path | str, *, hash_content: bool = False) -> dict[str, Any]:
-    """What identifies an input for the fingerprint: resolved path, size, mtime (and sha256 if asked).
+def input_identity(
+    path: Path | str, *, hash_content: bool = False, relative_to: Path | str | None = None
+) -> dict[str, Any]:
+    """What identifies an input for the fingerprint: path, size, mtime (and sha256 if asked).
+
+    ``path`` is resolved, and made relative to ``relative_to`` when given (StageRun passes its output folder, so
+    moving a whole data tree, or writing into a sibling temporary folder and renaming it, keeps fingerprints).
 
     A folder's ``size``/``mtime_ns`` are the sum / latest of its files' (temporaries and the stage lock
     excluded) and ``files`` their count, plus ``listing``: sha256 over the relative names, sizes and mtimes.
     """
     p = Path(path)
-    out: dict[str, Any] = {"path": str(p.resolve())}
+    where = p.resolve()
+    out: dict[str, Any] = {
+        "path": os.path.relpath(where, Path(relative_to).resolve()) if relative_to is not None else str(where)
+    }
     if p.is_file():
         st = p.stat()
         out.update(kind="file", size=st.st_size, mtime_ns=st.st_mtime_ns, files=1)
@@ -107,7 +116,7 @@ class StageRun:
         self.out_dir = Path(out_dir)
         self.stage = stage
         self.config_json = config_json(config)
-        self.inputs = [input_identity(p, hash_content=hash_inputs) for p in inputs]
+        self.inputs = [input_identity(p, hash_content=hash_inputs, relative_to=self.out_dir) for p in inputs]
         self.fingerprint = fingerprint_of(stage, self.config_json, self.inputs)
         self.path = self.out_dir / STAGE_FILE
         self.previous: dict[str, Any] | None = self._load()

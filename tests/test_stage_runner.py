@@ -130,3 +130,19 @@ def test_worker_processes_mark_items_concurrently_without_losing_any(tmp_path: P
     run = StageRun(out, "toy", _Cfg(), inputs)
     assert sorted(run.items) == sorted([f"a{i}" for i in range(15)] + [f"b{i}" for i in range(15)])
     assert not run.up_to_date and all(run.item_done(f"b{i}") for i in range(15))
+
+
+def test_moving_the_whole_tree_or_a_sibling_temporary_keeps_the_fingerprint(tmp_path: Path) -> None:
+    import shutil
+
+    tree = tmp_path / "a"
+    inputs = _inputs(tree)
+    run = StageRun(tree / "out", "toy", _Cfg(), inputs)
+    sibling = StageRun(tree / ".out.123.tmp", "toy", _Cfg(), inputs)  # written aside, renamed when done
+    assert sibling.fingerprint == run.fingerprint
+    run.complete()
+    moved = tmp_path / "b"
+    shutil.copytree(tree, moved)  # copytree keeps mtimes (copy2)
+    inputs_b = [moved / p.relative_to(tree) for p in inputs]
+    assert StageRun(moved / "out", "toy", _Cfg(), inputs_b).up_to_date
+    assert not StageRun(moved / "out", "toy", _Cfg(), inputs_b[:1]).up_to_date
