@@ -1,0 +1,113 @@
+"""``costmap-data drive`` (closed-loop MPPI laps, one setting or a sweep) and ``costmap-data table1``."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+
+from costmap_data.cli.common import command, console, out
+
+
+def _floats(text: str, what: str) -> list[float]:
+    from costmap_data.errors import ConfigError
+
+    try:
+        return [float(v) for v in text.split(",") if v.strip()]
+    except ValueError as err:
+        raise ConfigError(f"{what} {text!r} must be comma-separated numbers, e.g. 5,6,7,8") from err
+
+
+@command
+def drive_command(
+    run: Path | None = typer.Argument(None, help="Training run folder (for --costmap model)."),
+    costmap: str = typer.Option("truth", help="Map MPPI plans on: truth or model."),
+    speed: float | None = typer.Option(None, help="Target speed (m/s)."),
+    laps: int | None = typer.Option(None, help="Laps to attempt."),
+    direction: str | None = typer.Option(None, help="ccw or cw."),
+    sweep: str | None = typer.Option(None, help="Comma-separated target speeds, e.g. 5,6,7,8 (overrides --speed)."),
+    directions: str | None = typer.Option(None, help="Comma-separated directions for a sweep, e.g. ccw,cw."),
+    track: Path | None = typer.Option(None, help="Survey to drive on (default: the built-in track)."),
+    world_seed: int | None = typer.Option(None, help="Synth seed of the world the network was trained in."),
+    rollouts: int | None = typer.Option(None, help="MPPI rollouts (AutoRally: 1920)."),
+    horizon: int | None = typer.Option(None, help="MPPI horizon steps (AutoRally: 100)."),
+    device: str | None = typer.Option(None, help="auto, cpu or cuda."),
+    out_dir: Path | None = typer.Option(None, "--out", help="Output folder (default RUN/drive or ./drive)."),
+    config: Path | None = typer.Option(None, help="YAML/TOML DriveConfig file (mppi settings under 'mppi')."),
+) -> None:
+    """Drive laps with MPPI on the truth map or a network's maps; write laps.csv, summary.json, a PNG."""
+    from rich.progress import BarColumn, Progress, TaskID, TextColumn
+
+    from costmap_data.config import build_config, read_config_file
+    from costmap_data.control.drive import DriveConfig, drive
+    from costmap_data.control.table import write_outputs, write_sweep_summary, write_table
+
+    base = read_config_file(config) if config is not None else {}
+    mppi = dict(base.get("mppi", {}))
+    if rollouts is not None:
+        mppi["rollouts"] = rollouts
+    if horizon is not None:
+        mppi["horizon"] = horizon
+    cfg = build_config(DriveConfig, config, costmap=costmap, target_speed=speed, laps=laps, direction=direction,
+                       track=track, world_seed=world_seed, device=device, mppi=mppi or None)
+    speeds = _floats(sweep, "--sweep") if sweep else [cfg.target_speed]
+    dirs = [d.strip() for d in directions.split(",")] if directions else [cfg.direction.value]
+    root = out_dir or (run / "drive" if run is not None else Path("drive"))
+    summaries = []
+    for d in dirs:
+        for v in speeds:
+            one = build_config(DriveConfig, None, **{**cfg.model_dump(), "target_speed": v, "direction": d})
+            name = f"{one.costmap.value}-{one.direction.value}-{v:g}mps"
+            folder = root / name if (len(speeds) > 1 or len(dirs) > 1 or out_dir is None) else root
+            with Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.completed}/{task.total}"
+                          " laps"), TextColumn("{task.fields[sim]}"), console=console, transient=True) as bar:
+                task = bar.add_task(f"drive {name}", total=one.laps, sim="")
+
+                def progress(done: int, total: int, t: float, task: TaskID = task) -> None:
+                    bar.update(task, completed=done, sim=f"{t:.0f} s simulated")
+
+                result = drive(one, run, progress)
+            write_outputs(result, folder, _track_of(one), one)
+            s = result.summary
+            avg = f"{s['avg_lap_s']:.2f} s" if s["avg_lap_s"] else "–"
+            console.print(f"drive {name}: {s['laps_completed']}/{s['laps_attempted']} laps, {s['failures']} "
+                          f"failure(s), avg lap {avg}, top speed {s['top_speed_mps']:.2f} m/s -> {folder}")
+            summaries.append(s)
+    if len(summaries) > 1:
+        write_sweep_summary(root / "sweep.json", summaries)
+        write_table(root / "table1.md", summaries)
+        console.print(f"drive: table {root / 'table1.md'}")
+
+
+def _track_of(cfg: object) -> object:
+    from costmap_data.sim.synth import SynthConfig, build_world
+
+    return build_world(SynthConfig(seed=cfg.world_seed, track=cfg.track)).track  # type: ignore[attr-defined]
+
+
+@command
+def table1_command(
+    folders: list[Path] = typer.Argument(..., help="Drive output folders (searched for summary.json)."),
+    out_file: Path | None = typer.Option(None, "--out", help="Also write the Markdown table here."),
+) -> None:
+    """The paper's Table 1 (avg lap time and top speed per method, speed, direction) from drive outputs."""
+    import json
+
+    from costmap_data.control.table import table1
+    from costmap_data.errors import InputError
+    from costmap_data.io import atomic_write_text
+
+    paths = sorted({p for f in folders for p in ([f] if f.name == "summary.json" else f.rglob("summary.json"))})
+    if not paths:
+        raise InputError("no summary.json found", path=folders[0], hint="run `costmap-data drive` first")
+    summaries = [json.loads(p.read_text(encoding="utf-8")) for p in paths]
+    table = table1(summaries)
+    out.print(table, markup=False)
+    if out_file is not None:
+        atomic_write_text(out_file, table)
+
+
+def register(app: typer.Typer) -> None:
+    """Attach ``drive`` and ``table1``."""
+    app.command("drive")(drive_command)
+    app.command("table1")(table1_command)

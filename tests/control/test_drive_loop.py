@@ -1,0 +1,101 @@
+"""Closed-loop driving: outputs, failure accounting, the learned-map path, Table 1."""
+
+import csv
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from costmap_data.cli.main import app
+from costmap_data.control.config import MPPIConfig
+from costmap_data.control.drive import DriveConfig, drive
+from costmap_data.control.table import table1, write_outputs
+from costmap_data.track import builtin_track
+
+SMALL_MPPI = MPPIConfig(rollouts=64, horizon=25)
+
+
+def test_stalled_laps_are_failures_and_the_car_is_put_back(tmp_path: Path) -> None:
+    cfg = DriveConfig(laps=2, target_speed=4.0, max_lap_time_s=0.4, mppi=SMALL_MPPI, device="cpu")
+    result = drive(cfg)
+    assert [lap.failure for lap in result.laps] == ["stalled", "stalled"]
+    s = result.summary
+    assert s["laps_attempted"] == 2 and s["laps_completed"] == 0 and s["failures"] == 2
+    assert s["avg_lap_s"] is None and s["failure_reasons"] == ["stalled"]
+    assert len(result.failures_xy) == 2
+    # Every recorded position is on the track: the car was put back on the centreline after each failure.
+    track = builtin_track()
+    assert np.all(track.contains(result.trajectory[:, :2]))
+    paths = write_outputs(result, tmp_path, track, cfg)
+    rows = list(csv.DictReader((tmp_path / "laps.csv").open()))
+    assert [r["failure"] for r in rows] == ["stalled", "stalled"]
+    assert json.loads((tmp_path / "summary.json").read_text())["failures"] == 2
+    assert all(p.is_file() for p in paths)
+
+
+def test_truth_map_drives_forward_on_the_track() -> None:
+    cfg = DriveConfig(laps=1, target_speed=5.0, max_lap_time_s=3.0, mppi=SMALL_MPPI, device="cpu")
+    result = drive(cfg)
+    traj = result.trajectory
+    # In 3 s from 2 m/s the car accelerates along the track and stays on it (the lap is cut by the time limit).
+    assert traj[-1, 2] > 3.0
+    assert builtin_track().contains(traj[:, :2]).all()
+    assert np.hypot(*(traj[-1, :2] - traj[0, :2])) > 6.0
+
+
+def test_learned_map_path_runs(tmp_path: Path) -> None:
+    pytest.importorskip("torch")
+    from costmap_data.geometry.camera import save_camera_info_yaml
+    from costmap_data.geometry.rig import default_rig, save_extrinsics
+    from costmap_data.label.config import LabelConfig
+    from costmap_data.label.label import LabelInputs, label
+    from costmap_data.train.config import TrainConfig
+    from costmap_data.train.loop import train
+    from tests.label.fixtures import write_run
+    from tests.label.test_label_stage import centreline_poses
+
+    rig = default_rig()
+    cam = rig.camera.scaled(320, 256)
+    save_camera_info_yaml(cam, tmp_path / "c.yaml")
+    save_extrinsics(rig, tmp_path / "e.yaml")
+    data = tmp_path / "DATA"
+    for k in range(2):
+        write_run(data, f"r{k}", centreline_poses(4, offset=100 * k), cam)
+    label(LabelInputs(data, None, tmp_path / "c.yaml", tmp_path / "e.yaml"), LabelConfig(workers=1, norm_max_frames=8))
+    for target in ("topdown", "imageplane"):
+        run = tmp_path / target
+        train(data, run, TrainConfig(target=target, preset="tiny", iterations=2, batch_size=2, workers=0, warmup=0,
+                                     val_every=2, tensorboard=False))
+        cfg = DriveConfig(costmap="model", laps=1, target_speed=4.0, max_lap_time_s=0.3, mppi=SMALL_MPPI,
+                          device="cpu")
+        result = drive(cfg, run)
+        assert result.summary["target"] == target and result.summary["laps_attempted"] == 1
+        assert len(result.trajectory) == 16  # the stall fires on the first 50 Hz step past 0.3 s
+
+
+def test_table1_markdown() -> None:
+    def s(target: str, speed: float, d: str, avg: float | None, fails: int = 0) -> dict:
+        return {"target": target, "target_speed": speed, "direction": d, "avg_lap_s": avg, "top_speed_mps": 6.0,
+                "failures": fails, "laps_completed": 10 - fails, "laps_attempted": 10}
+
+    md = table1([s("truth", 6, "ccw", 10.0), s("topdown", 6, "ccw", 11.7), s("topdown", 6, "cw", 12.0, fails=2),
+                 s("imageplane", 6, "ccw", 13.0)])
+    lines = md.splitlines()
+    assert lines[2].startswith("| ground truth | 6 m/s | 10.00 |")
+    assert "| TD | 6 m/s | 11.70 | 6.00 | failure (8/10 laps) |" in md
+    assert "12.19 / 6.38" in md  # the paper's TD 6 m/s CCW figures beside ours
+    assert "TD 6 m/s ccw: +17 %" in md and "IP 6 m/s ccw: +30 %" in md
+
+
+def test_drive_cli_errors() -> None:
+    runner = CliRunner()
+    res = runner.invoke(app, ["drive", "--costmap", "model"])
+    assert res.exit_code == 8 and "needs a training RUN folder" in res.output
+    res = runner.invoke(app, ["drive", "--sweep", "5,x"])
+    assert res.exit_code == 2 and "comma-separated numbers" in res.output
+    res = runner.invoke(app, ["drive", "--costmap", "nope"])
+    assert res.exit_code == 2 and "costmap" in res.output
+    res = runner.invoke(app, ["table1", "/nonexistent-folder"])
+    assert res.exit_code == 3 and "no summary.json" in res.output
