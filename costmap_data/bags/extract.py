@@ -148,10 +148,10 @@ def _extract_into(source: BagSource, out: Path, config: ExtractConfig, progress:
                 return ShardSetWriter(folder, FRAMES, RAW_FRAMES, config=config, inputs=hashing.result(),
                                       max_shard_bytes=config.max_shard_bytes, attrs=attrs)
 
-            sink = FrameSink(out, cam.topic, cam.msgtype, config.use_log_time,
-                             config.image_check.value == "decode", make_writer,
-                             threads=min(4, os.cpu_count() or 1) if config.image_check.value == "decode" else 1,
-                             ready=hashing.done)
+            decode = config.image_check.value == "decode"
+            heavy = decode or cam.msgtype != COMPRESSED  # decoding JPEGs or encoding PNGs: use threads
+            sink = FrameSink(out, cam.topic, cam.msgtype, config.use_log_time, decode, make_writer,
+                             threads=min(4, os.cpu_count() or 1) if heavy else 1, ready=hashing.done)
         for role in SERIES_ROLES:
             c = roles[role]
             if c.topic is not None and c.msgtype is not None:
