@@ -76,7 +76,7 @@ def main(argv: list[str] | None = None) -> int:
     tmp = Path(tempfile.mkdtemp(prefix="bench_synth_"))
     try:
         for fmt in args.formats.split(","):
-            cfg = base.model_copy(update={"format": fmt})
+            cfg = SynthConfig.model_validate({**base.model_dump(), "format": fmt})
             t = time.perf_counter()
             summary = synth_run(tmp / fmt, world, cfg, 0, renderer)
             full_s = time.perf_counter() - t

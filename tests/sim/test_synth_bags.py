@@ -200,3 +200,36 @@ def test_truth_groups_are_consistent(world: tuple[Path, object]) -> None:
     t_imu, t_cam = truth.imu["stamp_ns"], truth.camera["stamp_ns"]
     x = np.interp(t_cam, t_imu, truth.imu["position"][:, 0])
     np.testing.assert_allclose(truth.camera["position"][:, 0], x, atol=0.005)
+
+
+def test_logged_frames_show_the_track_where_the_truth_pose_projects_it(world: tuple[Path, object]) -> None:
+    """Centreline points projected with the rig and the true pose of a frame land on dirt, boundaries on pipe."""
+    from costmap_data.geometry.camera import load_camera_info_yaml
+    from costmap_data.geometry.rig import load_extrinsics
+    from costmap_data.geometry.rotations import invert_se3, pose_matrix, transform_points
+    from costmap_data.sim.truth import read_truth
+    from costmap_data.track import load_survey
+
+    out, result = world
+    cam = load_camera_info_yaml(out / "rig" / "camera.yaml")
+    base_T_cam = load_extrinsics(out / "rig" / "extrinsics.yaml")["T_base_camera"]
+    track = load_survey(out / "survey").track
+    assert track is not None
+    lines = {"centre": track.centerline(0.05), "inner": np.asarray(track.inner), "outer": np.asarray(track.outer)}
+    run = result.runs[0]  # type: ignore[attr-defined]
+    truth = read_truth(out / run.truth)
+    frames = read_bag(out / run.bag)["/left_camera/image_color/compressed"]
+    checked = 0
+    for k in range(0, len(frames), 20):
+        gray = cv2.cvtColor(cv2.imdecode(np.asarray(frames[k][1].data), cv2.IMREAD_COLOR), cv2.COLOR_BGR2GRAY)
+        cam_T_map = invert_se3(pose_matrix(truth.camera["position"][k], truth.camera["quaternion"][k]) @ base_T_cam)
+        mean = {}
+        for name, pts in lines.items():
+            p_cam = transform_points(cam_T_map, np.column_stack([pts, np.zeros(len(pts))]))
+            near = (p_cam[:, 2] > 1.5) & (p_cam[:, 2] < 6.0)
+            uv, ok = cam.project(p_cam[near])
+            uv = uv[ok & cam.in_image(uv, margin=-2)]
+            mean[name] = float(np.mean(gray[np.round(uv[:, 1]).astype(int), np.round(uv[:, 0]).astype(int)]))
+        assert mean["centre"] > 1.5 * max(mean["inner"], mean["outer"]), (k, mean)  # dirt vs dark pipe
+        checked += 1
+    assert checked >= 5
