@@ -14,6 +14,7 @@ Integration is AutoRally's explicit Euler step ``s += ds/dt * dt``.
 
 from __future__ import annotations
 
+import warnings
 from pathlib import Path
 from typing import Any, Protocol
 
@@ -49,6 +50,7 @@ class BicycleDynamics:
     def __init__(self, params: VehicleParams | None = None, compile: bool = False) -> None:
         self.params = params or VehicleParams()
         self._fn: Any = self._step
+        self.compiled = compile
         if compile:
             self._fn = torch.compile(self._step, dynamic=False, fullgraph=True)
 
@@ -56,7 +58,14 @@ class BicycleDynamics:
         return vehicle_step(state, control, self.params, dt)
 
     def step(self, state: torch.Tensor, control: torch.Tensor, dt: float) -> torch.Tensor:
-        return self._fn(state, control, dt)
+        if not self.compiled:
+            return self._fn(state, control, dt)
+        try:
+            return self._fn(state, control, dt)
+        except torch._dynamo.exc.TorchDynamoException as err:  # e.g. no C++ compiler: run eagerly instead
+            warnings.warn(f"torch.compile of the bicycle dynamics failed, running eagerly: {err}", stacklevel=2)
+            self._fn, self.compiled = self._step, False
+            return self._fn(state, control, dt)
 
     def to(self, device: torch.device | str) -> BicycleDynamics:
         return self  # parameters are Python floats

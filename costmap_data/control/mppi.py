@@ -26,15 +26,13 @@ from typing import Any
 import numpy as np
 import torch
 
-from costmap_data.control.config import HorizonReduce, MPPIConfig, ShiftFill
-from costmap_data.control.costs import CostMapSampler, RolloutCosts, running_costs
+from costmap_data.control.config import MPPIConfig, ShiftFill
+from costmap_data.control.costs import CostMapSampler, RolloutCosts, rollout_costs
 from costmap_data.control.dynamics import Dynamics, _step_loop
 from costmap_data.errors import ControlError
 from costmap_data.sim.vehicle import CONTROL_DIM, STATE_DIM
 
 SAVITZKY_GOLAY = (-3.0 / 35.0, 12.0 / 35.0, 17.0 / 35.0, 12.0 / 35.0, -3.0 / 35.0)
-COST_CAP = 1e12
-"""AutoRally replaces rollout costs above this (or NaN) by this value."""
 
 
 @contextmanager
@@ -117,17 +115,8 @@ class MPPI:
 
     def evaluate(self, states: torch.Tensor, controls: torch.Tensor, cost_map: CostMapSampler) -> RolloutCosts:
         """Cost terms of every rollout (see :mod:`costmap_data.control.costs`)."""
-        cfg = self.cfg
         with _cpu_threads(self._threads):
-            track, speed, crash, slip, crashed, c_m = running_costs(states, cost_map, cfg)
-        eps = controls - self.plan[:, None, :]  # the noise the rollouts really used (after clamping)
-        control = cfg.control_cost * (self.plan[:, None, :] * eps / (self.std * self.std)).sum(-1)
-        reduce = (lambda a: a.mean(0)) if cfg.horizon_reduce is HorizonReduce.MEAN else (lambda a: a.sum(0))
-        terms = [reduce(a) for a in (track, speed, crash, slip, control)]
-        total = torch.nan_to_num(terms[0] + terms[1] + terms[2] + terms[3] + terms[4], nan=COST_CAP,
-                                 posinf=COST_CAP).clamp(max=COST_CAP)
-        return RolloutCosts(total=total, track=terms[0], speed=terms[1], crash=terms[2], slip=terms[3],
-                            control=terms[4], crashed=crashed[-1], track_cost_max=c_m.amax(0))
+            return rollout_costs(states, controls, self.plan, self.std, cost_map, self.cfg)
 
     def weights(self, total: torch.Tensor) -> torch.Tensor:
         """Normalised importance weights (K,): exp(-(S - min S) / lambda) / eta."""

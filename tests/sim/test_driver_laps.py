@@ -43,36 +43,47 @@ def _tracks():
     return tracks
 
 
-def _drive(track, direction: str, speed: float, laps: int, seed: int = 0, dt: float = 0.005):
+def _drive(track, direction: str, speed: float, laps: int, seed: int = 0, dt: float = 0.01):
+    """Simulate until ``laps`` laps are done; the driver is called every step (100 Hz by default)."""
     driver = HumanDriver(track, direction, speed, np.random.default_rng(seed))
-    inner, outer = cKDTree(np.asarray(track.inner)), cKDTree(np.asarray(track.outer))
     s = driver.initial_state()
-    clearance, speeds, t = [], [], 0.0
+    states, t = [s], 0.0
     while driver.lap < laps and t < 120.0:
         u = driver.control(s, t)
         s = step(s, u, driver.vehicle, dt)
         t += dt
-        clearance.append(min(inner.query(s[:2])[0], outer.query(s[:2])[0]))
-        speeds.append(s[4])
-    return driver, np.array(clearance), np.array(speeds), s
+        states.append(s)
+    states = np.array(states)
+    inner, outer = cKDTree(np.asarray(track.inner)), cKDTree(np.asarray(track.outer))
+    clearance = np.minimum(inner.query(states[:, :2])[0], outer.query(states[:, :2])[0])
+    return driver, clearance, states[:, 4], states
 
 
-def _inside(track, xy: np.ndarray) -> bool:
+def _inside(track, xy: np.ndarray) -> np.ndarray:
+    """(N,) whether map points ``xy`` (N, 2) lie between the inner and the outer boundary."""
     from matplotlib.path import Path
 
-    return bool(Path(track.outer).contains_point(xy) and not Path(track.inner).contains_point(xy))
+    return Path(track.outer).contains_points(xy) & ~Path(track.inner).contains_points(xy)
 
 
 @pytest.mark.parametrize("track", _tracks())
 @pytest.mark.parametrize("direction", ["ccw", "cw"])
 @pytest.mark.parametrize("speed", [4.0, 7.0])
 def test_stays_on_track_for_two_laps(track, direction, speed):
-    driver, clearance, speeds, last = _drive(track, direction, speed, laps=2)
+    driver, clearance, speeds, states = _drive(track, direction, speed, laps=2)
     assert driver.lap >= 2, "did not complete two laps"
-    # The car's centre keeps at least 0.3 m from both boundaries (its half-width is about 0.25 m).
+    # The car's centre stays on the track and at least 0.3 m from both boundaries (its half-width is ~0.25 m).
+    assert _inside(track, states[:, :2]).all()
     assert clearance.min() > 0.3
-    assert _inside(track, last[:2])
     assert np.percentile(speeds, 95) == pytest.approx(speed, rel=0.15)
+
+
+def test_minutes_at_eight_metres_per_second():
+    track = _tracks()[-1].values[0]  # the built-in track when the track package provides it
+    driver, clearance, speeds, states = _drive(track, "cw", 8.0, laps=100, seed=4, dt=0.01)  # stops at 120 s
+    assert driver.lap >= 10
+    assert _inside(track, states[:, :2]).all() and clearance.min() > 0.3
+    assert speeds.max() > 7.0
 
 
 def test_direction_of_travel():
