@@ -23,5 +23,11 @@ lint: install
 	$(BIN)/ruff check costmap_data tests scripts
 	$(BIN)/mypy
 
+# The whole pipeline on a synthetic AutoRally-like world (each stage appends its command here).
+# synth: 4 runs x 25 s at 40 Hz, 1280x1024 (4,000 frames, ~1.1 GB of ROS1 bags; ~5 min on 2 cores).
+demo: install
+	$(BIN)/costmap-data synth $(DEMO_OUT)/synth --runs 4 --duration 25 --camera-hz 40 --format ros1 \
+		--image-size 1280x1024 --seed 0 --workers 2
+
 clean:
 	rm -rf $(VENV) $(DEMO_OUT) .pytest_cache .mypy_cache .ruff_cache
