@@ -20,6 +20,8 @@ def test_synth_command_writes_a_world_and_repeats_as_a_noop(tmp_path: Path) -> N
     assert len(bags) == 1 and (bags[0] / f"{bags[0].name}.mcap").is_file()
     assert bags[0].name.startswith("run-000-ccw-") and bags[0].name in res.output
     assert (out / "truth" / f"{bags[0].name}.h5").is_file()
+    valid = runner.invoke(app, ["shards", "validate", str(out)])  # the truth file passes its JSON Schema
+    assert valid.exit_code == 0 and "OK" in valid.output, valid.output
     again = runner.invoke(app, args)
     assert again.exit_code == 0 and "up to date" in " ".join(again.output.split())
 
