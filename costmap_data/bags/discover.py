@@ -151,23 +151,32 @@ def _base_name(kind: BagKind, root: Path, paths: tuple[Path, ...]) -> str:
 
 
 def assign_run_ids(items: Sequence[tuple[BagKind, Path, tuple[Path, ...]]]) -> list[str]:
-    """Unique, readable run ids: the base name, prefixed by parent folder names where names clash."""
+    """Unique, readable run ids: the base name; where names clash, prefixed by the nearest parent folder names
+    that tell the clashing logs apart (``a/bags/x.bag``, ``b/bags/x.bag`` -> ``a-x``, ``b-x``)."""
     bases = [_RUN_CHARS.sub("_", _base_name(k, r, p)) or "run" for k, r, p in items]
-    parents = [list(r.resolve().parent.parts[::-1]) for _, r, _ in items]
+    parents = [[q for q in r.resolve().parent.parts[::-1] if q not in ("/", "")] for _, r, _ in items]
+    groups: dict[str, list[int]] = defaultdict(list)
+    for n, base in enumerate(bases):
+        groups[base].append(n)
     ids = list(bases)
-    depth = 0
-    while len(set(ids)) < len(ids) and depth < 64:
-        depth += 1
-        counts: dict[str, int] = defaultdict(int)
-        for i in ids:
-            counts[i] += 1
-        for n, current in enumerate(ids):
-            if counts[current] > 1:
-                prefix = [_RUN_CHARS.sub("_", part) for part in parents[n][:depth] if part not in ("/", "")]
-                ids[n] = "-".join([*reversed(prefix), bases[n]])
-    if len(set(ids)) < len(ids):  # identical folders all the way up: add the file type
-        ids = [f"{i}-{items[n][1].suffix.lstrip('.') or items[n][0].value}" for n, i in enumerate(ids)]
-    return ids
+    for members in groups.values():
+        if len(members) < 2:
+            continue
+        depth = max(len(parents[n]) for n in members)
+        levels: list[int] = []
+        for level in range(depth):
+            names = {parents[n][level] if level < len(parents[n]) else "" for n in members}
+            if len(names) > 1:  # this ancestor level differs: it helps tell them apart
+                levels.append(level)
+                labels = {tuple(parents[n][lv] if lv < len(parents[n]) else "" for lv in levels) for n in members}
+                if len(labels) == len(members):
+                    break
+        for n in members:
+            prefix = [_RUN_CHARS.sub("_", parents[n][lv]) for lv in reversed(levels) if lv < len(parents[n])]
+            ids[n] = "-".join([*prefix, bases[n]])
+    clash = {i for i in ids if ids.count(i) > 1}  # same folders all the way up (a.bag beside a.mcap)
+    return [f"{i}-{_RUN_CHARS.sub('_', items[n][1].name.split('.', 1)[-1]) or items[n][0].value}"
+            if i in clash else i for n, i in enumerate(ids)]
 
 
 def discover(inputs: Sequence[Path]) -> list[BagSource]:

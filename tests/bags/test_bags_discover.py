@@ -44,3 +44,12 @@ def test_missing_input_and_empty_folder(tmp_path: Path) -> None:
     (tmp_path / "empty").mkdir()
     with pytest.raises(InputError, match="no ROS1 bag, rosbag2 folder or MCAP file"):
         discover([tmp_path / "empty"])
+
+
+def test_run_ids_use_the_nearest_distinguishing_folders(tmp_path: Path) -> None:
+    for fmt in ("ros1", "ros2", "mcap"):
+        (tmp_path / fmt / "bags").mkdir(parents=True)
+        (tmp_path / fmt / "bags" / "run-000.bag").write_bytes(b"#ROSBAG V2.0\n")
+    (tmp_path / "ros1" / "bags" / "run-000.mcap").write_bytes(b"")
+    ids = [s.run_id for s in discover([tmp_path])]
+    assert ids == ["mcap-run-000", "ros1-run-000-bag", "ros1-run-000-mcap", "ros2-run-000"]
