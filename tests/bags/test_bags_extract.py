@@ -61,6 +61,11 @@ def test_every_frame_and_message_extracted(tmp_path: Path, fmt: str) -> None:
         assert info["K"].shape == (2, 9) and info["P"].shape == (2, 12) and info["D"].shape == (2, 5)
         assert info["K"][0, 0] == pytest.approx(817.5) and info.attrs["distortion_model"] == "plumb_bob"
 
+    from costmap_data.shards.validate import validate_shard
+
+    for shard in [*list_shards(run_dir, FRAMES), run_dir / SERIES]:
+        assert validate_shard(shard) == [], shard  # JSON Schema, frame counts, recorded checksums
+
     report = json.loads((run_dir / REPORT).read_text())
     assert report["source"] == str(syn.path)
     assert set(report) == {"source", "topics", "time_range_ns", "warnings"}
