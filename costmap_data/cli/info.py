@@ -45,6 +45,7 @@ def register(app: typer.Typer) -> None:
         import json
 
         from rich.markup import escape
+        from rich.progress import BarColumn, MofNCompleteColumn, Progress, TaskID, TextColumn
 
         from costmap_data.bags.config import InfoConfig, TopicRoles, read_topic_map
         from costmap_data.bags.detect import merge_overrides
@@ -65,12 +66,20 @@ def register(app: typer.Typer) -> None:
         sources = discover(bags)
         infos: list[BagInfo] = []
         failed: dict[str, str] = {}
-        for source in sources:
-            try:
-                infos.append(bag_info(source, config))
-            except BagError as err:
-                failed[source.run_id] = err.message
-                console.print(f"[bold red]SKIPPED[/bold red] {escape(err.message)}", soft_wrap=True)
+        with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), console=console,
+                      transient=True) as bar:
+            for source in sources:
+                task = bar.add_task(escape(source.run_id), total=None)
+
+                def progress(done: int, total: int, task: TaskID = task) -> None:
+                    bar.update(task, completed=done, total=max(total, done) or 1)
+
+                try:
+                    infos.append(bag_info(source, config, progress))
+                except BagError as err:
+                    failed[source.run_id] = err.message
+                    console.print(f"[bold red]SKIPPED[/bold red] {escape(err.message)}", soft_wrap=True)
+                bar.remove_task(task)
         if as_json:
             out.print_json(json.dumps({"bags": [i.to_dict() for i in infos], "failed": failed}))
         else:
