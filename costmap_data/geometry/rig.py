@@ -72,9 +72,10 @@ class Rig:
                 hint="give the camera's height above the ground as a positive z translation",
             )
         # the lowest rays of the image must reach the ground (point down in base_link)
-        rays = self.camera.pixel_rays()
-        bottom = rays[-1, :: max(1, self.camera.width // 32)]
-        down = (T[:3, :3] @ bottom.T)[2]
+        cam = self.camera
+        bottom_px = np.column_stack([np.linspace(0, cam.width - 1, 33), np.full(33, cam.height - 1.0)])
+        bottom, ok = cam.unproject(bottom_px)
+        down = (T[:3, :3] @ bottom[ok].T)[2]
         if not np.any(down < -1e-6):
             axis = T[:3, 2]
             raise RigError(

@@ -42,6 +42,8 @@ MAX_GROUND_RANGE = 1500.0
 NOISE_PAD = 48
 """Extra rows/columns of the precomputed noise bank; each frame uses a random window of it."""
 SKY_LUT = 256
+SKY_SIN_MAX = 0.4
+"""The sky LUT spans sin(elevation) in [0, SKY_SIN_MAX] (0-23.6 deg); higher sky takes the last colour."""
 EDGE_STEPS = 10
 """Segments per landmark edge: straight 3-D edges bend under lens distortion, so outlines are densified."""
 NEAR_Z = 0.3
@@ -124,7 +126,7 @@ class Renderer:
         levels = [cv2.multiply(lv, scal) for lv in self.ground.levels]
         outside = tuple(float(v) for v in np.asarray(self.ground.outside) * g)
         # sky colour vs sqrt(sin(elevation)): haze at the horizon, horizon colour, then zenith
-        t = np.linspace(0.0, 1.0, SKY_LUT)[:, None]
+        t = np.sqrt(np.linspace(0.0, SKY_SIN_MAX, SKY_LUT))[:, None]  # LUT index i <-> sin(elev) = i / 255 * max
         hz, hor, zen = pal["haze"], pal["sky_horizon"], pal["sky_zenith"]
         up = np.clip((t - 0.15) / 0.85, 0.0, 1.0) ** 0.8
         lut = np.where(t < 0.15, hz + (hor - hz) * (t / 0.15), hor + (zen - hor) * up)
@@ -170,17 +172,19 @@ class Renderer:
         A = (M @ R).astype(np.float32)
         hom = cv2.transform(self._rays, A)
         sin_dep = cv2.transform(self._rays, A[2:3])  # (H, W) = hom[..., 2]: sine of each ray's depression
-        ground = sin_dep > cz / MAX_GROUND_RANGE if cz > 1e-3 else np.zeros((H, W), bool)
-        rows_g = np.flatnonzero(ground.any(axis=1))
-        rows_s = np.flatnonzero((~ground).any(axis=1))
+        thr = cz / MAX_GROUND_RANGE if cz > 1e-3 else np.inf  # ground: sin(depression) above the far limit
+        row_max = sin_dep.max(axis=1)
+        row_min = sin_dep.min(axis=1)
+        rows_g = np.flatnonzero(row_max > thr)
+        rows_s = np.flatnonzero(row_min <= thr)
+        r_sky = int(rows_s[-1]) + 1 if len(rows_s) else 0  # rows [0, r_sky) hold some sky
         if len(rows_g):
-            self._draw_ground(out, hom, sin_dep, ground, int(rows_g[0]), st, cz)
-        if len(rows_s):
-            r1 = int(rows_s[-1]) + 1
-            idx = (np.sqrt(np.clip(sin_dep[:r1], -1.0, 0.0) * np.float32(-1.0)) * np.float32(SKY_LUT - 1))
-            idx8 = idx.astype(np.uint8)
+            self._draw_ground(out, hom, sin_dep, row_min, thr, int(rows_g[0]), r_sky, st, cz)
+        if r_sky:
+            # sky colour from a LUT indexed by sin(elevation) (one saturating C pass gives the index)
+            idx8 = cv2.convertScaleAbs(sin_dep[:r_sky], alpha=-255.0 / SKY_SIN_MAX)
             sky = cv2.LUT(cv2.merge([idx8, idx8, idx8]), st["sky_lut"])
-            cv2.copyTo(sky, (~ground[:r1]).view(np.uint8), out[:r1])
+            cv2.copyTo(sky, (sin_dep[:r_sky] <= thr).view(np.uint8), out[:r_sky])
         self._draw_landmarks(out, map_T_cam, st)
         cv2.multiply(out, st["vig"], out, scale=1.0 / 255.0)
         oy, ox = (int(v) for v in rng.integers(0, NOISE_PAD + 1, 2))
@@ -188,15 +192,14 @@ class Renderer:
         cv2.subtract(out, st["noise_neg"][oy:oy + H, ox:ox + W], out)
         return out
 
-    def _draw_ground(self, out: U8, hom: F32, sin_dep: F32, ground: NDArray[np.bool_], r0: int,
+    def _draw_ground(self, out: U8, hom: F32, sin_dep: F32, row_min: F32, thr: float, r0: int, r_sky: int,
                      st: dict[str, Any], cz: float) -> None:
+        """Ground rows ``[r0, H)``; rows below ``r_sky`` also hold sky (their texel coordinates are clamped)."""
         W = self.width
         hb = hom[r0:]
-        mixed = np.flatnonzero(~ground[r0:].all(axis=1))  # rows with sky (or far haze) beside ground
-        if len(mixed):
-            wmin = np.float32(cz / MAX_GROUND_RANGE)
-            view = hb[int(mixed[0]):int(mixed[-1]) + 1, :, 2]
-            np.maximum(view, wmin, out=view)  # keep their texel coordinates bounded
+        if r_sky > r0:
+            view = hb[: r_sky - r0, :, 2]
+            np.maximum(view, np.float32(thr), out=view)  # keep the texel coordinates of sky pixels bounded
         coords = cv2.convertPointsFromHomogeneous(hb.reshape(-1, 1, 3)).reshape(len(hb), W, 2)
         # footprint per row (level-0 texels) from the row and column steps at a few columns: the albedo level
         # follows the finer of the two (keeps thin pipes and marks crossing the view), the grain level their
@@ -205,7 +208,7 @@ class Renderer:
         d_r = np.linalg.norm(coords[1:, cols] - coords[:-1, cols], axis=-1)
         d_r = np.concatenate([d_r, d_r[-1:]], axis=0)
         d_c = np.linalg.norm(coords[:, cols + 1] - coords[:, cols], axis=-1)
-        on = ground[r0:, cols]
+        on = sin_dep[r0:, cols] > thr
         fp_min = np.where(on, np.minimum(d_r, d_c), 0.0).max(axis=1)
         fp_gm = np.where(on, np.sqrt(d_r * d_c), 0.0).max(axis=1)
         n_m, n_g = len(st["levels"]) - 1, len(self._grain) - 1
@@ -224,29 +227,31 @@ class Renderer:
                 cm_l = cv2.transform(cm, np.array([[sm, 0, 0.5 * sm - 0.5], [0, sm, 0.5 * sm - 0.5]], np.float32))
             else:
                 cm_l = cm
-            band = cv2.remap(st["levels"][lm], cm_l, None, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT,
-                             borderValue=st["outside"])
+            band = out[r0 + a:r0 + b]  # rendered in place
+            cv2.remap(st["levels"][lm], cm_l, None, cv2.INTER_LINEAR, dst=band, borderMode=cv2.BORDER_CONSTANT,
+                      borderValue=st["outside"])
             # trilinear grain: blend level lg and lg + 1 by the fractional level of each row (no seams)
             grain = self._grain_band(cm, lg)
             if lg < n_g:  # weights quantised to 1/8 and applied per run of rows
                 q = np.rint(np.clip(lod_g[a:b] - lg, 0.0, 1.0) * 8).astype(int)
-                runs = np.flatnonzero(np.diff(q)) + 1
-                for ra, rb in zip(np.r_[0, runs], np.r_[runs, b - a], strict=True):
-                    wq = q[ra] / 8.0
-                    if wq > 0:
-                        coarse = self._grain_band(cm[ra:rb], lg + 1)
-                        cv2.addWeighted(grain[ra:rb], 1.0 - wq, coarse, wq, 0.0, dst=grain[ra:rb])
+                if q.max() > 0:
+                    first = int(np.argmax(q > 0))
+                    coarse = self._grain_band(cm[first:], lg + 1)
+                    runs = np.flatnonzero(np.diff(q[first:])) + 1
+                    for ra, rb in zip(np.r_[0, runs], np.r_[runs, b - a - first], strict=True):
+                        wq = q[first + ra] / 8.0
+                        g = grain[first + ra:first + rb]
+                        cv2.addWeighted(g, 1.0 - wq, coarse[ra:rb], wq, 0.0, dst=g)
             cv2.multiply(band, cv2.cvtColor(grain, cv2.COLOR_GRAY2BGR), band, scale=1.0 / 128.0)
-            out[r0 + a:r0 + b] = band
         # haze over the far ground: rows whose farthest ground pixel is beyond 3 % of the haze distance
         L = float(st["haze_distance"])
         sd = sin_dep[r0:]
-        far_rows = np.flatnonzero((ground[r0:] & (sd < cz / (0.03 * L))).any(axis=1))
+        far_rows = np.flatnonzero(row_min[r0:] < cz / (0.03 * L))
         if len(far_rows):
             r1 = int(far_rows[-1]) + 1
             dist = np.float32(cz) / np.maximum(sd[:r1], np.float32(1e-6))
             f = np.exp(dist * np.float32(-1.0 / L))  # fraction of the ground colour that remains
-            f[~ground[r0:r0 + r1]] = 1.0
+            f[sd[:r1] <= thr] = 1.0  # sky pixels of these rows keep their colour
             part = out[r0:r0 + r1]
             haze = np.empty_like(part)
             haze[:] = np.clip(st["haze"], 0, 255).astype(np.uint8)
