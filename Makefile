@@ -4,6 +4,16 @@ VENV ?= .venv
 TORCH_SPEC ?= torch==2.13.0
 BIN := $(VENV)/bin
 DEMO_OUT ?= demo-out
+REPRO_OUT ?= reproduce-out
+CLI := $(BIN)/costmap-data
+# The synthetic world of the demo and of `make reproduce`: runs x seconds of a 40 Hz camera at the network's
+# 640x512 input size (the Flea3 calibration scaled), alternating directions, target speeds drawn in 3-8 m/s.
+DEMO_RUNS ?= 4
+DEMO_SECONDS ?= 30
+REPRO_RUNS ?= 6
+REPRO_SECONDS ?= 40
+SYNTH_ARGS ?= --camera-hz 40 --image-size 640x512 --format ros1 --seed 0
+DRIVE_ARGS ?= --rollouts 768 --horizon 60
 
 .PHONY: install test lint demo reproduce table1 bench clean
 
@@ -29,5 +39,46 @@ demo: install
 	$(BIN)/costmap-data synth $(DEMO_OUT)/synth --runs 4 --duration 25 --camera-hz 40 --format ros1 \
 		--image-size 1280x1024 --seed 0 --workers 2
 
+# The main job end to end on the built-in synthetic world: logs -> shards -> top-down network -> scores -> laps.
+demo: install
+	$(CLI) synth $(DEMO_OUT)/world --runs $(DEMO_RUNS) --duration $(DEMO_SECONDS) $(SYNTH_ARGS)
+	$(CLI) extract $(DEMO_OUT)/world/bags --out $(DEMO_OUT)/data
+	$(CLI) sync $(DEMO_OUT)/data --survey $(DEMO_OUT)/world/survey/track.geojson \
+		--extrinsics $(DEMO_OUT)/world/rig/extrinsics.yaml
+	$(CLI) label $(DEMO_OUT)/data --homography --survey $(DEMO_OUT)/world/survey/track.geojson \
+		--camera $(DEMO_OUT)/world/rig/camera.yaml --extrinsics $(DEMO_OUT)/world/rig/extrinsics.yaml
+	$(CLI) show $(DEMO_OUT)/data --out $(DEMO_OUT)/sheets --frames 2
+	$(CLI) train $(DEMO_OUT)/data --target topdown --preset demo --out $(DEMO_OUT)/runs/topdown
+	$(CLI) evaluate $(DEMO_OUT)/runs/topdown --data $(DEMO_OUT)/data
+	$(CLI) drive $(DEMO_OUT)/runs/topdown --costmap model --speed 5 --laps 2 $(DRIVE_ARGS) \
+		--out $(DEMO_OUT)/drive/topdown
+	@echo "demo: sheets in $(DEMO_OUT)/sheets, report $(DEMO_OUT)/runs/topdown/eval/report.md, laps in $(DEMO_OUT)/drive"
+
+# The paper's comparison: both networks on the same data, scored, compared (does top-down beat image-plane?).
+reproduce: install
+	$(CLI) synth $(REPRO_OUT)/world --runs $(REPRO_RUNS) --duration $(REPRO_SECONDS) $(SYNTH_ARGS)
+	$(CLI) extract $(REPRO_OUT)/world/bags --out $(REPRO_OUT)/data
+	$(CLI) sync $(REPRO_OUT)/data --survey $(REPRO_OUT)/world/survey/track.geojson \
+		--extrinsics $(REPRO_OUT)/world/rig/extrinsics.yaml
+	$(CLI) label $(REPRO_OUT)/data --homography --survey $(REPRO_OUT)/world/survey/track.geojson \
+		--camera $(REPRO_OUT)/world/rig/camera.yaml --extrinsics $(REPRO_OUT)/world/rig/extrinsics.yaml
+	$(CLI) train $(REPRO_OUT)/data --target topdown --preset demo --out $(REPRO_OUT)/runs/topdown
+	$(CLI) train $(REPRO_OUT)/data --target imageplane --preset demo --out $(REPRO_OUT)/runs/imageplane
+	$(CLI) evaluate $(REPRO_OUT)/runs/topdown --data $(REPRO_OUT)/data
+	$(CLI) evaluate $(REPRO_OUT)/runs/imageplane --data $(REPRO_OUT)/data
+	$(CLI) compare $(REPRO_OUT)/runs/topdown $(REPRO_OUT)/runs/imageplane --out $(REPRO_OUT)/compare.md
+
+# The paper's Table 1 on the reproduce networks: ground truth, top-down and image-plane maps, both directions.
+TABLE_SPEEDS ?= 5,6,7,8
+TABLE_LAPS ?= 10
+table1: install
+	$(CLI) drive --costmap truth --sweep $(TABLE_SPEEDS) --directions ccw,cw --laps $(TABLE_LAPS) $(DRIVE_ARGS) \
+		--out $(REPRO_OUT)/drive/truth
+	$(CLI) drive $(REPRO_OUT)/runs/topdown --costmap model --sweep $(TABLE_SPEEDS) --directions ccw,cw \
+		--laps $(TABLE_LAPS) $(DRIVE_ARGS) --out $(REPRO_OUT)/drive/topdown
+	$(CLI) drive $(REPRO_OUT)/runs/imageplane --costmap model --sweep $(TABLE_SPEEDS) --directions ccw,cw \
+		--laps $(TABLE_LAPS) $(DRIVE_ARGS) --out $(REPRO_OUT)/drive/imageplane
+	$(CLI) table1 $(REPRO_OUT)/drive --out $(REPRO_OUT)/table1.md
+
 clean:
-	rm -rf $(VENV) $(DEMO_OUT) .pytest_cache .mypy_cache .ruff_cache
+	rm -rf $(VENV) $(DEMO_OUT) $(REPRO_OUT) .pytest_cache .mypy_cache .ruff_cache
