@@ -123,6 +123,9 @@ def explain(source: BagSource, err: BaseException) -> BagReadError:
     elif "index looks damaged" in low or "header could not be read" in low or "unexpected end" in low:
         msg = f"the bag is truncated or its index is damaged ({text})"
         hint = "copy the file again, or repair a copy with `rosbag reindex` (ROS1) / `ros2 bag reindex` (ROS2)"
+    elif "end magic" in low or "magic is invalid" in low or type(err).__module__.startswith("mcap"):
+        msg = f"the MCAP file is truncated or corrupt ({type(err).__name__}: {text})"
+        hint = "copy it again; `mcap recover` (the MCAP CLI) can salvage the messages of a cut-off recording"
     elif "hash mismatch" in low:
         msg = f"a message definition does not match the checksum recorded with it, e.g. an empty definition ({text})"
         hint = "the messages cannot be decoded safely; re-record the bag or repair its connection headers"

@@ -306,3 +306,19 @@ def test_bare_storage_files_without_metadata(tmp_path: Path, compression: str) -
 def frames_equal(run_dir: Path, syn) -> bool:
     frames = read_frames(run_dir)
     return frames["image"] == [b for _, b in syn.frames] and frames["stamp_ns"] == [t for t, _ in syn.frames]
+
+
+@pytest.mark.parametrize("fmt,needle", [("ros1", "truncated or its index is damaged"),
+                                        ("mcap_ros1", "truncated or corrupt"),
+                                        ("mcap", "truncated or corrupt"),
+                                        ("sqlite3", "SQLite storage file is corrupt")])
+def test_truncated_logs_fail_with_a_reason(tmp_path: Path, fmt: str, needle: str) -> None:
+    syn = make_log(tmp_path / "bags", fmt, name="cut")
+    files = [syn.path] if syn.path.is_file() else sorted(p for p in syn.path.iterdir() if p.suffix != ".yaml")
+    data = files[0].read_bytes()
+    files[0].write_bytes(data[: len(data) // 2])
+    make_log(tmp_path / "bags", "ros1", name="fine")
+    result = extract([tmp_path / "bags"], tmp_path / "DATA", ExtractConfig())
+    assert {r.run_id: r.status for r in result.runs} == {"cut": "failed", "fine": "done"}
+    assert needle in result.failed["cut"] and str(syn.path) in result.failed["cut"]
+    assert sorted(p.name for p in (tmp_path / "DATA" / "raw").iterdir()) == ["fine"]
