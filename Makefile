@@ -12,7 +12,7 @@ DEMO_RUNS ?= 4
 DEMO_SECONDS ?= 30
 REPRO_RUNS ?= 6
 REPRO_SECONDS ?= 40
-SYNTH_ARGS ?= --camera-hz 40 --image-size 640x512 --format ros1 --seed 0
+SYNTH_ARGS ?= --camera-hz 40 --image-size 640x512 --format ros1 --seed 0 --workers 2
 DRIVE_ARGS ?= --rollouts 768 --horizon 60
 
 .PHONY: install test lint demo reproduce table1 bench clean
@@ -32,12 +32,6 @@ test: install
 lint: install
 	$(BIN)/ruff check costmap_data tests scripts
 	$(BIN)/mypy
-
-# The whole pipeline on a synthetic AutoRally-like world (each stage appends its command here).
-# synth: 4 runs x 25 s at 40 Hz, 1280x1024 (4,000 frames, ~1.1 GB of ROS1 bags; ~5 min on 2 cores).
-demo: install
-	$(BIN)/costmap-data synth $(DEMO_OUT)/synth --runs 4 --duration 25 --camera-hz 40 --format ros1 \
-		--image-size 1280x1024 --seed 0 --workers 2
 
 # The main job end to end on the built-in synthetic world: logs -> shards -> top-down network -> scores -> laps.
 demo: install
