@@ -36,6 +36,9 @@ class SyncConfig(StageConfig):
     offset_max_frames: int = Field(1200, ge=30, description="Most consecutive frames decoded for the estimate.")
     offset_reduce: int = Field(4, description="Image downscale factor for the offset estimate (1, 2, 4 or 8).")
     offset_frame_step: int = Field(5, ge=1, le=10, description="Image motion measured between frames k and k+step.")
+    offset_lateral: bool = Field(
+        False, description="Also regress image motion on sideways (slip) motion when estimating the offset."
+    )
     max_gap_ms: float = Field(100.0, gt=0, description="Longest pose-sample gap to interpolate across (ms).")
     gps_max_gap_ms: float = Field(500.0, gt=0, description="GPS fix gap above which frames are in a dropout (ms).")
     time_jump_ms: float = Field(20.0, gt=0, description="Camera header−log time step that counts as a jump (ms).")
@@ -48,7 +51,11 @@ class SyncConfig(StageConfig):
     attitude_smoothing_s: float = Field(
         5.0, ge=0, description="Gyro-aided attitude smoothing window σ (s); 0 keeps the source attitude as is."
     )
+    gps_heading: bool = Field(True, description="Level the yaw with GPS course minus the estimate's slip angle.")
+    heading_min_speed_mps: float = Field(1.5, gt=0, description="Least speed for a GPS course yaw sample (m/s).")
     filter_accel_noise: float = Field(0.2, gt=0, description="Filter acceleration noise density (m/s²/√Hz).")
-    filter_estimate_yaw: bool = Field(True, description="Filter: estimate the IMU's yaw reference against GPS.")
+    filter_estimate_yaw: bool = Field(
+        False, description="Filter: estimate a constant IMU yaw reference offset against GPS (else trust ENU yaw)."
+    )
     workers: int = Field(1, ge=1, le=64, description="Parallel processes across runs.")
     runs: list[str] | None = Field(None, description="Only these run ids (default: every run under DATA/raw).")

@@ -171,17 +171,18 @@ def _hermite(t: F64, y: F64, dy: F64, tq: F64) -> tuple[F64, F64]:
     return val, der
 
 
-def _r2_curve(x: F64, y: F64) -> tuple[F64, F64, F64]:
-    """Per row of ``x`` (G, K): r², slope and intercept of the least-squares line ``y ≈ s x + b``."""
-    xm = x - x.mean(axis=1, keepdims=True)
+def _r2_multi(xs: list[F64], y: F64) -> tuple[F64, F64, F64]:
+    """Per τ row: r² and coefficients of ``y ≈ Σ c_j x_j + b`` for regressors ``x_j`` (G, K); coefs (G, J)."""
+    xm = np.stack([x - x.mean(axis=1, keepdims=True) for x in xs], axis=-1)  # (G, K, J)
     ym = y - y.mean()
-    sxx = np.sum(xm * xm, axis=1)
-    sxy = xm @ ym
+    sxx = np.einsum("gkj,gki->gji", xm, xm)
+    sxy = np.einsum("gkj,k->gj", xm, ym)
     syy = float(ym @ ym)
-    slope = np.where(sxx > 0, sxy / np.where(sxx > 0, sxx, 1.0), 0.0)
-    r2 = np.where((sxx > 0) & (syy > 0), sxy * sxy / np.where(sxx * syy > 0, sxx * syy, 1.0), 0.0)
-    intercept = y.mean() - slope * x.mean(axis=1)
-    return r2, slope, intercept
+    coef = np.linalg.solve(sxx + 1e-12 * np.eye(len(xs)), sxy[..., None])[..., 0]
+    ssr = np.einsum("gj,gj->g", coef, sxy)
+    r2 = ssr / syy if syy > 0 else np.zeros(len(ssr))
+    intercept = y.mean() - np.einsum("gj,gj->g", coef, np.stack([x.mean(axis=1) for x in xs], axis=-1))
+    return r2, coef, intercept
 
 
 def estimate_offset(
@@ -191,6 +192,8 @@ def estimate_offset(
     pose_yaw: F64,
     pose_yaw_rate: F64 | None = None,
     *,
+    pose_lateral: F64 | None = None,
+    pose_lateral_velocity: F64 | None = None,
     step: int = 1,
     search_ms: float = 200.0,
     step_ms: float = 1.0,
@@ -200,6 +203,9 @@ def estimate_offset(
 
     ``frame_ns`` (K,) raw camera stamps; ``shift_px`` (K-step,) horizontal shifts between frames k and k+step;
     ``pose_ns`` (N,) with the unwrapped yaw ``pose_yaw`` (N,) rad and optionally its rate (N,) rad/s.
+    ``pose_lateral`` (N,) m, optional: the integrated sideways (body y) motion with its rate
+    ``pose_lateral_velocity`` (N,) m/s; when given it is a second regressor, because sideways motion (slip)
+    also moves the nearby ground in the image, and slip lags or leads yaw rate in a turn.
     """
     from costmap_data.sync.interp import finite_difference
 
@@ -210,8 +216,15 @@ def estimate_offset(
                         f"{len(shift_px)} shifts")
     base = int(pose_ns[0])
     tp = (np.asarray(pose_ns, dtype=np.int64) - base) * 1e-9
+    signals: list[tuple[F64, F64]] = []
     yaw = np.asarray(pose_yaw, dtype=np.float64)
     rate = finite_difference(pose_ns, yaw[:, None])[:, 0] if pose_yaw_rate is None else np.asarray(pose_yaw_rate)
+    signals.append((yaw, rate))
+    if pose_lateral is not None:
+        lat = np.asarray(pose_lateral, dtype=np.float64)
+        lat_v = (finite_difference(pose_ns, lat[:, None])[:, 0] if pose_lateral_velocity is None
+                 else np.asarray(pose_lateral_velocity, dtype=np.float64))
+        signals.append((lat, lat_v))
     tf = (frame_ns - base) * 1e-9
     ta, tb = tf[:-step], tf[step:]
     dt = tb - ta
@@ -225,23 +238,28 @@ def estimate_offset(
                           hint="use a longer run or a smaller offset search range")
     taus = np.arange(-search, search + 0.5 * step_ms * 1e-3, step_ms * 1e-3)
 
-    def fit(mask: NDArray[np.bool_]) -> tuple[int, F64, F64, F64]:
-        t0 = ta[mask][None, :] - taus[:, None]
-        t1 = tb[mask][None, :] - taus[:, None]
-        x = _hermite(tp, yaw, rate, t1)[0] - _hermite(tp, yaw, rate, t0)[0]
-        r2, slope, icpt = _r2_curve(x, shift_px[mask])
-        return int(np.argmax(r2)), r2, slope, icpt
+    def deltas(t0: F64, t1: F64) -> tuple[list[F64], list[F64]]:
+        vals, ders = [], []
+        for y, dy in signals:
+            v0, d0 = _hermite(tp, y, dy, t0)
+            v1, d1 = _hermite(tp, y, dy, t1)
+            vals.append(v1 - v0)
+            ders.append(d1 - d0)
+        return vals, ders
 
-    best, r2, slope, icpt = fit(ok)
+    def fit(mask: NDArray[np.bool_]) -> tuple[int, F64, F64, F64]:
+        xs, _ = deltas(ta[mask][None, :] - taus[:, None], tb[mask][None, :] - taus[:, None])
+        r2, coef, icpt = _r2_multi(xs, shift_px[mask])
+        return int(np.argmax(r2)), r2, coef, icpt
+
+    best, r2, coef, icpt = fit(ok)
     # one outlier pass at the coarse optimum
-    t0 = ta - taus[best]
-    t1 = tb - taus[best]
-    dpsi = _hermite(tp, yaw, rate, t1)[0] - _hermite(tp, yaw, rate, t0)[0]
-    res = shift_px - (slope[best] * dpsi + icpt[best])
+    xs, _ = deltas(ta - taus[best], tb - taus[best])
+    res = shift_px - (sum(c * x for c, x in zip(coef[best], xs, strict=True)) + icpt[best])
     mad = float(np.median(np.abs(res[ok] - np.median(res[ok])))) * 1.4826
     keep = ok & (np.abs(res) <= 3.5 * max(mad, 1e-9))
     if keep.sum() >= 20:
-        best, r2, slope, icpt = fit(keep)
+        best, r2, coef, icpt = fit(keep)
     else:
         keep = ok
     if r2[best] < min_r2:
@@ -257,15 +275,12 @@ def estimate_offset(
     frac = 0.5 * (e0 - e2) / curv if curv > 0 else 0.0
     tau = float(taus[best] + np.clip(frac, -1.0, 1.0) * step_ms * 1e-3)
     # Gauss-Newton standard error at the refined optimum
-    a0, a1 = ta[keep] - tau, tb[keep] - tau
-    y0, w0 = _hermite(tp, yaw, rate, a0)
-    y1, w1 = _hermite(tp, yaw, rate, a1)
-    x = y1 - y0
-    s = float(slope[best])
-    b = float(shift_px[keep].mean() - s * x.mean())
-    resid = shift_px[keep] - (s * x + b)
-    dof = max(len(resid) - 3, 1)
-    jac = -s * (w1 - w0)
+    xs, ders = deltas(ta[keep] - tau, tb[keep] - tau)
+    c = coef[best]
+    model = sum(cj * x for cj, x in zip(c, xs, strict=True))
+    resid = shift_px[keep] - model - float(np.mean(shift_px[keep] - model))
+    dof = max(len(resid) - 2 - len(signals), 1)
+    jac = -sum(cj * d for cj, d in zip(c, ders, strict=True))
     jac = jac - jac.mean()  # the intercept absorbs the mean
     # pairs (k, k+step) overlap, so neighbouring residuals share image noise: count ~1/step independent pairs
     sigma = float(np.sqrt(np.sum(resid**2) / dof / max(np.sum(jac**2), 1e-300) * step))
@@ -273,7 +288,7 @@ def estimate_offset(
         offset_ns=int(round(tau * 1e9)),
         sigma_ns=sigma * 1e9,
         r2=float(r2[best]),
-        scale=s,
+        scale=float(c[0]),
         pairs=int(keep.sum()),
         curve_ns=np.round(taus * 1e9).astype(np.int64),
         curve_r2=r2,

@@ -15,6 +15,8 @@ attitude into ``q_g``; the world-frame disagreement ``Δ = log(q_abs ⊗ q_g⁻�
 without it). The remaining ``Δ(t)`` is the absolute attitude's own error plus slow gyro random walk: it is
 smoothed by a Gaussian-weighted local linear fit of width ``sigma_s`` (linear trends survive, also at the ends)
 and the result is ``q = exp(Δ̂) ⊗ q_g``: the gyro's short-term shape with the absolute attitude's long-term level.
+When the vehicle moves, the yaw level comes instead from the GPS course corrected by the estimate's slip angle
+(:func:`gps_heading`): independent of the estimate's own heading error.
 """
 
 from __future__ import annotations
@@ -54,18 +56,22 @@ def _integrate(q0: F64, omega: F64, dt: F64) -> F64:
     return out
 
 
-def local_linear_smooth(values: F64, sigma_samples: float) -> F64:
-    """Gaussian-weighted local linear regression of evenly spaced samples (N, D): trends survive at the ends."""
+def local_linear_smooth(values: F64, sigma_samples: float, weights: F64 | None = None) -> F64:
+    """Gaussian-weighted local linear regression of evenly spaced samples (N, D): trends survive at the ends.
+
+    ``weights`` (N,) weigh the samples (e.g. ``1/σ²``; zero: no sample there); default all ones.
+    """
     from scipy.ndimage import gaussian_filter1d
 
     n = len(values)
     x = np.arange(n, dtype=np.float64)
+    w = np.ones(n) if weights is None else np.asarray(weights, dtype=np.float64)
     kw = {"sigma": sigma_samples, "axis": 0, "mode": "constant", "cval": 0.0, "truncate": 4.0}
-    s0 = gaussian_filter1d(np.ones(n), **kw)
-    s1 = gaussian_filter1d(x, **kw)
-    s2 = gaussian_filter1d(x * x, **kw)
-    sy = gaussian_filter1d(values, **kw)
-    sxy = gaussian_filter1d(values * x[:, None], **kw)
+    s0 = np.maximum(gaussian_filter1d(w, **kw), 1e-300)
+    s1 = gaussian_filter1d(w * x, **kw)
+    s2 = gaussian_filter1d(w * x * x, **kw)
+    sy = gaussian_filter1d(values * w[:, None], **kw)
+    sxy = gaussian_filter1d(values * (w * x)[:, None], **kw)
     # local line a + b (x - x_k) evaluated at x_k, with centred moments for conditioning
     m1 = s1 / s0 - x
     c2 = s2 / s0 - 2 * x * (s1 / s0) + x * x - m1 * m1
@@ -76,12 +82,15 @@ def local_linear_smooth(values: F64, sigma_samples: float) -> F64:
 
 
 def gyro_smoothed_attitude(
-    stamp_ns: I64, quaternion: F64, gyro_ns: I64, gyro_body: F64, sigma_s: float
+    stamp_ns: I64, quaternion: F64, gyro_ns: I64, gyro_body: F64, sigma_s: float,
+    heading: tuple[I64, F64, F64] | None = None,
 ) -> tuple[F64, F64, F64]:
     """Attitudes (N, 4) at ``stamp_ns`` combining absolute ``quaternion`` (N, 4) with gyro rates (M, 3).
 
-    ``gyro_body`` is in ``base_link`` (rad/s) at ``gyro_ns`` (M,), evenly spaced. Returns the refined
-    quaternions at ``stamp_ns``, the bias-corrected body rates (N, 3) at ``stamp_ns``, and the bias (3,).
+    ``gyro_body`` is in ``base_link`` (rad/s) at ``gyro_ns`` (M,), evenly spaced. ``heading`` optionally gives
+    independent yaw measurements ``(stamp_ns (K,), yaw (K,) rad, σ (K,) rad)`` (:func:`gps_heading`); where
+    present they set the yaw level instead of ``quaternion`` (whose yaw then only fills gaps). Returns the
+    refined quaternions at ``stamp_ns``, the bias-corrected body rates (N, 3) at ``stamp_ns``, and the bias (3,).
     Stamps outside the gyro's range keep the absolute attitude.
     """
     g_ns = np.asarray(gyro_ns, dtype=np.int64)
@@ -109,7 +118,22 @@ def gyro_smoothed_attitude(
     q_g = _integrate(q_abs[0], omega_c, dt)
     world = _rot.rotate(q_g, _rot.log_delta(q_g, q_abs))
     period = float(np.median(dt))
-    smooth = local_linear_smooth(world, max(sigma_s / period, 1.0))
+    sig = max(sigma_s / period, 1.0)
+    smooth = local_linear_smooth(world, sig)
+    if heading is not None and len(heading[0]) >= 5:
+        h_ns, h_yaw, h_sig = (np.asarray(a) for a in heading)
+        j = np.clip(np.searchsorted(g_ns, h_ns), 0, len(g_ns) - 1)
+        inside = (h_ns >= g_ns[0]) & (h_ns <= g_ns[-1])
+        j, h_yaw, h_sig = j[inside], h_yaw[inside], h_sig[inside]
+        yaw_g = _rot.rpy(q_g[j])[:, 2]
+        dz = np.angle(np.exp(1j * (h_yaw - yaw_g)))  # yaw of the measurement relative to q_g, wrapped
+        w = np.zeros(len(g_ns))
+        vals = world[:, 2].copy()
+        w_gps = 1.0 / np.maximum(h_sig, 1e-4) ** 2
+        w[:] = 1e-4 * float(np.median(w_gps))  # the source's yaw only where no heading is near
+        w[j] = w_gps
+        vals[j] = dz
+        smooth[:, 2] = local_linear_smooth(vals[:, None], sig, w)[:, 0]
     refined = _rot.continuous(_rot.mul(_exp(smooth), q_g))
     out = PoseTrack(g_ns, np.zeros((len(g_ns), 3)), refined)
     at = interpolate(out, np.asarray(stamp_ns, np.int64))
@@ -117,6 +141,40 @@ def gyro_smoothed_attitude(
     tq = (np.asarray(stamp_ns, np.int64) - g_ns[0]) * 1e-9
     rates = np.stack([np.interp(tq, t, omega_c[:, k]) for k in range(3)], axis=1)
     return q_out, rates, bias
+
+
+def gps_heading(track: PoseTrack, gps: GpsFixes, *, base_p_gps: F64 | None = None, min_speed: float = 1.5,
+                max_span_s: float = 0.3) -> tuple[I64, F64, F64]:
+    """Yaw measurements from GPS course over ground and the state estimate's own velocity direction.
+
+    The estimate's world velocity ``v = map_R_base · v_body`` has the course ``c_est``; a yaw error ``e`` of the
+    estimate turns it by ``e``. The GPS course ``c_gps`` of the base (central difference of antenna fixes,
+    minus the lever arm's ``map_R_base (ω × base_p_gps)``) does not. So ``yaw = yaw_est + (c_gps − c_est)``:
+    the slip angle comes from the estimate's body velocity and cancels. Only fixes at ``min_speed`` m/s or more
+    with neighbours at most ``max_span_s`` apart are used. Returns ``(stamp_ns, yaw, σ)`` with ``σ`` from the
+    fixes' horizontal σ over the differencing span and the speed.
+    """
+    if track.velocity is None or len(gps.stamp_ns) < 3:
+        return np.zeros(0, np.int64), np.zeros(0), np.zeros(0)
+    t = gps.stamp_ns
+    span = (t[2:] - t[:-2]) * 1e-9
+    v_ant = (gps.position[2:] - gps.position[:-2]) / np.maximum(span, 1e-9)[:, None]
+    mid = t[1:-1]
+    at = interpolate(track, mid)
+    lever = np.zeros(3) if base_p_gps is None else np.asarray(base_p_gps, dtype=np.float64)
+    ok = at.valid & (span <= max_span_s) & (span > 0)
+    q = np.where(ok[:, None], at.quaternion, [0, 0, 0, 1.0])
+    w = np.where(ok[:, None], at.angular_velocity, 0.0)
+    v_base = v_ant - _rot.rotate(q, np.cross(w, np.broadcast_to(lever, w.shape)))
+    v_est = np.where(ok[:, None], at.velocity, 0.0)
+    speed = np.hypot(v_est[:, 0], v_est[:, 1])
+    ok &= (speed >= min_speed) & (np.hypot(v_base[:, 0], v_base[:, 1]) >= min_speed)
+    c_gps = np.arctan2(v_base[:, 1], v_base[:, 0])
+    c_est = np.arctan2(v_est[:, 1], v_est[:, 0])
+    yaw = _rot.rpy(q)[:, 2] + np.angle(np.exp(1j * (c_gps - c_est)))
+    sig_h = np.hypot(gps.sigma[2:, 0], gps.sigma[:-2, 0])
+    sigma = sig_h / np.maximum(span, 1e-9) / np.maximum(speed, 1e-9)
+    return mid[ok], yaw[ok], sigma[ok]
 
 
 def fuse_velocity_gps(

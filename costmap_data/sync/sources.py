@@ -15,7 +15,7 @@ from costmap_data.sync.config import PoseSource, SyncConfig
 from costmap_data.sync.filter import GpsFixes, ImuSeries, fuse_gps_imu
 from costmap_data.sync.inputs import RawRun, RigInfo, SurveyInfo
 from costmap_data.sync.interp import PoseTrack
-from costmap_data.sync.refine import fuse_velocity_gps, gyro_smoothed_attitude
+from costmap_data.sync.refine import fuse_velocity_gps, gps_heading, gyro_smoothed_attitude
 
 F64 = NDArray[np.float64]
 I64 = NDArray[np.int64]
@@ -136,7 +136,15 @@ def _from_odom(odom: PoseTrack, imu: ImuSeries | None, gps: GpsData, survey: Sur
     if imu is not None and config.attitude_smoothing_s > 0:
         q_base_imu = _rot.from_matrix(rig.imu_R_base.T)
         gyro = _rot.rotate(np.broadcast_to(q_base_imu, (len(imu.stamp_ns), 4)), imu.angular_velocity)
-        quat, ang, bias = gyro_smoothed_attitude(odom.stamp_ns, quat, imu.stamp_ns, gyro, config.attitude_smoothing_s)
+        heading = None
+        if config.gps_heading and vel is not None:
+            heading = gps_heading(PoseTrack(odom.stamp_ns, pos, quat, velocity=vel, angular_velocity=ang),
+                                  gps.fixes(), base_p_gps=rig.base_p_gps, min_speed=config.heading_min_speed_mps)
+            details["gps_heading_samples"] = len(heading[0])
+        quat, gyro_rates, bias = gyro_smoothed_attitude(odom.stamp_ns, quat, imu.stamp_ns, gyro,
+                                                        config.attitude_smoothing_s, heading)
+        if ang is None:
+            ang = gyro_rates
         details["gyro_bias_rad_s"] = [float(b) for b in bias]
     track = PoseTrack(odom.stamp_ns, pos, quat, velocity=vel, angular_velocity=ang)
     if config.gps_fusion and vel is not None:

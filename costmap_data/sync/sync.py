@@ -95,8 +95,13 @@ def _estimate(raw: RawRun, mt: MapTrack, config: SyncConfig, jumps: np.ndarray) 
     shifts, _ = horizontal_shifts(images, step)
     keep_pair = ~(jumps[start:stop - step] | jumps[start + step:stop])
     shifts = np.where(keep_pair, shifts, np.nan)
+    lateral = lateral_v = None
+    if config.offset_lateral and track.velocity is not None:
+        lateral_v = _rot.rotate(_rot.conj(track.quaternion), track.velocity)[:, 1]
+        t = (track.stamp_ns - track.stamp_ns[0]) * 1e-9
+        lateral = np.concatenate([[0.0], np.cumsum(0.5 * (lateral_v[1:] + lateral_v[:-1]) * np.diff(t))])
     return estimate_offset(stamps[start:stop], shifts, track.stamp_ns, yaw, step=step,
-                           search_ms=config.offset_search_ms)
+                           pose_lateral=lateral, pose_lateral_velocity=lateral_v, search_ms=config.offset_search_ms)
 
 
 def sync_run(raw_dir: Path, out_dir: Path, config: SyncConfig, survey: SurveyInfo, rig: RigInfo) -> RunReport:
