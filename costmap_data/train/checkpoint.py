@@ -27,7 +27,7 @@ BEST = "best.pt"
 
 def rng_state() -> dict[str, Any]:
     """Torch, CUDA, numpy and Python RNG states as tensors and lists (weights_only-safe)."""
-    kind, keys, pos, has_gauss, cached = np.random.get_state()  # type: ignore[misc]
+    kind, keys, pos, has_gauss, cached = np.random.get_state()
     version, internal, gauss_next = random.getstate()
     return {
         "torch": torch.get_rng_state(),

@@ -74,13 +74,13 @@ class Normalization:
             raise InputError(f"normalization mean {mean} / std {std} must be 3 values each, std > 0", path=path)
         if str(d.get("channel_order", "bgr")).lower() != "bgr":
             raise InputError(f"normalization channel_order {d.get('channel_order')!r} is not 'bgr'", path=path)
-        return cls(mean, std)  # type: ignore[arg-type]
+        return cls((mean[0], mean[1], mean[2]), (std[0], std[1], std[2]))
 
     def apply(self, images_bgr: np.ndarray) -> np.ndarray:
         """(N, H, W, 3) or (H, W, 3) BGR 0-255 (any dtype) -> (N, 3, H, W) / (3, H, W) float32 normalised."""
         x = np.asarray(images_bgr, dtype=np.float32)
-        x = (x - np.asarray(self.mean, np.float32)) / np.asarray(self.std, np.float32)
-        return np.ascontiguousarray(np.moveaxis(x, -1, -3))
+        y = (x - np.asarray(self.mean, np.float32)) / np.asarray(self.std, np.float32)
+        return np.ascontiguousarray(np.moveaxis(y, -1, -3), dtype=np.float32)
 
 
 @dataclass(frozen=True)

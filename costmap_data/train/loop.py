@@ -117,8 +117,10 @@ class StepBatchSampler(Sampler[list[tuple[int, int]]]):
 
         self.n, self.batch_size, self.seed = n, batch_size, seed
         self.start_step, self.total_steps = start_step, total_steps
-        self._sampler = DistributedSampler(range(n), num_replicas=world_size, rank=rank, shuffle=True, seed=seed,
-                                           drop_last=True)
+        # DistributedSampler only needs len(); a range stands in for the dataset.
+        self._sampler: DistributedSampler[int] = DistributedSampler(
+            range(n), num_replicas=world_size, rank=rank, shuffle=True, seed=seed, drop_last=True  # type: ignore[arg-type]
+        )
         self.per_epoch = len(self._sampler) // batch_size
         self.rank = rank
         if self.per_epoch == 0:

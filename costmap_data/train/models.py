@@ -50,13 +50,13 @@ class NetConfig(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
 
     input_size: tuple[int, int] = Field(description="network input (width, height) in pixels; divisible by 4")
-    output_size: tuple[int, int] = Field((160, 128), description="output (width, height) after upsampling")
+    output_size: tuple[int, int] = Field(default=(160, 128), description="output (width, height) after upsampling")
     stem: tuple[tuple[int, ...], ...] = Field(
         description="channel widths of the 3x3 stem convolutions, in 3 groups separated by the 2 max-poolings"
     )
     width: int = Field(description="channels of the six dilated convolutions")
     dilations: tuple[int, ...] = Field(description="dilation of each of the six dilated 3x3 convolutions")
-    output_bias: float = Field(0.5, description="initial bias of the linear output layer (mid-range cost)")
+    output_bias: float = Field(default=0.5, description="initial bias of the linear output layer (mid-range cost)")
 
     @model_validator(mode="after")
     def _check(self) -> NetConfig:

@@ -32,6 +32,8 @@ def load_model(run_dir: Path | str, device: str | torch.device = "cpu", which: s
     ``.pt`` file. Raises :class:`TrainError` naming the file when it is missing or unreadable.
     """
     run_dir = Path(run_dir)
+    if str(device).startswith("cuda") and not torch.cuda.is_available():
+        raise TrainError(f"device {device!r} requested but CUDA is not available", hint="use --device cpu")
     if which.endswith(".pt"):
         path = Path(which)
     else:

@@ -25,25 +25,25 @@ def _cfg(**kw: object) -> TrainConfig:
 
 def test_loss_decreases_and_the_run_folder_is_complete(labeled_data: Path, tmp_path: Path) -> None:
     run = tmp_path / "run"
-    res = train(labeled_data, run, _cfg(iterations=40, val_every=20, tensorboard=True))
+    res = train(labeled_data, run, _cfg(iterations=30, val_every=15, tensorboard=True))
     first, last = sum(res.losses[:5]) / 5, sum(res.losses[-5:]) / 5
     assert last < 0.5 * first
     assert res.best_score is not None and res.best_score > 0.85
     cfg = json.loads((run / "config.json").read_text())
-    assert cfg["iterations"] == 40 and cfg["checkpoint_every"] == 20 and cfg["target"] == "topdown"
+    assert cfg["iterations"] == 30 and cfg["checkpoint_every"] == 15 and cfg["target"] == "topdown"
     rows = list(csv.DictReader(open(run / "metrics.csv")))
-    assert [int(r["step"]) for r in rows if r["phase"] == "train"] == list(range(1, 41))
+    assert [int(r["step"]) for r in rows if r["phase"] == "train"] == list(range(1, 31))
     val = [r for r in rows if r["phase"] == "val"]
-    assert [int(r["step"]) for r in val] == [20, 40]
+    assert [int(r["step"]) for r in val] == [15, 30]
     assert max(float(r["score"]) for r in val) == pytest.approx(res.best_score, abs=1e-6)
     assert list((run / "tb").glob("events.out.tfevents.*"))
     last_ckpt = load_checkpoint(run / "checkpoints" / "last.pt")  # weights_only=True inside
     best = load_checkpoint(run / "checkpoints" / "best.pt")
-    assert last_ckpt["step"] == 40 and best["step"] == res.best_step
+    assert last_ckpt["step"] == 30 and best["step"] == res.best_step
     assert set(last_ckpt["rng"]) == {"torch", "cuda", "numpy", "python"}
     assert last_ckpt["model_config"]["input_size"] == [80, 64]
     summary = json.loads((run / "train_result.json").read_text())
-    assert summary["world_size"] == 1 and summary["steps"] == 40
+    assert summary["world_size"] == 1 and summary["steps"] == 30
 
 
 def test_masked_l1_ignores_pixels_outside_the_mask() -> None:

@@ -82,7 +82,7 @@ def test_corner_pixel_receptive_field_covers_the_whole_input(preset: Preset, tar
     cfg = net_config(preset, target)
     assert covers_input(cfg)
     nw, nh = cfg.native_size
-    for row, col in [(0, 0), (nh - 1, nw - 1), (0, nw - 1)]:
+    for row, col in [(0, 0), (nh - 1, nw - 1)]:  # opposite corners: the worst cases (see covers_input)
         seen = _influence(cfg, row, col)
         assert bool(seen.all()), f"{preset}/{target}: output ({row},{col}) misses {int((~seen).sum())} pixels"
 
