@@ -24,7 +24,7 @@ import tempfile
 import threading
 from collections import Counter
 from collections.abc import Callable, Sequence
-from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor
+from concurrent.futures import Future, ProcessPoolExecutor, ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -121,163 +121,203 @@ def _swap(tmp: Path, final: Path) -> None:
         shutil.rmtree(old, ignore_errors=True)
 
 
-def _extract_into(source: BagSource, out: Path, config: ExtractConfig, progress: ProgressFn | None) -> RunResult:
-    from costmap_data.bags.frames import COMPRESSED, FrameSink, parse_compressed
-    from costmap_data.bags.reader import open_bag
-    from costmap_data.bags.series import Collector, imu_payload
-    from costmap_data.io import atomic_write_json
-    from costmap_data.shards.layout import FRAMES, RAW_FRAMES, RAW_SERIES, SERIES
-    from costmap_data.shards.writer import InputRecord, ShardSetWriter, write_file
+@dataclass
+class _Tally:
+    """What reading a log's role topics counted, per topic."""
 
-    decode_errors = _decode_errors()
+    read: Counter[str] = field(default_factory=Counter)
+    undecodable: Counter[str] = field(default_factory=Counter)
+    first_error: dict[str, str] = field(default_factory=dict)
+
+
+@dataclass
+class _Summary:
+    """The report's topics, the series groups to write and the warnings, built after reading."""
+
+    topics: dict[str, dict[str, Any]] = field(default_factory=dict)
+    groups: dict[str, dict[str, Any]] = field(default_factory=dict)
+    group_attrs: dict[str, dict[str, Any]] = field(default_factory=dict)
+    stamps: list[int] = field(default_factory=list)
+    warnings: list[str] = field(default_factory=list)
+
+
+def _extract_into(source: BagSource, out: Path, config: ExtractConfig, progress: ProgressFn | None) -> RunResult:
+    """Read ``source`` and write frames-*.h5, series.h5 and the report into ``out`` (a fresh folder)."""
+    from costmap_data.bags.reader import open_bag
+    from costmap_data.bags.series import Collector
+    from costmap_data.io import atomic_write_json
+    from costmap_data.shards.layout import RAW_SERIES, SERIES
+    from costmap_data.shards.writer import InputRecord, write_file
+
     # The inputs' sha256 (recorded in every shard) is computed in a thread while the log is read; frames are
     # buffered (up to FrameSink.max_buffer_bytes) until it is known, because the frame writer records it.
     hasher = ThreadPoolExecutor(max_workers=1, thread_name_prefix="hash-inputs")
     hashing = hasher.submit(lambda: [InputRecord.of(p) for p in source.paths])
     hasher.shutdown(wait=False)
-    warnings: list[str] = []
     with open_bag(source, config.typestore) as reader:
-        warnings.extend(reader.warnings)
         roles = choose_roles(reader.topics, config.topics, label=source.label)
-        role_of = {c.topic: r for r, c in roles.items() if c.topic is not None}
-        sink: FrameSink | None = None
-        collectors: dict[str, Collector] = {}
-        cam = roles["camera"]
-        if cam.topic is not None and cam.msgtype is not None:
-            def make_writer(folder: Path, attrs: dict[str, Any]) -> ShardSetWriter:
-                return ShardSetWriter(folder, FRAMES, RAW_FRAMES, config=config, inputs=hashing.result(),
-                                      max_shard_bytes=config.max_shard_bytes, attrs=attrs)
-
-            decode = config.image_check.value == "decode"
-            heavy = decode or cam.msgtype != COMPRESSED  # decoding JPEGs or encoding PNGs: use threads
-            sink = FrameSink(out, cam.topic, cam.msgtype, config.use_log_time, decode, make_writer,
-                             threads=min(4, os.cpu_count() or 1) if heavy else 1, ready=hashing.done)
-        for role in SERIES_ROLES:
-            c = roles[role]
-            if c.topic is not None and c.msgtype is not None:
-                collectors[c.topic] = Collector(role, c.topic, c.msgtype, config.use_log_time,
-                                                reader.topics[c.topic].count)
-        fast_camera = cam.msgtype == COMPRESSED
-        read: Counter[str] = Counter()
-        undecodable: Counter[str] = Counter()
-        first_error: dict[str, str] = {}
-        total = sum(reader.topics[t].count for t in role_of)
-        done = 0
+        sink = _frame_sink(roles["camera"], out, config, hashing)
+        collectors = {
+            c.topic: Collector(role, c.topic, c.msgtype, config.use_log_time, reader.topics[c.topic].count)
+            for role in SERIES_ROLES if (c := roles[role]).topic is not None and c.msgtype is not None
+        }
         try:
-            for msg in reader.messages(set(role_of)) if role_of else ():
-                read[msg.topic] += 1
-                done += 1
-                if progress is not None and done % 256 == 0:
-                    progress(source.run_id, done, total)
-                to_sink = sink is not None and msg.topic == sink.topic
-                if fast_camera and to_sink:
-                    try:
-                        decoded = parse_compressed(msg.data, reader.is_ros1)
-                    except ValueError:
-                        pass  # not the standard layout: decode it the slow way below
-                    else:
-                        assert sink is not None
-                        sink.add(decoded, msg.log_time_ns)
-                        continue
-                if msg.msgtype == IMU_TYPE and not to_sink:
-                    try:
-                        header_ns, frame_id, payload = imu_payload(msg.data, reader.is_ros1)
-                    except ValueError:
-                        pass  # not the standard layout: decode it the slow way below
-                    else:
-                        collectors[msg.topic].add_packed(payload, header_ns, frame_id, msg.log_time_ns)
-                        continue
-                try:
-                    decoded = reader.deserialize(msg.data, msg.msgtype)
-                    if not to_sink:
-                        collectors[msg.topic].add(decoded, msg.log_time_ns)
-                except decode_errors as err:
-                    undecodable[msg.topic] += 1
-                    first_error.setdefault(msg.topic, f"{type(err).__name__}: {err}")
-                    continue
-                if to_sink:
-                    assert sink is not None
-                    sink.add(decoded, msg.log_time_ns)
+            tally = _read(reader, source.run_id, sink, collectors, progress)
             if sink is not None:
                 sink.close()
         except BaseException:
             if sink is not None:
                 sink.abort()
             raise
-        if progress is not None:
-            progress(source.run_id, done, max(total, done))
-
-        groups: dict[str, dict[str, Any]] = {}
-        group_attrs: dict[str, dict[str, Any]] = {}
-        report_topics: dict[str, dict[str, Any]] = {}
-        stamps: list[int] = []
-        for topic, meta in reader.topics.items():
-            entry: dict[str, Any] = {"type": meta.msgtype, "messages": meta.count, "extracted": 0,
-                                     "dropped": 0, "reasons": {}}
-            report_topics[topic] = entry
-            if topic not in role_of:
-                if meta.count:
-                    entry["dropped"], entry["reasons"] = meta.count, {"unused_topic": meta.count}
-                continue
-            reasons: Counter[str] = Counter()
-            if undecodable[topic]:
-                reasons["undecodable"] = undecodable[topic]
-                warnings.append(
-                    f"{topic}: {undecodable[topic]} message(s) could not be decoded ({first_error[topic]}); "
-                    "pass --typestore matching the log's ROS distribution"
-                )
-            if sink is not None and topic == sink.topic:
-                reasons.update(sink.dropped)
-                entry["extracted"] = sink.kept
-                stamps.extend([min(sink.stamps), max(sink.stamps)] if sink.stamps else [])
-                if sink.chooser.warning:
-                    warnings.append(sink.chooser.warning)
-                for why, detail in sink.first_error.items():
-                    warnings.append(f"{topic}: {sink.dropped[why]} frame(s) dropped as {why} (first: {detail})")
-                _order_warnings(warnings, topic, sink.out_of_order, sink.duplicates)
-            else:
-                col = collectors[topic]
-                arrays, attrs, order = col.finish()
-                reasons.update(col.dropped)
-                if order.duplicates:
-                    reasons["duplicate_stamp"] += order.duplicates
-                entry["extracted"] = int(order.keep.size)
-                if col.chooser.warning:
-                    warnings.append(col.chooser.warning)
-                _order_warnings(warnings, topic, order.out_of_order, order.duplicates)
-                if order.keep.size:
-                    groups[col.role], group_attrs[col.role] = arrays, attrs
-                    stamps.extend([int(arrays["stamp_ns"][0]), int(arrays["stamp_ns"][-1])])
-            missing = meta.count - read[topic]
-            if missing > 0:
-                reasons["not_yielded"] = missing
-                warnings.append(
-                    f"{topic}: the log's metadata promises {meta.count} messages but the reader yielded "
-                    f"{read[topic]} (e.g. a QoS or type mismatch between metadata and storage)"
-                )
-            elif missing < 0:
-                warnings.append(f"{topic}: the reader yielded {read[topic]} messages, the metadata says {meta.count}")
-                entry["messages"] = read[topic]
-            entry["reasons"] = dict(sorted(reasons.items()))
-            entry["dropped"] = entry["messages"] - entry["extracted"]
-    if missing_roles := [r for r, c in roles.items() if c.topic is None]:
-        flags = ", ".join(f"--{r.replace('_', '-')}-topic" for r in missing_roles)
-        warnings.append(f"no topic of the expected type for: {', '.join(missing_roles)} "
-                        f"(pass {flags} if the log has one under another type)")
-    if not any(m.count for m in reader.topics.values()):
-        warnings.append("the log holds no messages")
-
-    write_file(out / SERIES, RAW_SERIES, config=config, inputs=hashing.result(), groups=groups, group_attrs=group_attrs,
-               attrs={"source": source.label, "run": source.run_id})
-    report = {
+    summary = _summarise(reader.topics, roles, sink, collectors, tally)
+    warnings = [*reader.warnings, *summary.warnings]
+    write_file(out / SERIES, RAW_SERIES, config=config, inputs=hashing.result(), groups=summary.groups,
+               group_attrs=summary.group_attrs, attrs={"source": source.label, "run": source.run_id})
+    stamps = summary.stamps
+    atomic_write_json(out / REPORT, {
         "source": source.label,
-        "topics": report_topics,
+        "topics": summary.topics,
         "time_range_ns": [min(stamps), max(stamps)] if stamps else None,
         "warnings": warnings,
-    }
-    atomic_write_json(out / REPORT, report)
+    })
     return RunResult(source.run_id, source.label, "done", frames=sink.kept if sink else 0,
-                     series={g: int(a["stamp_ns"].size) for g, a in groups.items()}, warnings=warnings)
+                     series={g: int(a["stamp_ns"].size) for g, a in summary.groups.items()}, warnings=warnings)
+
+
+def _frame_sink(cam: Any, out: Path, config: ExtractConfig, hashing: Future[Any]) -> Any:
+    """The camera topic's :class:`~costmap_data.bags.frames.FrameSink`, or ``None`` without a camera."""
+    from costmap_data.bags.frames import COMPRESSED, FrameSink
+    from costmap_data.shards.layout import FRAMES, RAW_FRAMES
+    from costmap_data.shards.writer import ShardSetWriter
+
+    if cam.topic is None or cam.msgtype is None:
+        return None
+
+    def make_writer(folder: Path, attrs: dict[str, Any]) -> ShardSetWriter:
+        return ShardSetWriter(folder, FRAMES, RAW_FRAMES, config=config, inputs=hashing.result(),
+                              max_shard_bytes=config.max_shard_bytes, attrs=attrs)
+
+    decode = config.image_check.value == "decode"
+    heavy = decode or cam.msgtype != COMPRESSED  # decoding JPEGs or encoding PNGs: use threads
+    return FrameSink(out, cam.topic, cam.msgtype, config.use_log_time, decode, make_writer,
+                     threads=min(4, os.cpu_count() or 1) if heavy else 1, ready=hashing.done)
+
+
+def _read(reader: Any, run_id: str, sink: Any, collectors: dict[str, Any], progress: ProgressFn | None) -> _Tally:
+    """Feed every message of the role topics to the frame sink or its series collector.
+
+    CompressedImage and Imu messages of the standard layout are read straight from their bytes (no generic
+    deserialisation); anything else, or a layout that does not add up, goes through rosbags' decoder.
+    """
+    from costmap_data.bags.frames import COMPRESSED, parse_compressed
+    from costmap_data.bags.series import imu_payload
+
+    decode_errors = _decode_errors()
+    tally = _Tally()
+    wanted = set(collectors) | ({sink.topic} if sink is not None else set())
+    total = sum(reader.topics[t].count for t in wanted)
+    fast_camera = sink is not None and sink.msgtype == COMPRESSED
+    done = 0
+    for msg in reader.messages(wanted) if wanted else ():
+        tally.read[msg.topic] += 1
+        done += 1
+        if progress is not None and done % 256 == 0:
+            progress(run_id, done, total)
+        to_sink = sink is not None and msg.topic == sink.topic
+        if to_sink and fast_camera:
+            view = _try(parse_compressed, msg.data, reader.is_ros1)
+            if view is not None:
+                sink.add(view, msg.log_time_ns)
+                continue
+        elif not to_sink and msg.msgtype == IMU_TYPE:
+            imu = _try(imu_payload, msg.data, reader.is_ros1)
+            if imu is not None:
+                collectors[msg.topic].add_packed(imu[2], imu[0], imu[1], msg.log_time_ns)
+                continue
+        try:
+            decoded = reader.deserialize(msg.data, msg.msgtype)
+            if not to_sink:
+                collectors[msg.topic].add(decoded, msg.log_time_ns)
+        except decode_errors as err:
+            tally.undecodable[msg.topic] += 1
+            tally.first_error.setdefault(msg.topic, f"{type(err).__name__}: {err}")
+            continue
+        if to_sink:
+            sink.add(decoded, msg.log_time_ns)
+    if progress is not None:
+        progress(run_id, done, max(total, done))
+    return tally
+
+
+def _try(parse: Callable[..., Any], *args: Any) -> Any:
+    """``parse(*args)``, or ``None`` when the bytes do not have the standard layout (the caller decodes)."""
+    try:
+        return parse(*args)
+    except ValueError:
+        return None
+
+
+def _summarise(topics: dict[str, Any], roles: dict[str, Any], sink: Any, collectors: dict[str, Any],
+               tally: _Tally) -> _Summary:
+    """Report entries for every topic (``messages == extracted + dropped``), series groups and warnings."""
+    out = _Summary()
+    for topic, meta in topics.items():
+        entry: dict[str, Any] = {"type": meta.msgtype, "messages": meta.count, "extracted": 0, "dropped": 0,
+                                 "reasons": {}}
+        out.topics[topic] = entry
+        is_camera = sink is not None and topic == sink.topic
+        if not is_camera and topic not in collectors:
+            if meta.count:
+                entry["dropped"], entry["reasons"] = meta.count, {"unused_topic": meta.count}
+            continue
+        reasons: Counter[str] = Counter()
+        if tally.undecodable[topic]:
+            reasons["undecodable"] = tally.undecodable[topic]
+            out.warnings.append(
+                f"{topic}: {tally.undecodable[topic]} message(s) could not be decoded "
+                f"({tally.first_error[topic]}); pass --typestore matching the log's ROS distribution"
+            )
+        if is_camera:
+            reasons.update(sink.dropped)
+            entry["extracted"] = sink.kept
+            out.stamps.extend([min(sink.stamps), max(sink.stamps)] if sink.stamps else [])
+            if sink.chooser.warning:
+                out.warnings.append(sink.chooser.warning)
+            for why, detail in sink.first_error.items():
+                out.warnings.append(f"{topic}: {sink.dropped[why]} frame(s) dropped as {why} (first: {detail})")
+            _order_warnings(out.warnings, topic, sink.out_of_order, sink.duplicates)
+        else:
+            col = collectors[topic]
+            arrays, attrs, order = col.finish()
+            reasons.update(col.dropped)
+            if order.duplicates:
+                reasons["duplicate_stamp"] += order.duplicates
+            entry["extracted"] = int(order.keep.size)
+            if col.chooser.warning:
+                out.warnings.append(col.chooser.warning)
+            _order_warnings(out.warnings, topic, order.out_of_order, order.duplicates)
+            if order.keep.size:
+                out.groups[col.role], out.group_attrs[col.role] = arrays, attrs
+                out.stamps.extend([int(arrays["stamp_ns"][0]), int(arrays["stamp_ns"][-1])])
+        read = tally.read[topic]
+        if meta.count > read:
+            reasons["not_yielded"] = meta.count - read
+            out.warnings.append(
+                f"{topic}: the log's metadata promises {meta.count} messages but the reader yielded {read} "
+                "(e.g. a QoS or type mismatch between metadata and storage)"
+            )
+        elif meta.count < read:
+            out.warnings.append(f"{topic}: the reader yielded {read} messages, the metadata says {meta.count}")
+            entry["messages"] = read
+        entry["reasons"] = dict(sorted(reasons.items()))
+        entry["dropped"] = entry["messages"] - entry["extracted"]
+    if missing := [r for r, c in roles.items() if c.topic is None]:
+        flags = ", ".join(f"--{r.replace('_', '-')}-topic" for r in missing)
+        out.warnings.append(f"no topic of the expected type for: {', '.join(missing)} "
+                            f"(pass {flags} if the log has one under another type)")
+    if not any(m.count for m in topics.values()):
+        out.warnings.append("the log holds no messages")
+    return out
 
 
 def _order_warnings(warnings: list[str], topic: str, out_of_order: int, duplicates: int) -> None:
