@@ -66,19 +66,19 @@ class BagWriteError(InputError):
 class Topics(StageConfig):
     """Topic names (AutoRally's by default) and frame ids of the logs."""
 
-    imu: str = Field("/imu/imu", description="sensor_msgs/Imu topic.")
-    gps: str = Field("/gpsRoverStatus", description="sensor_msgs/NavSatFix topic.")
-    odom: str = Field("/pose_estimate", description="nav_msgs/Odometry (state estimate) topic.")
-    chassis: str = Field("/chassisState", description="autorally_msgs/chassisState topic.")
-    image: str = Field("/left_camera/image_color/compressed", description="sensor_msgs/CompressedImage topic.")
-    camera_info: str = Field("/left_camera/camera_info", description="sensor_msgs/CameraInfo topic.")
-    imu_frame: str = Field("imu", description="frame_id of the IMU messages.")
-    gps_frame: str = Field("gps", description="frame_id of the GPS fixes.")
-    odom_frame: str = Field("odom", description="frame_id of the state estimate (its local frame).")
-    base_frame: str = Field("base_link", description="child_frame_id of the state estimate.")
-    chassis_frame: str = Field("chassis", description="frame_id of the chassis state.")
-    camera_frame: str = Field("left_camera_optical", description="frame_id of the images and camera_info.")
-    commander: str = Field("RC", description="steering/throttle/brake commander written in chassisState.")
+    imu: str = Field(default="/imu/imu", description="sensor_msgs/Imu topic.")
+    gps: str = Field(default="/gpsRoverStatus", description="sensor_msgs/NavSatFix topic.")
+    odom: str = Field(default="/pose_estimate", description="nav_msgs/Odometry (state estimate) topic.")
+    chassis: str = Field(default="/chassisState", description="autorally_msgs/chassisState topic.")
+    image: str = Field(default="/left_camera/image_color/compressed", description="sensor_msgs/CompressedImage topic.")
+    camera_info: str = Field(default="/left_camera/camera_info", description="sensor_msgs/CameraInfo topic.")
+    imu_frame: str = Field(default="imu", description="frame_id of the IMU messages.")
+    gps_frame: str = Field(default="gps", description="frame_id of the GPS fixes.")
+    odom_frame: str = Field(default="odom", description="frame_id of the state estimate (its local frame).")
+    base_frame: str = Field(default="base_link", description="child_frame_id of the state estimate.")
+    chassis_frame: str = Field(default="chassis", description="frame_id of the chassis state.")
+    camera_frame: str = Field(default="left_camera_optical", description="frame_id of the images and camera_info.")
+    commander: str = Field(default="RC", description="steering/throttle/brake commander written in chassisState.")
 
 
 def make_typestore(fmt: BagFormat) -> Any:

@@ -24,6 +24,7 @@ measurement. Everything is drawn from the generator passed in: same generator st
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import NDArray
@@ -37,6 +38,9 @@ from costmap_data.geometry.rotations import (
     se3,
     transform_points,
 )
+
+if TYPE_CHECKING:
+    from costmap_data.geometry.geodesy import Datum
 
 F64 = NDArray[np.float64]
 I64 = NDArray[np.int64]
@@ -68,37 +72,41 @@ class TimeJump(StageConfig):
 class SensorConfig(StageConfig):
     """Rates, noise and latencies of the simulated sensors (defaults: AutoRally-like, Microstrain IMU, RTK GPS)."""
 
-    imu_hz: float = Field(200.0, gt=0, le=1000, description="IMU message rate (Hz).")
-    gps_hz: float = Field(10.0, gt=0, le=100, description="GPS fix rate (Hz).")
-    odom_hz: float = Field(50.0, ge=50, le=1000, description="State estimate (nav_msgs/Odometry) rate (Hz).")
-    chassis_hz: float = Field(50.0, gt=0, le=1000, description="Chassis state rate (Hz).")
-    gyro_noise_density: float = Field(1e-3, ge=0, description="Gyro white noise density (rad/s/sqrt(Hz)).")
-    gyro_bias_sigma: float = Field(1e-3, ge=0, description="Gyro turn-on bias std per axis (rad/s).")
-    gyro_bias_walk: float = Field(1e-4, ge=0, description="Gyro bias random walk (rad/s/sqrt(s)).")
-    accel_noise_density: float = Field(2e-2, ge=0, description="Accelerometer white noise density (m/s²/sqrt(Hz)).")
-    accel_bias_sigma: float = Field(0.05, ge=0, description="Accelerometer turn-on bias std per axis (m/s²).")
-    accel_bias_walk: float = Field(1e-3, ge=0, description="Accelerometer bias random walk (m/s²/sqrt(s)).")
-    imu_tilt_sigma_deg: float = Field(0.2, ge=0, description="IMU roll/pitch error std (deg), slowly varying.")
-    imu_heading_sigma_deg: float = Field(0.5, ge=0, description="IMU heading error std (deg), slowly varying.")
-    gps_sigma_h_m: float = Field(0.01, ge=0, description="GPS white horizontal noise std per axis (m).")
-    gps_sigma_v_m: float = Field(0.02, ge=0, description="GPS white vertical noise std (m).")
-    gps_wander_m: float = Field(0.005, ge=0, description="GPS slowly varying (60 s) horizontal error std (m).")
-    odom_position_sigma_m: float = Field(0.02, ge=0, description="State estimate position error std (m).")
-    odom_heading_sigma_deg: float = Field(0.3, ge=0, description="State estimate heading error std (deg).")
-    odom_tilt_sigma_deg: float = Field(0.2, ge=0, description="State estimate roll/pitch error std (deg).")
-    odom_velocity_sigma: float = Field(0.02, ge=0, description="State estimate body velocity noise std (m/s).")
-    odom_rate_sigma: float = Field(0.005, ge=0, description="State estimate angular rate noise std (rad/s).")
+    imu_hz: float = Field(default=200.0, gt=0, le=1000, description="IMU message rate (Hz).")
+    gps_hz: float = Field(default=10.0, gt=0, le=100, description="GPS fix rate (Hz).")
+    odom_hz: float = Field(default=50.0, ge=50, le=1000, description="State estimate (nav_msgs/Odometry) rate (Hz).")
+    chassis_hz: float = Field(default=50.0, gt=0, le=1000, description="Chassis state rate (Hz).")
+    gyro_noise_density: float = Field(default=1e-3, ge=0, description="Gyro white noise density (rad/s/sqrt(Hz)).")
+    gyro_bias_sigma: float = Field(default=1e-3, ge=0, description="Gyro turn-on bias std per axis (rad/s).")
+    gyro_bias_walk: float = Field(default=1e-4, ge=0, description="Gyro bias random walk (rad/s/sqrt(s)).")
+    accel_noise_density: float = Field(
+        default=2e-2, ge=0, description="Accelerometer white noise density (m/s²/sqrt(Hz))."
+    )
+    accel_bias_sigma: float = Field(default=0.05, ge=0, description="Accelerometer turn-on bias std per axis (m/s²).")
+    accel_bias_walk: float = Field(default=1e-3, ge=0, description="Accelerometer bias random walk (m/s²/sqrt(s)).")
+    imu_tilt_sigma_deg: float = Field(default=0.2, ge=0, description="IMU roll/pitch error std (deg), slowly varying.")
+    imu_heading_sigma_deg: float = Field(default=0.5, ge=0, description="IMU heading error std (deg), slowly varying.")
+    gps_sigma_h_m: float = Field(default=0.01, ge=0, description="GPS white horizontal noise std per axis (m).")
+    gps_sigma_v_m: float = Field(default=0.02, ge=0, description="GPS white vertical noise std (m).")
+    gps_wander_m: float = Field(default=0.005, ge=0, description="GPS slowly varying (60 s) horizontal error std (m).")
+    odom_position_sigma_m: float = Field(default=0.02, ge=0, description="State estimate position error std (m).")
+    odom_heading_sigma_deg: float = Field(default=0.3, ge=0, description="State estimate heading error std (deg).")
+    odom_tilt_sigma_deg: float = Field(default=0.2, ge=0, description="State estimate roll/pitch error std (deg).")
+    odom_velocity_sigma: float = Field(default=0.02, ge=0, description="State estimate body velocity noise std (m/s).")
+    odom_rate_sigma: float = Field(default=0.005, ge=0, description="State estimate angular rate noise std (rad/s).")
     odom_drift_mps: float = Field(
-        0.05, ge=0, description="Position drift speed of the state estimate while GPS is out (m/s)."
+        default=0.05, ge=0, description="Position drift speed of the state estimate while GPS is out (m/s)."
     )
     odom_yaw_deg: float = Field(
-        0.0, ge=-10, le=10, description="Yaw of the odom frame relative to map (deg); its origin is the first fix."
+        default=0.0, ge=-10, le=10, description="Yaw of the odom frame relative to map (deg); origin: the first fix."
     )
     latency_ms: dict[str, float] = Field(
         default_factory=lambda: {"imu": 1.0, "gps": 40.0, "odom": 3.0, "chassis": 1.0, "camera": 12.0},
         description="Transport latency per sensor (ms): log time = measurement time + latency + jitter.",
     )
-    latency_jitter_ms: float = Field(0.3, ge=0, description="Std of the log-time jitter added to each message (ms).")
+    latency_jitter_ms: float = Field(
+        default=0.3, ge=0, description="Std of the log-time jitter added to each message (ms)."
+    )
 
 
 @dataclass
@@ -369,7 +377,7 @@ def _in_dropout(t_s: F64, dropouts: list[GpsDropout]) -> NDArray[np.bool_]:
 
 
 def simulate_gps(
-    traj: Trajectory, cfg: SensorConfig, base_T_gps: F64, datum: object, dropouts: list[GpsDropout],
+    traj: Trajectory, cfg: SensorConfig, base_T_gps: F64, datum: Datum, dropouts: list[GpsDropout],
     rng: np.random.Generator,
 ) -> GpsStream:
     """RTK GPS fixes of the antenna at ``cfg.gps_hz``, WGS84 through pyproj around ``datum`` (map's origin)."""

@@ -75,28 +75,42 @@ class Direction(str, Enum):
 class SynthConfig(StageConfig):
     """How ``synth`` builds its world and logs."""
 
-    runs: int = Field(4, ge=1, le=1000, description="Number of runs (one bag each).")
-    duration_s: float = Field(30.0, gt=0.5, le=3600, description="Length of each run (s).")
-    camera_hz: float = Field(40.0, gt=0, le=200, description="Camera frame rate (Hz).")
-    format: BagFormat = Field(BagFormat.ROS1, description="Log format: ros1 (.bag, lz4), ros2 (sqlite3), mcap.")
-    seed: int = Field(0, ge=0, description="Seed of everything random; run i uses (seed, i).")
-    track: Path | None = Field(None, description="Survey to drive on (npz/GeoJSON/cost map); None: built-in track.")
-    image_size: tuple[int, int] = Field((1280, 1024), description="Camera image size (width, height) in pixels.")
-    workers: int = Field(1, ge=1, le=256, description="Processes rendering runs in parallel (does not change output).")
-    speed_range: tuple[float, float] = Field((3.0, 8.0), description="Per-run target speed range (m/s).")
-    direction: Direction = Field(Direction.ALTERNATE, description="Run direction: alternate ccw/cw, ccw, cw, random.")
-    jpeg_quality: int = Field(90, ge=10, le=100, description="JPEG quality of the logged images.")
+    runs: int = Field(default=4, ge=1, le=1000, description="Number of runs (one bag each).")
+    duration_s: float = Field(default=30.0, gt=0.5, le=3600, description="Length of each run (s).")
+    camera_hz: float = Field(default=40.0, gt=0, le=200, description="Camera frame rate (Hz).")
+    format: BagFormat = Field(default=BagFormat.ROS1, description="Log format: ros1 (.bag, lz4), ros2 (sqlite3), mcap.")
+    seed: int = Field(default=0, ge=0, description="Seed of everything random; run i uses (seed, i).")
+    track: Path | None = Field(
+        default=None, description="Survey to drive on (npz/GeoJSON/cost map); None: built-in track."
+    )
+    image_size: tuple[int, int] = Field(
+        default=(1280, 1024), description="Camera image size (width, height) in pixels."
+    )
+    workers: int = Field(
+        default=1, ge=1, le=256, description="Processes rendering runs in parallel (does not change output)."
+    )
+    speed_range: tuple[float, float] = Field(default=(3.0, 8.0), description="Per-run target speed range (m/s).")
+    direction: Direction = Field(
+        default=Direction.ALTERNATE, description="Run direction: alternate ccw/cw, ccw, cw, random."
+    )
+    jpeg_quality: int = Field(default=90, ge=10, le=100, description="JPEG quality of the logged images.")
     camera_offset_ms: float = Field(
-        0.0, ge=-1000, le=1000, description="Injected camera - IMU clock offset (ms): header = capture + offset."
+        default=0.0, ge=-1000, le=1000, description="Injected camera - IMU clock offset (ms): header = capture + offset"
     )
     camera_phase_ms: float = Field(
-        2.0, ge=0, description="Capture time of frame 0 after the run start (ms); frames fall between IMU samples."
+        default=2.0, ge=0, description="Capture time of frame 0 after the run start (ms), between IMU samples."
     )
-    camera_time_jump: TimeJump | None = Field(None, description="Optional step of the camera clock (sync tests).")
+    camera_time_jump: TimeJump | None = Field(
+        default=None, description="Optional step of the camera clock (sync tests)."
+    )
     gps_dropouts: list[GpsDropout] = Field(default_factory=list, description="Optional GPS outages (sync tests).")
-    start_time_ns: int = Field(DEFAULT_START_NS, ge=0, description="Stamp of run 0's start (ns since the epoch).")
-    costmap_pixels_per_meter: float = Field(20.0, gt=0, le=200, description="Resolution of survey/costmap.npz (px/m).")
-    costmap_margin_m: float = Field(5.0, ge=0, description="Margin around the track in survey/costmap.npz (m).")
+    start_time_ns: int = Field(
+        default=DEFAULT_START_NS, ge=0, description="Stamp of run 0's start (ns since the epoch)."
+    )
+    costmap_pixels_per_meter: float = Field(
+        default=20.0, gt=0, le=200, description="Resolution of survey/costmap.npz (px/m)."
+    )
+    costmap_margin_m: float = Field(default=5.0, ge=0, description="Margin around the track in survey/costmap.npz (m).")
     sensors: SensorConfig = Field(default_factory=SensorConfig, description="Sensor rates, noise, latencies.")
     topics: Topics = Field(default_factory=Topics, description="Topic names and frame ids.")
 
@@ -227,7 +241,8 @@ def _cached(cache: dict[tuple[Any, ...], Any], key: tuple[Any, ...], make: Calla
 def build_world(config: SynthConfig) -> World:
     """The world of ``config``, built once per process and then reused (it is never modified)."""
     key = (*_survey_key(config), config.seed, config.image_size)
-    return _cached(_WORLDS, key, lambda: _build_world(config))  # type: ignore[no-any-return]
+    world: World = _cached(_WORLDS, key, lambda: _build_world(config))
+    return world
 
 
 def _build_world(config: SynthConfig) -> World:
