@@ -88,8 +88,9 @@ def jpeg_size(data: bytes | memoryview) -> tuple[int, int]:
         if marker == 0xDA:  # start of scan: entropy-coded data follows
             if size is None or size[0] == 0 or size[1] == 0:
                 raise FrameError("corrupt_image", "JPEG has no frame size before its scan")
-            tail = bytes(mv[max(pos, n - 64):]).rstrip(b"\x00")
-            if not tail.endswith(b"\xff\xd9"):
+            # EOI near the end (a few padding bytes after it are tolerated). 0xFF 0xD9 cannot occur inside
+            # entropy-coded data (a 0xFF there is always followed by 0x00 or a restart marker).
+            if b"\xff\xd9" not in bytes(mv[max(pos, n - 64):]):
                 raise FrameError("corrupt_image", "JPEG is truncated (no EOI marker at the end)")
             return size
         pos += 2 + length

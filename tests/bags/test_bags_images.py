@@ -124,3 +124,10 @@ def test_compressed_fast_path_equals_deserialisation(ros1: bool, frame_id: str, 
     assert view.data.tobytes() == msg.data.tobytes()
     with pytest.raises(ValueError):
         parse_compressed(raw[:-1] if ros1 else raw[:-5], ros1)
+
+
+def test_jpeg_padding_after_eoi_tolerated_progressive_ok() -> None:
+    jpg = cv2.imencode(".jpg", _img())[1].tobytes()
+    assert inspect_compressed(jpg + b"\x00\x00\xff").width == 53
+    prog = cv2.imencode(".jpg", _img(), [cv2.IMWRITE_JPEG_PROGRESSIVE, 1])[1].tobytes()
+    assert (inspect_compressed(prog).width, inspect_compressed(prog).height) == (53, 37)
