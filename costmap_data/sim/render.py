@@ -81,7 +81,7 @@ class Renderer:
 
     def __init__(
         self, rig: Rig, track: Any, costmap: Any, world: World, image_size: tuple[int, int] | None = None,
-        ground_resolution: float = 0.02,
+        ground_resolution: float = 0.02, grain_subsample: int | None = None,
     ) -> None:
         cam = rig.camera
         w, h = image_size if image_size is not None else cam.size
@@ -89,6 +89,10 @@ class Renderer:
         self.camera = cam if (self.width, self.height) == cam.size else cam.scaled(self.width, self.height)
         self.base_T_camera = np.asarray(rig.base_T_camera, dtype=np.float64)
         self.world = world
+        self.grain_subsample = int(grain_subsample) if grain_subsample else (2 if self.width > 800 else 1)
+        """The grain (fine ground texture) is computed every ``grain_subsample`` pixels and upsampled: at
+        1280x1024 the default 2 gives the grain detail of a 640x512 frame (the network's input) at a quarter of
+        the cost."""
         rays = cam.pixel_rays(self.width, self.height)
         if not np.all(np.isfinite(rays)):
             raise GeometryError("camera model has pixels whose ray cannot be computed (distortion not invertible)")
@@ -213,7 +217,7 @@ class Renderer:
         fp_gm = np.where(on, np.sqrt(d_r * d_c), 0.0).max(axis=1)
         n_m, n_g = len(st["levels"]) - 1, len(self._grain) - 1
         lev_m = np.minimum(np.floor(np.log2(np.maximum(fp_min, 1.0))).astype(int), n_m)
-        lod_g = np.log2(np.maximum(fp_gm * self._grain_k, 1.0))
+        lod_g = np.log2(np.maximum(fp_gm * self._grain_k * self.grain_subsample, 1.0))
         lev_g = np.minimum(np.floor(lod_g).astype(int), n_g)
         change = (np.diff(lev_m) != 0) | (np.diff(lev_g) != 0)
         bounds = np.flatnonzero(change) + 1
@@ -230,18 +234,13 @@ class Renderer:
             band = out[r0 + a:r0 + b]  # rendered in place
             cv2.remap(st["levels"][lm], cm_l, None, cv2.INTER_LINEAR, dst=band, borderMode=cv2.BORDER_CONSTANT,
                       borderValue=st["outside"])
-            # trilinear grain: blend level lg and lg + 1 by the fractional level of each row (no seams)
-            grain = self._grain_band(cm, lg)
-            if lg < n_g:  # weights quantised to 1/8 and applied per run of rows
-                q = np.rint(np.clip(lod_g[a:b] - lg, 0.0, 1.0) * 8).astype(int)
-                if q.max() > 0:
-                    first = int(np.argmax(q > 0))
-                    coarse = self._grain_band(cm[first:], lg + 1)
-                    runs = np.flatnonzero(np.diff(q[first:])) + 1
-                    for ra, rb in zip(np.r_[0, runs], np.r_[runs, b - a - first], strict=True):
-                        wq = q[first + ra] / 8.0
-                        g = grain[first + ra:first + rb]
-                        cv2.addWeighted(g, 1.0 - wq, coarse[ra:rb], wq, 0.0, dst=g)
+            sub = self.grain_subsample
+            if sub > 1 and b - a >= 2 * sub:  # grain on a coarser pixel grid, then upsampled (it is noise)
+                coarse_px = np.ascontiguousarray(cm[::sub, ::sub])
+                grain = cv2.resize(self._grain_trilinear(coarse_px, lod_g[a:b:sub], lg, n_g), (W, b - a),
+                                   interpolation=cv2.INTER_LINEAR)
+            else:
+                grain = self._grain_trilinear(cm, lod_g[a:b], lg, n_g)
             cv2.multiply(band, cv2.cvtColor(grain, cv2.COLOR_GRAY2BGR), band, scale=1.0 / 128.0)
         # haze over the far ground: rows whose farthest ground pixel is beyond 3 % of the haze distance
         L = float(st["haze_distance"])
@@ -256,6 +255,22 @@ class Renderer:
             haze = np.empty_like(part)
             haze[:] = np.clip(st["haze"], 0, 255).astype(np.uint8)
             part[:] = cv2.blendLinear(part, haze, f, np.float32(1.0) - f)
+
+    def _grain_trilinear(self, cm: F32, lod: NDArray[np.float64], lg: int, n_g: int) -> U8:
+        """Grain at texel coordinates ``cm`` (rows, cols, 2): level ``lg`` blended towards ``lg + 1`` by each
+        row's fractional level ``lod - lg`` (trilinear filtering: no seams where the level changes)."""
+        grain = self._grain_band(cm, lg)
+        if lg < n_g:  # weights quantised to 1/8 and applied per run of rows
+            q = np.rint(np.clip(lod - lg, 0.0, 1.0) * 8).astype(int)
+            if q.max() > 0:
+                first = int(np.argmax(q > 0))
+                coarse = self._grain_band(cm[first:], lg + 1)
+                runs = np.flatnonzero(np.diff(q[first:])) + 1
+                for ra, rb in zip(np.r_[0, runs], np.r_[runs, len(q) - first], strict=True):
+                    wq = q[first + ra] / 8.0
+                    g = grain[first + ra:first + rb]
+                    cv2.addWeighted(g, 1.0 - wq, coarse[ra:rb], wq, 0.0, dst=g)
+        return grain
 
     def _grain_band(self, cm: F32, lg: int) -> U8:
         """Grain (level ``lg``) at level-0 albedo texel coordinates ``cm`` (rows, W, 2)."""
