@@ -86,8 +86,11 @@ def extract_bag(source: BagSource, raw_dir: Path, config: ExtractConfig,
 
     final = raw_dir / source.run_id
     inputs = list(source.paths)
-    if StageRun(final, STAGE, config, inputs).up_to_date:
-        return RunResult(source.run_id, source.label, "skipped", out_dir=str(final))
+    try:
+        if StageRun(final, STAGE, config, inputs).up_to_date:
+            return RunResult(source.run_id, source.label, "skipped", out_dir=str(final))
+    except CostmapDataError as err:  # e.g. the log vanished since discovery
+        return RunResult(source.run_id, source.label, "failed", error=err.message)
     for old in raw_dir.glob(f".{source.run_id}.*.tmp"):
         shutil.rmtree(old, ignore_errors=True)  # left by a killed earlier run of this log
     tmp = Path(tempfile.mkdtemp(prefix=f".{source.run_id}.", suffix=".tmp", dir=raw_dir))
