@@ -44,8 +44,8 @@ def _check_typestore(value: str) -> str:
     return value
 
 
-class InfoConfig(StageConfig):
-    """Config of ``costmap-data info``."""
+class BagReadConfig(StageConfig):
+    """What every bag command shares: the default type store and the topic-role overrides."""
 
     typestore: str = Field(
         "auto",
@@ -53,9 +53,6 @@ class InfoConfig(StageConfig):
         "'auto' = ros1_noetic for ROS1, ros2_humble for ROS2.",
     )
     topics: TopicRoles = Field(default_factory=lambda: TopicRoles(), description="Topic-role overrides.")
-    gap_factor: float = Field(
-        5.0, gt=1.0, description="A gap is a pause between messages longer than this many median periods."
-    )
 
     @field_validator("typestore")
     @classmethod
@@ -63,7 +60,15 @@ class InfoConfig(StageConfig):
         return _check_typestore(value)
 
 
-class ExtractConfig(InfoConfig):
+class InfoConfig(BagReadConfig):
+    """Config of ``costmap-data info``."""
+
+    gap_factor: float = Field(
+        5.0, gt=1.0, description="A gap is a pause between messages longer than this many median periods."
+    )
+
+
+class ExtractConfig(BagReadConfig):
     """Config of the ``extract`` stage (everything that changes its output; workers do not)."""
 
     use_log_time: bool = Field(
