@@ -63,3 +63,23 @@ def test_extract_two_workers_with_progress(tmp_path: Path) -> None:
     assert res.exit_code == 0, res.output
     assert "done    a: 5 frames" in res.output and "done    b: 3 frames" in res.output
     assert "with 2 worker(s)" in res.output
+
+
+def test_extract_config_file_and_topic_override(tmp_path: Path) -> None:
+    from costmap_data.shards.reader import open_shard
+
+    syn = make_log(tmp_path / "bags", "ros1")
+    cfg = tmp_path / "extract.yaml"
+    cfg.write_text("use_log_time: true\nimage_check: header\ntopics:\n  gps: /gpsRoverStatus\n")
+    res = runner.invoke(app, ["extract", str(syn.path), "--out", str(tmp_path / "DATA"), "--config", str(cfg),
+                              "--imu-topic", IMU])
+    assert res.exit_code == 0, res.output
+    run_dir = tmp_path / "DATA" / "raw" / "run1"
+    stage = json.loads((run_dir / "stage.json").read_text())
+    assert stage["config"]["use_log_time"] is True and stage["config"]["image_check"] == "header"
+    assert stage["config"]["topics"]["gps"] == GPS and stage["config"]["topics"]["imu"] == IMU
+    with open_shard(run_dir / "frames-00000.h5") as sh:
+        assert (sh.read("stamp_ns") == sh.read("log_time_ns")).all()
+    cfg.write_text("no_such_field: 1\n")
+    res = runner.invoke(app, ["extract", str(syn.path), "--out", str(tmp_path / "DATA"), "--config", str(cfg)])
+    assert res.exit_code == 2 and "no_such_field" in res.output
