@@ -35,7 +35,7 @@ class SyncConfig(StageConfig):
     offset_search_ms: float = Field(200.0, gt=0, le=2000, description="Search range ± of the offset estimate (ms).")
     offset_max_frames: int = Field(1200, ge=30, description="Most consecutive frames decoded for the estimate.")
     offset_reduce: int = Field(4, description="Image downscale factor for the offset estimate (1, 2, 4 or 8).")
-    offset_frame_step: int = Field(5, ge=1, le=10, description="Image motion measured between frames k and k+step.")
+    offset_frame_step: int = Field(3, ge=1, le=10, description="Image motion measured between frames k and k+step.")
     offset_lateral: bool = Field(
         False, description="Also regress image motion on sideways (slip) motion when estimating the offset."
     )

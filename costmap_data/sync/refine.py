@@ -144,22 +144,23 @@ def gyro_smoothed_attitude(
 
 
 def gps_heading(track: PoseTrack, gps: GpsFixes, *, base_p_gps: F64 | None = None, min_speed: float = 1.5,
-                max_span_s: float = 0.3) -> tuple[I64, F64, F64]:
+                max_span_s: float = 0.6, lag: int = 2) -> tuple[I64, F64, F64]:
     """Yaw measurements from GPS course over ground and the state estimate's own velocity direction.
 
     The estimate's world velocity ``v = map_R_base · v_body`` has the course ``c_est``; a yaw error ``e`` of the
     estimate turns it by ``e``. The GPS course ``c_gps`` of the base (central difference of antenna fixes,
-    minus the lever arm's ``map_R_base (ω × base_p_gps)``) does not. So ``yaw = yaw_est + (c_gps − c_est)``:
-    the slip angle comes from the estimate's body velocity and cancels. Only fixes at ``min_speed`` m/s or more
+    ``lag`` fixes either side, minus the lever arm's ``map_R_base (ω × base_p_gps)``) does not. So
+    ``yaw = yaw_est + (c_gps − c_est)``: the slip angle comes from the estimate's body velocity and cancels.
+    Only fixes at ``min_speed`` m/s or more
     with neighbours at most ``max_span_s`` apart are used. Returns ``(stamp_ns, yaw, σ)`` with ``σ`` from the
     fixes' horizontal σ over the differencing span and the speed.
     """
-    if track.velocity is None or len(gps.stamp_ns) < 3:
+    if track.velocity is None or len(gps.stamp_ns) < 2 * lag + 1:
         return np.zeros(0, np.int64), np.zeros(0), np.zeros(0)
     t = gps.stamp_ns
-    span = (t[2:] - t[:-2]) * 1e-9
-    v_ant = (gps.position[2:] - gps.position[:-2]) / np.maximum(span, 1e-9)[:, None]
-    mid = t[1:-1]
+    span = (t[2 * lag:] - t[:-2 * lag]) * 1e-9
+    v_ant = (gps.position[2 * lag:] - gps.position[:-2 * lag]) / np.maximum(span, 1e-9)[:, None]
+    mid = t[lag:-lag]
     at = interpolate(track, mid)
     lever = np.zeros(3) if base_p_gps is None else np.asarray(base_p_gps, dtype=np.float64)
     ok = at.valid & (span <= max_span_s) & (span > 0)
@@ -172,7 +173,7 @@ def gps_heading(track: PoseTrack, gps: GpsFixes, *, base_p_gps: F64 | None = Non
     c_gps = np.arctan2(v_base[:, 1], v_base[:, 0])
     c_est = np.arctan2(v_est[:, 1], v_est[:, 0])
     yaw = _rot.rpy(q)[:, 2] + np.angle(np.exp(1j * (c_gps - c_est)))
-    sig_h = np.hypot(gps.sigma[2:, 0], gps.sigma[:-2, 0])
+    sig_h = np.hypot(gps.sigma[2 * lag:, 0], gps.sigma[:-2 * lag, 0])
     sigma = sig_h / np.maximum(span, 1e-9) / np.maximum(speed, 1e-9)
     return mid[ok], yaw[ok], sigma[ok]
 

@@ -78,8 +78,35 @@ def _fingerprint_config(config: SyncConfig) -> dict[str, Any]:
     return data
 
 
-def _estimate(raw: RawRun, mt: MapTrack, config: SyncConfig, jumps: np.ndarray) -> OffsetEstimate:
-    """Estimate the camera offset from up to ``offset_max_frames`` consecutive frames with the most turning."""
+def gyro_yaw(raw: RawRun, mt: MapTrack, rig: RigInfo) -> tuple[np.ndarray, np.ndarray] | None:
+    """Relative yaw (rad) at the IMU stamps from the gyro alone: ``ψ' = (ω_y sin φ + ω_z cos φ) / cos θ``.
+
+    Roll ``φ`` and pitch ``θ`` come from the pose track. A gyro bias only adds a linear trend, which the
+    offset fit's intercept absorbs; white gyro noise integrates to a small random walk. So this yaw has
+    none of the slowly varying errors of a state estimate's heading, which bias the offset fit.
+    """
+    imu = raw.series.get("imu")
+    if imu is None or len(imu.get("stamp_ns", [])) < 10:
+        return None
+    ns = np.asarray(imu["stamp_ns"], dtype=np.int64)
+    omega = np.asarray(imu["angular_velocity"], dtype=np.float64) @ rig.imu_R_base  # imu frame -> base frame
+    at = interpolate(mt.track, ns)
+    ok = at.valid
+    if ok.sum() < 10:
+        return None
+    ns, omega = ns[ok], omega[ok]
+    roll, pitch = _rot.rpy(at.quaternion[ok])[:, 0], _rot.rpy(at.quaternion[ok])[:, 1]
+    rate = (omega[:, 1] * np.sin(roll) + omega[:, 2] * np.cos(roll)) / np.cos(pitch)
+    t = (ns - ns[0]) * 1e-9
+    yaw = np.concatenate([[0.0], np.cumsum(0.5 * (rate[1:] + rate[:-1]) * np.diff(t))])
+    return ns, yaw
+
+
+def _estimate(raw: RawRun, mt: MapTrack, config: SyncConfig, jumps: np.ndarray, rig: RigInfo) -> OffsetEstimate:
+    """Estimate the camera offset from up to ``offset_max_frames`` consecutive frames with the most turning.
+
+    The yaw signal is the gyro's (:func:`gyro_yaw`) when the run has an IMU, else the pose track's.
+    """
     track = mt.track
     yaw = np.unwrap(_rot.rpy(track.quaternion)[:, 2])
     stamps = raw.stamp_ns
@@ -100,7 +127,15 @@ def _estimate(raw: RawRun, mt: MapTrack, config: SyncConfig, jumps: np.ndarray) 
         lateral_v = _rot.rotate(_rot.conj(track.quaternion), track.velocity)[:, 1]
         t = (track.stamp_ns - track.stamp_ns[0]) * 1e-9
         lateral = np.concatenate([[0.0], np.cumsum(0.5 * (lateral_v[1:] + lateral_v[:-1]) * np.diff(t))])
-    return estimate_offset(stamps[start:stop], shifts, track.stamp_ns, yaw, step=step,
+    signal_ns, signal = track.stamp_ns, yaw
+    from_gyro = gyro_yaw(raw, mt, rig)
+    if from_gyro is not None:
+        signal_ns, signal = from_gyro
+        if lateral is not None and lateral_v is not None:
+            tq = (signal_ns - track.stamp_ns[0]) * 1e-9
+            tt = (track.stamp_ns - track.stamp_ns[0]) * 1e-9
+            lateral, lateral_v = np.interp(tq, tt, lateral), np.interp(tq, tt, lateral_v)
+    return estimate_offset(stamps[start:stop], shifts, signal_ns, signal, step=step,
                            pose_lateral=lateral, pose_lateral_velocity=lateral_v, search_ms=config.offset_search_ms)
 
 
@@ -115,7 +150,7 @@ def sync_run(raw_dir: Path, out_dir: Path, config: SyncConfig, survey: SurveyInf
     gps = gps_data(raw, survey, config)
     mt = map_track(raw, survey, rig, config, gps)
     cam_jump = camera_time_jumps(raw.header_ns, raw.log_ns, int(config.time_jump_ms * 1e6))
-    estimate = _estimate(raw, mt, config, cam_jump) if config.estimate_offset else None
+    estimate = _estimate(raw, mt, config, cam_jump, rig) if config.estimate_offset else None
     offset_ns = estimate.offset_ns if estimate is not None else int(round(config.camera_offset_ms * 1e6))
     stamp = raw.stamp_ns - offset_ns
     at = interpolate(mt.track, stamp)

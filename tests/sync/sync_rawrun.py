@@ -1,7 +1,7 @@
 """Write a fabricated raw run (``DATA/raw/<run>/``) and a GeoJSON survey for the sync stage tests.
 
 The run follows :mod:`sync_fabricate`'s analytic drive: IMU 200 Hz, GPS 10 Hz (antenna on a lever arm, 1 cm
-noise, optional dropout), a state estimate at 50 Hz in an ``odom`` frame rotated and shifted from ``map``, and
+noise, optional dropout), a state estimate at 50 Hz in an ``odom`` frame rotated and shifted from ``map`` (with slowly varying errors), and
 30 Hz camera frames (160x96 JPEGs of a wrap-around panorama turned by the true yaw) whose header stamps run
 ``offset_ns`` ahead of the true capture time, with an optional camera clock jump.
 """
@@ -101,11 +101,19 @@ def write_raw_run(
         od_t = np.arange(0.0, seconds, 0.02)
         to = truth(od_t)
         qz = _rot.from_yaw(np.full(len(od_t), 0.2))
-        pos = _rot.rotate(qz, to["position"]) + [-20.0, 3.0, 0.1]
+        # a state estimate's slowly varying errors: 2 cm position, 0.2 deg tilt, 0.3 deg heading (2 s)
+        a = np.exp(-0.02 / 2.0)
+        white = rng.standard_normal((len(od_t), 6))
+        err = np.empty_like(white)
+        err[0] = white[0]
+        for k in range(1, len(od_t)):
+            err[k] = a * err[k - 1] + np.sqrt(1 - a * a) * white[k]
+        err *= [0.02, 0.02, 0.01, np.radians(0.2), np.radians(0.2), np.radians(0.3)]
+        pos = _rot.rotate(qz, to["position"] + err[:, :3]) + [-20.0, 3.0, 0.1]
         groups["odom"] = {
             "stamp_ns": t0 + np.round(od_t * 1e9).astype(np.int64),
-            "position": pos + rng.normal(0, 0.005, pos.shape),
-            "orientation": _rot.mul(qz, to["quaternion"]),
+            "position": pos,
+            "orientation": _rot.mul(qz, _rot.mul(to["quaternion"], _rot.from_rpy(err[:, 3:]))),
             "linear_velocity": _rot.rotate(_rot.conj(to["quaternion"]), to["velocity"]),
             "angular_velocity": to["omega_body"],
             "pose_covariance": np.zeros((len(od_t), 36)), "twist_covariance": np.zeros((len(od_t), 36)),

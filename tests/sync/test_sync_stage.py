@@ -41,7 +41,7 @@ def synced(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict[str, np
     truth_info = write_raw_run(root / "data" / "raw" / "run1", offset_ns=25_000_000, dropout=(8.0, 10.0),
                                jump=(15.0, 300.0))
     cfg = SyncConfig(survey=write_survey(root / "track.geojson"), extrinsics=write_extrinsics(root / "ext.yaml"),
-                     estimate_offset=True, offset_reduce=1)
+                     estimate_offset=True, offset_reduce=1, offset_frame_step=5)
     sync(root / "data", cfg)
     return root, truth_info, cfg
 
