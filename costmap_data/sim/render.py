@@ -34,8 +34,10 @@ from costmap_data.sim.render_world import (
 
 __all__ = ["Appearance", "Renderer", "World"]
 
-F32 = NDArray[np.float32]
-U8 = NDArray[np.uint8]
+F32 = NDArray[Any]
+"""float32 arrays (OpenCV's stubs type its results loosely)."""
+U8 = NDArray[Any]
+"""uint8 images."""
 
 MAX_GROUND_RANGE = 1500.0
 """Ground farther than this (m) is drawn as haze (keeps texel coordinates bounded)."""

@@ -323,7 +323,9 @@ def ground_albedo(world: World, track: Any, costmap: Any, resolution: float = 0.
         if min(pyramid[-1].shape[:2]) < 16:
             break
         pyramid.append(cv2.pyrDown(pyramid[-1]))
-    return GroundRaster(pyramid, float(x0), float(y0), float(resolution), tuple(float(v) for v in pal["grass"]))
+    grass = pal["grass"]
+    return GroundRaster(pyramid, float(x0), float(y0), float(resolution),
+                        (float(grass[0]), float(grass[1]), float(grass[2])))
 
 
 def grain_pyramid(world: World, levels: int = 9) -> list[NDArray[np.uint8]]:

@@ -251,3 +251,27 @@ def test_appearance_changes_brightness_and_white_balance(renderer: Renderer) -> 
         app = Appearance.sample(np.random.default_rng(_))
         assert 0.9 <= min(app.white_balance) and max(app.white_balance) <= 1.1
         assert 80 <= app.jpeg_quality <= 95
+
+
+def test_off_the_survey_is_grass_and_bad_pose_is_refused(renderer: Renderer) -> None:
+    from costmap_data.geometry.errors import GeometryError
+
+    far = pose_matrix([300.0, -250.0, 0.0], [0.0, 0.0, 1.0])  # far outside the cost map's raster
+    img = renderer.render(far, APPEARANCE, np.random.default_rng(0)).astype(float)
+    bottom = img[-100:].reshape(-1, 3)
+    assert np.mean(bottom[:, 1] > bottom[:, 2]) > 0.95  # green dominates: grass
+    with pytest.raises(GeometryError, match="4x4"):
+        renderer.render(np.eye(3), APPEARANCE, np.random.default_rng(0))
+
+
+def test_world_layout(world: World) -> None:
+    centre = 0.5 * (TRACK.outer.min(axis=0) + TRACK.outer.max(axis=0))
+    r = np.array([np.hypot(lm.x - centre[0], lm.y - centre[1]) for lm in world.landmarks])
+    track_r = np.max(np.linalg.norm(TRACK.outer - centre, axis=1))
+    assert len(world.landmarks) >= 30
+    assert r.min() >= max(40.0, track_r + 20.0) - 1e-9 and r.max() <= max(40.0, track_r + 20.0) + 40.0 + 1e-9
+    assert {lm.kind for lm in world.landmarks} == {"building", "tree"}
+    # tyre marks lie on the track surface (cost < 1 at their points)
+    pts = np.concatenate([m.points for m in world.tyre_marks])
+    assert np.mean(COST.sample(pts[:, 0], pts[:, 1]) < 1.0) > 0.98
+    assert world.grain.dtype == np.uint8 and abs(float(world.grain.mean()) - 128) < 3
