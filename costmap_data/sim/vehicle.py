@@ -135,7 +135,7 @@ def _as_array(x: Any) -> Any:
 def _tyre(alpha: Any, peak: Any, p: VehicleParams, ops: _Ops) -> tuple[Any, Any]:
     """Lateral axle force and its secant stiffness ``force / alpha`` (> 0) for slip angle ``alpha`` (rad)."""
     tiny = 1e-6
-    alpha_s = ops.where(ops.abs(alpha) < tiny, alpha * 0.0 + tiny, alpha)
+    alpha_s = ops.where(ops.abs(alpha) < tiny, tiny, alpha)
     force_s = peak * ops.sin(p.tyre_c * ops.atan(p.tyre_b * alpha_s))
     secant = force_s / alpha_s
     return secant * alpha, secant
@@ -150,7 +150,8 @@ def _terms(state: Any, control: Any, p: VehicleParams, ops: _Ops) -> dict[str, A
     cos_d, sin_d = ops.cos(delta), ops.sin(delta)
 
     # Longitudinal: power-limited motor, brakes opposing the motion, split over the axles, traction-limited.
-    drive = ops.maximum(throttle, 0.0) * (p.motor_power / ops.maximum(ops.abs(vx), p.motor_power / p.motor_force))
+    abs_vx = ops.abs(vx)
+    drive = ops.maximum(throttle, 0.0) * (p.motor_power / ops.maximum(abs_vx, p.motor_power / p.motor_force))
     fade = ops.tanh(vx / p.stop_speed)
     brake = ops.maximum(-throttle, 0.0) * p.brake_force * fade
     fx = drive - brake
@@ -161,14 +162,14 @@ def _terms(state: Any, control: Any, p: VehicleParams, ops: _Ops) -> dict[str, A
     # Lateral: friction ellipse, slip angles with a floored speed, forces faded out below low_speed.
     speed = ops.maximum(vx, p.low_speed)
     grip = ops.clip(vx / p.low_speed, 0.0, 1.0)
-    peak_f = grip * grip_f * ops.sqrt(1.0 - (fxf / grip_f) ** 2)
-    peak_r = grip * grip_r * ops.sqrt(1.0 - (fxr / grip_r) ** 2)
+    peak_f = grip * ops.sqrt(grip_f * grip_f - fxf * fxf)
+    peak_r = grip * ops.sqrt(grip_r * grip_r - fxr * fxr)
     alpha_f = delta - (vy + p.lf * r) / speed
     alpha_r = -(vy - p.lr * r) / speed
     fyf, cf = _tyre(alpha_f, peak_f, p, ops)
     fyr, cr = _tyre(alpha_r, peak_r, p, ops)
 
-    drag = p.drag_coeff * vx * ops.abs(vx) + p.rolling_coeff * p.mass * GRAVITY * fade
+    drag = p.drag_coeff * vx * abs_vx + p.rolling_coeff * p.mass * GRAVITY * fade
     force_x = fxr + fxf * cos_d - fyf * sin_d - drag
     force_y = fyr + fyf * cos_d + fxf * sin_d
 

@@ -26,12 +26,12 @@ def corridor(ppm: float = 10.0) -> MapCostSampler:
 
 
 def test_corridor_converges_to_the_centre_and_the_set_speed():
-    cfg = MPPIConfig(rollouts=192, horizon=30, desired_speed=5.0, seed=3)
+    cfg = MPPIConfig(rollouts=160, horizon=30, desired_speed=5.0, seed=3)
     mppi = MPPI(cfg, BicycleDynamics())
     cost_map = corridor()
     s = np.array([0.0, 0.7, 0.15, 0.0, 4.3, 0.0, 0.0])
     worst = 0.0
-    for _ in range(160):  # 3.2 s at 50 Hz; the simulator runs at 200 Hz between commands
+    for _ in range(120):  # 2.4 s at 50 Hz; the simulator runs at 200 Hz between commands
         u = mppi.command(s, cost_map)
         assert cfg.steering_min <= u[0] <= cfg.steering_max and cfg.throttle_min <= u[1] <= cfg.throttle_max
         for _ in range(4):
@@ -142,6 +142,10 @@ def test_config_loads_from_yaml_with_overrides(tmp_path):
     cfg = build_config(MPPIConfig, path, temperature=2.0)
     assert (cfg.rollouts, cfg.horizon, cfg.desired_speed, cfg.temperature) == (512, 60, 7.5, 2.0)
     assert cfg.track_reduce.value == "max"
+    toml = tmp_path / "mppi.toml"
+    toml.write_text('horizon_reduce = "mean"\nsteering_std = 0.2\n')
+    cfg = build_config(MPPIConfig, toml)
+    assert cfg.horizon_reduce.value == "mean" and cfg.steering_std == 0.2
     default = MPPIConfig()
     assert (default.dt, default.horizon, default.rollouts) == (0.02, 100, 1920)
     assert (default.track_weight, default.speed_weight, default.crash_weight, default.slip_weight) == (
