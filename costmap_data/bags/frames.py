@@ -79,15 +79,23 @@ def parse_compressed(raw: bytes | memoryview, is_ros1: bool) -> CompressedView:
 
 
 def process_image(msgtype: str, msg: Any, decode: bool) -> tuple[bytes, FrameInfo]:
-    """Encoded bytes to keep and their info: CompressedImage bytes as logged, raw Image as PNG."""
-    if isinstance(msg, CompressedView):
-        data = msg.data.tobytes()
-        return data, inspect_compressed(data, decode=decode)
-    if msgtype == COMPRESSED:
-        data = msg.data.tobytes() if isinstance(msg.data, np.ndarray) else bytes(msg.data)
-        return data, inspect_compressed(data, decode=decode)
-    return raw_to_png(str(msg.encoding), int(msg.width), int(msg.height), int(msg.step),
-                      bool(msg.is_bigendian), msg.data)
+    """Encoded bytes to keep and their info: CompressedImage bytes as logged, raw Image as PNG.
+
+    Raises :class:`FrameError` for a frame that cannot be kept (OpenCV's own errors included).
+    """
+    import cv2
+
+    try:
+        if isinstance(msg, CompressedView):
+            data = msg.data.tobytes()
+            return data, inspect_compressed(data, decode=decode)
+        if msgtype == COMPRESSED:
+            data = msg.data.tobytes() if isinstance(msg.data, np.ndarray) else bytes(msg.data)
+            return data, inspect_compressed(data, decode=decode)
+        return raw_to_png(str(msg.encoding), int(msg.width), int(msg.height), int(msg.step),
+                          bool(msg.is_bigendian), msg.data)
+    except cv2.error as err:
+        raise FrameError("corrupt_image", f"OpenCV: {str(err).strip().splitlines()[-1]}") from err
 
 
 @dataclass
