@@ -4,6 +4,8 @@ as a ratio against JPEG-encoding the same frames alone, measured in the same pro
     .venv/bin/python scripts/bench_synth.py [--size 1280x1024] [--seconds 3] [--format ros1] [--quality 90]
 
 Prints one table: the floor (cv2.imencode of the rendered frames), rendering alone, and the full run per format.
+Figures are per CPU second of this process (``time.process_time``: on a shared machine wall time depends on the
+other jobs); wall-clock frames/s are printed beside them for reference.
 """
 
 from __future__ import annotations
@@ -60,35 +62,37 @@ def main(argv: list[str] | None = None) -> int:
     log = measure(world, base, 0, traj)
     poses = pose_matrix(*_truth_pose(traj, log.camera.capture_ns))
     appearance = Appearance.sample(_run_rng(base.seed, 0, _APPEARANCE))
-    render_s = encode_s = 0.0
+    render_s = encode_s = render_w = encode_w = 0.0
     nbytes = 0
     for k in range(len(poses)):
-        t = time.perf_counter()
+        t, tw = time.process_time(), time.perf_counter()
         img = renderer.render(poses[k], appearance, _run_rng(base.seed, 0, _RENDER, k))
-        t1 = time.perf_counter()
+        t1, tw1 = time.process_time(), time.perf_counter()
         nbytes += len(encode_jpeg(img, args.quality))
-        t2 = time.perf_counter()
-        render_s += t1 - t
-        encode_s += t2 - t1
+        t2, tw2 = time.process_time(), time.perf_counter()
+        render_s, render_w = render_s + t1 - t, render_w + tw1 - tw
+        encode_s, encode_w = encode_s + t2 - t1, encode_w + tw2 - tw1
     n = len(poses)
     floor_fps = n / encode_s
-    rows = [("jpeg encode alone (floor)", floor_fps, 1.0), ("render alone", n / render_s, n / render_s / floor_fps)]
+    rows = [("jpeg encode alone (floor)", floor_fps, 1.0, n / encode_w),
+            ("render alone", n / render_s, n / render_s / floor_fps, n / render_w)]
     tmp = Path(tempfile.mkdtemp(prefix="bench_synth_"))
     try:
         for fmt in args.formats.split(","):
             cfg = SynthConfig.model_validate({**base.model_dump(), "format": fmt})
-            t = time.perf_counter()
+            t, tw = time.process_time(), time.perf_counter()
             summary = synth_run(tmp / fmt, world, cfg, 0, renderer)
-            full_s = time.perf_counter() - t
-            rows.append((f"full run, {fmt} (sim+sensors+render+jpeg+write)", summary.frames / full_s,
-                         summary.frames / full_s / floor_fps))
+            full_s, full_w = time.process_time() - t, time.perf_counter() - tw
+            fps = summary.frames / full_s
+            rows.append((f"full run, {fmt} (sim+sensors+render+jpeg+write)", fps, fps / floor_fps,
+                         summary.frames / full_w))
     finally:
         shutil.rmtree(tmp)
     print(f"synth benchmark: {w}x{h}, {n} frames ({args.seconds:g} s at {args.hz:g} Hz), JPEG q{args.quality}, "
-          f"mean {nbytes / n / 1024:.0f} KiB/frame; world setup {setup_s:.1f} s; 1 process, cv2 1 thread")
-    print(f"{'what':<52} {'frames/s':>9} {'x floor':>8}")
-    for name, fps, ratio in rows:
-        print(f"{name:<52} {fps:9.1f} {ratio:8.3f}")
+          f"mean {nbytes / n / 1024:.0f} KiB/frame; world setup {setup_s:.1f} s wall; 1 process, cv2 1 thread")
+    print(f"{'what':<52} {'frames/CPU-s':>12} {'x floor':>8} {'frames/wall-s':>14}")
+    for name, fps, ratio, wall in rows:
+        print(f"{name:<52} {fps:12.1f} {ratio:8.3f} {wall:14.1f}")
     return 0
 
 

@@ -138,3 +138,26 @@ def test_writer_errors_name_the_problem(tmp_path: Path) -> None:
         with pytest.raises(BagWriteError, match="needs 9 values"):
             bag.messages.navsatfix(1, "gps", latitude=0, longitude=0, altitude=0, status=0, service=1,
                                    position_covariance=[1, 2], position_covariance_type=0)
+
+
+def test_mcap_is_read_by_the_mcap_library_too(tmp_path: Path) -> None:
+    """Interoperability: the official mcap + mcap_ros2 readers decode the standard messages of our MCAP bags.
+
+    (``autorally_msgs/chassisState`` keeps AutoRally's camelCase field names, which rosidl's strict ROS 2 name
+    check rejects; rosbags and this project's reader decode it, so it is only checked to be embedded here.)
+    """
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+
+    write_sample(tmp_path / "m", BagFormat.MCAP)
+    with open(tmp_path / "m" / "m.mcap", "rb") as fh:
+        reader = make_reader(fh, decoder_factories=[DecoderFactory()])
+        schemas = {s.name: s.data.decode() for s in reader.get_summary().schemas.values()}
+        assert "float64 frontBrake" in schemas[CHASSIS_STATE_MSGTYPE]
+        standard = [t for t in TOPICS if t != "/chassisState"]
+        got = {}
+        for _, channel, _, msg in reader.iter_decoded_messages(topics=standard):
+            got.setdefault(channel.topic, []).append(msg)
+    assert {t: len(v) for t, v in got.items()} == dict.fromkeys(standard, 3)
+    assert got["/imu/imu"][2].angular_velocity.z == pytest.approx(2.3)
+    assert got["/left_camera/camera_info"][0].k[4] == 410.0
