@@ -24,6 +24,8 @@ from costmap_data.geometry.errors import GeometryError
 from costmap_data.geometry.rig import Rig
 from costmap_data.geometry.rotations import invert_se3
 from costmap_data.sim.render_world import (
+    CLOUD_HEIGHT,
+    CLOUD_RESOLUTION,
     Appearance,
     GroundRaster,
     Landmark,
@@ -48,6 +50,8 @@ SKY_SIN_MAX = 0.4
 """The sky LUT spans sin(elevation) in [0, SKY_SIN_MAX] (0-23.6 deg); higher sky takes the last colour."""
 EDGE_STEPS = 10
 """Segments per landmark edge: straight 3-D edges bend under lens distortion, so outlines are densified."""
+CLOUD_SUB = 4
+"""Clouds are computed every CLOUD_SUB pixels and upsampled (they are smooth)."""
 NEAR_Z = 0.3
 """Near clipping plane for landmarks (m, optical z)."""
 
@@ -99,6 +103,7 @@ class Renderer:
         if not np.all(np.isfinite(rays)):
             raise GeometryError("camera model has pixels whose ray cannot be computed (distortion not invertible)")
         self._rays = np.ascontiguousarray(rays.astype(np.float32))  # (H, W, 3) unit rays, optical frame
+        self._rays_sub = np.ascontiguousarray(self._rays[::CLOUD_SUB, ::CLOUD_SUB])
         self.ground: GroundRaster = ground_albedo(world, track, costmap, ground_resolution)
         self._grain = grain_pyramid(world)
         self._grain_mosaic = [np.ascontiguousarray(np.tile(g, (2, 2))) for g in self._grain]
@@ -147,7 +152,8 @@ class Renderer:
         self._cache = {
             "levels": levels, "outside": outside, "sky_lut": sky_lut, "vig": cv2.merge([vig, vig, vig]),
             "noise_pos": pos, "noise_neg": neg, "gains": g, "haze": pal["haze"], "sun": sun,
-            "haze_distance": appearance.haze_distance,
+            "haze_distance": appearance.haze_distance, "cloud_cover": appearance.cloud_cover,
+            "cloud": pal["cloud"], "cloud_shadow": pal["cloud_shadow"], "window": pal["window"],
         }
         self._cache_key = key
         return self._cache
@@ -190,6 +196,8 @@ class Renderer:
             # sky colour from a LUT indexed by sin(elevation) (one saturating C pass gives the index)
             idx8 = cv2.convertScaleAbs(sin_dep[:r_sky], alpha=-255.0 / SKY_SIN_MAX)
             sky = cv2.LUT(cv2.merge([idx8, idx8, idx8]), st["sky_lut"])
+            if st["cloud_cover"] > 0:
+                self._draw_clouds(sky, map_T_cam, st)
             cv2.copyTo(sky, (sin_dep[:r_sky] <= thr).view(np.uint8), out[:r_sky])
         self._draw_landmarks(out, map_T_cam, st)
         cv2.multiply(out, st["vig"], out, scale=1.0 / 255.0)
@@ -292,6 +300,33 @@ class Renderer:
                 src, border = self._grain_mosaic[lg], cv2.BORDER_REPLICATE
         cg = cv2.transform(cm, np.array([[scale, 0, off[0]], [0, scale, off[1]]], np.float32))
         return cv2.remap(src, cg, None, cv2.INTER_LINEAR, borderMode=border)
+
+    def _draw_clouds(self, sky: U8, map_T_cam: NDArray[np.float64], st: dict[str, Any]) -> None:
+        """Blend a cloud layer (a periodic field on the plane z = CLOUD_HEIGHT) into the sky rows ``sky``."""
+        rows, W = sky.shape[:2]
+        sub = self._rays_sub[: -(-rows // CLOUD_SUB)]
+        c = map_T_cam[:3, 3]
+        k = CLOUD_HEIGHT / CLOUD_RESOLUTION
+        # homogeneous cloud texel (u * dz, v * dz, dz) of each ray direction d = R ray
+        M = np.array([[k, 0.0, c[0] / CLOUD_RESOLUTION], [0.0, k, c[1] / CLOUD_RESOLUTION], [0.0, 0.0, 1.0]])
+        hom = cv2.transform(sub, (M @ map_T_cam[:3, :3]).astype(np.float32))
+        dz = hom[..., 2].copy()
+        np.maximum(hom[..., 2], np.float32(0.02), out=hom[..., 2])
+        uv = cv2.convertPointsFromHomogeneous(hom.reshape(-1, 1, 3)).reshape(sub.shape[0], sub.shape[1], 2)
+        uv = np.mod(uv, np.float32(self.world.clouds.shape[0]))
+        v = cv2.remap(self.world.clouds, uv, None, cv2.INTER_LINEAR, borderMode=cv2.BORDER_WRAP)
+        cover = float(st["cloud_cover"])
+        alpha = np.clip((v - np.float32(1.0 - cover)) / np.float32(0.25), 0.0, 0.95)
+        alpha *= np.clip(dz / np.float32(0.12), 0.0, 1.0)  # thin out towards the horizon (into the haze)
+        alpha = cv2.resize(alpha, (W, rows), interpolation=cv2.INTER_LINEAR)[..., None]
+        shade = np.clip((v - np.float32(1.0 - cover)) / np.float32(0.35), 0.0, 1.0)  # thick clouds are darker
+        shade = cv2.resize(shade, (W, rows), interpolation=cv2.INTER_LINEAR)[..., None]
+        g = st["gains"].astype(np.float32)
+        lit, dark = np.asarray(st["cloud"], np.float32) * g, np.asarray(st["cloud_shadow"], np.float32) * g
+        colour = lit + (dark - lit) * shade
+        out = sky.astype(np.float32)
+        out += (colour - out) * alpha
+        sky[:] = np.clip(out, 0, 255).astype(np.uint8)
 
     def _draw_landmarks(self, out: U8, map_T_cam: NDArray[np.float64], st: dict[str, Any]) -> None:
         """Landmarks far to near (painter's order); only those whose bounding sphere meets the view cone."""

@@ -25,6 +25,11 @@ GRAIN_TILE = 1024
 GRAIN_RESOLUTION = 0.005
 """Metres per grain texel."""
 PATCH_TILE = 256
+CLOUD_TILE = 256
+CLOUD_RESOLUTION = 80.0
+"""Metres per cloud texel on the cloud layer (the field repeats every ~20 km)."""
+CLOUD_HEIGHT = 1000.0
+"""Height of the cloud layer above the ground (m)."""
 PATCH_RESOLUTION = 0.25
 """Metres per patch-field texel (the field repeats every 64 m)."""
 LANDMARK_RING = (40.0, 80.0)
@@ -117,6 +122,9 @@ class World:
     tyre_marks: list[TyreMark]
     landmarks: list[Landmark]
     palette: dict[str, tuple[float, float, float]]
+    clouds: F32 = field(default_factory=lambda: np.zeros((8, 8), np.float32))
+    """(CLOUD_TILE, CLOUD_TILE) periodic field, values spread uniformly over [0, 1): where it exceeds
+    ``1 - Appearance.cloud_cover`` the sky is cloudy."""
     grain_resolution: float = GRAIN_RESOLUTION
     patch_resolution: float = PATCH_RESOLUTION
 
@@ -159,9 +167,15 @@ class World:
             "sky_horizon": (235.0, 222.0, 205.0),
             "sky_zenith": tuple(float(v) for v in np.array([200.0, 140.0, 85.0]) * rng.uniform(0.9, 1.1, 3)),
             "haze": (215.0, 205.0, 195.0),
+            "cloud": (238.0, 236.0, 234.0),
+            "cloud_shadow": (190.0, 186.0, 184.0),
+            "window": (70.0, 62.0, 55.0),
         }
+        field_ = periodic_noise(rng, CLOUD_TILE, 3.2)[..., 0].ravel()
+        clouds = np.empty_like(field_)
+        clouds[np.argsort(field_)] = np.arange(field_.size, dtype=np.float32) / field_.size  # uniform ranks
         return cls(seed=int(seed), grain=grain, patches=patches, tyre_marks=marks, landmarks=landmarks,
-                   palette=palette)  # type: ignore[arg-type]
+                   palette=palette, clouds=clouds.reshape(CLOUD_TILE, CLOUD_TILE))  # type: ignore[arg-type]
 
 
 def _landmarks(rng: np.random.Generator, centre: F64, r_lo: float, r_hi: float) -> list[Landmark]:
@@ -188,6 +202,12 @@ def _landmarks(rng: np.random.Generator, centre: F64, r_lo: float, r_hi: float) 
     return out
 
 
+def _white_balance(temperature: float, tint: float) -> tuple[float, float, float]:
+    """BGR gains of a white-balance error: ``temperature`` > 0 is warmer (more red, less blue), ``tint`` > 0
+    greener; the two axes along which a camera's automatic white balance actually errs."""
+    return (1.0 - temperature, 1.0 + tint, 1.0 + temperature)
+
+
 @dataclass
 class Appearance:
     """Per-run conditions. Gains multiply linear-ish BGR; ``noise_sigma`` is in 8-bit digital numbers."""
@@ -208,6 +228,8 @@ class Appearance:
     """Brightness loss at the image corners (0..1)."""
     noise_sigma: float = 2.0
     """Std of the additive sensor noise (DN)."""
+    cloud_cover: float = 0.3
+    """Fraction of the sky covered by clouds (0 = clear)."""
     jpeg_quality: int = 90
     """JPEG quality the camera driver encodes with (used by the logger, not the renderer)."""
 
@@ -217,13 +239,14 @@ class Appearance:
         return cls(
             light=float(rng.uniform(0.75, 1.2)),
             exposure=float(rng.uniform(0.9, 1.1)),
-            white_balance=tuple(float(v) for v in rng.uniform(0.9, 1.1, 3)),  # type: ignore[arg-type]
+            white_balance=_white_balance(float(rng.uniform(-0.08, 0.08)), float(rng.uniform(-0.03, 0.03))),
             sun_azimuth=float(rng.uniform(0, 2 * np.pi)),
             sun_elevation=float(rng.uniform(np.deg2rad(20), np.deg2rad(70))),
             haze_distance=float(rng.uniform(150.0, 400.0)),
             vignetting=float(rng.uniform(0.1, 0.35)),
             noise_sigma=float(rng.uniform(1.0, 4.0)),
             jpeg_quality=int(rng.integers(80, 96)),
+            cloud_cover=float(rng.uniform(0.0, 0.8)),
         )
 
     def gains(self) -> F64:
@@ -233,7 +256,7 @@ class Appearance:
     def key(self) -> tuple[float, ...]:
         """A hashable identity (for the renderer's per-appearance caches)."""
         return (self.light, self.exposure, *self.white_balance, self.sun_azimuth, self.sun_elevation,
-                self.haze_distance, self.vignetting, self.noise_sigma)
+                self.haze_distance, self.vignetting, self.noise_sigma, self.cloud_cover)
 
 
 def _wrap_pyramid(tile: NDArray[np.uint8], levels: int) -> list[NDArray[np.uint8]]:
