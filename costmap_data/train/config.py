@@ -26,11 +26,11 @@ class Schedule(str, Enum):
 
 
 PRESET_DEFAULTS: dict[Preset, dict[str, int]] = {
-    Preset.paper: {"iterations": 100_000, "val_every": 2_000},
-    Preset.demo: {"iterations": 2_000, "val_every": 250},
-    Preset.tiny: {"iterations": 200, "val_every": 50},
+    Preset.paper: {"iterations": 100_000, "val_every": 2_000, "val_frames": 0},
+    Preset.demo: {"iterations": 2_000, "val_every": 250, "val_frames": 500},
+    Preset.tiny: {"iterations": 200, "val_every": 50, "val_frames": 0},
 }
-"""Iterations and validation period per preset (the paper: ~100,000 iterations, batch 10)."""
+"""Iterations, validation period and validation frames (0: all) per preset (the paper: ~100,000 iterations)."""
 
 
 class TrainConfig(StageConfig):
@@ -50,7 +50,8 @@ class TrainConfig(StageConfig):
     cache_mb: float = Field(1024.0, ge=0, description="decoded-frame cache per loading process in MB (0: off)")
     threads: int | None = Field(None, ge=1, description="torch CPU threads (None: torch's default)")
     val_every: int | None = Field(None, ge=1, description="steps between validations (None: the preset's)")
-    val_frames: int = Field(0, ge=0, description="test frames per validation, evenly spaced (0: all)")
+    val_frames: int | None = Field(None, ge=0, description="test frames per validation, evenly spaced (0: all; "
+                                   "None: the preset's)")
     checkpoint_every: int | None = Field(None, ge=1, description="steps between last.pt saves (None: val_every)")
     log_every: int = Field(10, ge=1, description="steps between metrics.csv / TensorBoard rows")
     seed: int = Field(0, description="seed of initialisation, data order and augmentation")
@@ -66,6 +67,8 @@ class TrainConfig(StageConfig):
             out.iterations = d["iterations"]
         if out.val_every is None:
             out.val_every = d["val_every"]
+        if out.val_frames is None:
+            out.val_frames = d["val_frames"]
         if out.checkpoint_every is None:
             out.checkpoint_every = out.val_every
         return out
