@@ -4,8 +4,10 @@ State (AutoRally's order, :data:`STATE_NAMES`): ``x, y`` position of the centre 
 heading in ``map`` (rad, ENU: 0 = +x, counter-clockwise positive), ``roll`` (rad, REP-103: positive = right side
 down), ``vx, vy`` body-frame velocity of the centre of gravity (m/s, x forward, y left) and ``yaw_rate``
 (rad/s, d yaw / dt, counter-clockwise positive). Controls (:data:`CONTROL_NAMES`): ``steering`` in [-1, 1]
-(+ = steer left; the wheel angle is ``steering * max_steer_rad``) and ``throttle`` in [-1, 1] (positive drives the
-motor, negative brakes; the car never reverses).
+(+ = steer left, the REP-103 sense; the wheel angle is ``steering * max_steer_rad``) and ``throttle`` in [-1, 1]
+(positive drives the motor, negative brakes; the car never reverses). Note that AutoRally's own
+``chassisCommand.steering`` has the opposite sign (its Gazebo controller sets the wheel angle to -25° x steering,
+and its learned dynamics turn right for positive steering): convert at the boundary to AutoRally's formats.
 
 Physics: front and rear axle lateral forces from a simplified Pacejka curve ``D sin(C atan(B alpha))`` with
 ``D = mu Fz`` reduced by the friction ellipse when the axle also transmits drive or brake force; a power-limited
