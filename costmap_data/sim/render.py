@@ -193,12 +193,8 @@ class Renderer:
         if len(rows_g):
             self._draw_ground(out, hom, sin_dep, row_min, thr, int(rows_g[0]), r_sky, st, cz)
         if r_sky:
-            # sky colour from a LUT indexed by sin(elevation) (one saturating C pass gives the index)
-            idx8 = cv2.convertScaleAbs(sin_dep[:r_sky], alpha=-255.0 / SKY_SIN_MAX)
-            sky = cv2.LUT(cv2.merge([idx8, idx8, idx8]), st["sky_lut"])
-            if st["cloud_cover"] > 0:
-                self._draw_clouds(sky, map_T_cam, st)
-            cv2.copyTo(sky, (sin_dep[:r_sky] <= thr).view(np.uint8), out[:r_sky])
+            cv2.copyTo(self._sky(sin_dep, map_T_cam, r_sky, st), (sin_dep[:r_sky] <= thr).view(np.uint8),
+                       out[:r_sky])
         self._draw_landmarks(out, map_T_cam, st)
         cv2.multiply(out, st["vig"], out, scale=1.0 / 255.0)
         oy, ox = (int(v) for v in rng.integers(0, NOISE_PAD + 1, 2))
@@ -301,32 +297,36 @@ class Renderer:
         cg = cv2.transform(cm, np.array([[scale, 0, off[0]], [0, scale, off[1]]], np.float32))
         return cv2.remap(src, cg, None, cv2.INTER_LINEAR, borderMode=border)
 
-    def _draw_clouds(self, sky: U8, map_T_cam: NDArray[np.float64], st: dict[str, Any]) -> None:
-        """Blend a cloud layer (a periodic field on the plane z = CLOUD_HEIGHT) into the sky rows ``sky``."""
-        rows, W = sky.shape[:2]
+    def _sky(self, sin_dep: F32, map_T_cam: NDArray[np.float64], rows: int, st: dict[str, Any]) -> U8:
+        """The sky of image rows ``[0, rows)`` (BGR): a gradient in elevation and a cloud layer (a periodic field
+        on the plane z = CLOUD_HEIGHT); both are smooth, so they are computed every CLOUD_SUB pixels and
+        upsampled. Pixels below the horizon get the horizon colour (they are covered by the ground)."""
+        W = self.width
         sub = self._rays_sub[: -(-rows // CLOUD_SUB)]
-        c = map_T_cam[:3, 3]
-        k = CLOUD_HEIGHT / CLOUD_RESOLUTION
-        # homogeneous cloud texel (u * dz, v * dz, dz) of each ray direction d = R ray
-        M = np.array([[k, 0.0, c[0] / CLOUD_RESOLUTION], [0.0, k, c[1] / CLOUD_RESOLUTION], [0.0, 0.0, 1.0]])
-        hom = cv2.transform(sub, (M @ map_T_cam[:3, :3]).astype(np.float32))
-        dz = hom[..., 2].copy()
-        np.maximum(hom[..., 2], np.float32(0.02), out=hom[..., 2])
-        uv = cv2.convertPointsFromHomogeneous(hom.reshape(-1, 1, 3)).reshape(sub.shape[0], sub.shape[1], 2)
-        uv = np.mod(uv, np.float32(self.world.clouds.shape[0]))
-        v = cv2.remap(self.world.clouds, uv, None, cv2.INTER_LINEAR, borderMode=cv2.BORDER_WRAP)
+        sin_el = np.maximum(-np.ascontiguousarray(sin_dep[:rows:CLOUD_SUB, ::CLOUD_SUB]), np.float32(0.0))
+        idx8 = np.minimum(sin_el * np.float32(255.0 / SKY_SIN_MAX), np.float32(255.0)).astype(np.uint8)
+        sky = cv2.LUT(cv2.merge([idx8, idx8, idx8]), st["sky_lut"])
         cover = float(st["cloud_cover"])
-        alpha = np.clip((v - np.float32(1.0 - cover)) / np.float32(0.25), 0.0, 0.95)
-        alpha *= np.clip(dz / np.float32(0.12), 0.0, 1.0)  # thin out towards the horizon (into the haze)
-        alpha = cv2.resize(alpha, (W, rows), interpolation=cv2.INTER_LINEAR)[..., None]
-        shade = np.clip((v - np.float32(1.0 - cover)) / np.float32(0.35), 0.0, 1.0)  # thick clouds are darker
-        shade = cv2.resize(shade, (W, rows), interpolation=cv2.INTER_LINEAR)[..., None]
-        g = st["gains"].astype(np.float32)
-        lit, dark = np.asarray(st["cloud"], np.float32) * g, np.asarray(st["cloud_shadow"], np.float32) * g
-        colour = lit + (dark - lit) * shade
-        out = sky.astype(np.float32)
-        out += (colour - out) * alpha
-        sky[:] = np.clip(out, 0, 255).astype(np.uint8)
+        if cover > 0:
+            c = map_T_cam[:3, 3]
+            k = CLOUD_HEIGHT / CLOUD_RESOLUTION
+            # homogeneous cloud texel (u * dz, v * dz, dz) of each ray direction d = R ray
+            M = np.array([[k, 0.0, c[0] / CLOUD_RESOLUTION], [0.0, k, c[1] / CLOUD_RESOLUTION], [0.0, 0.0, 1.0]])
+            hom = cv2.transform(sub, (M @ map_T_cam[:3, :3]).astype(np.float32))
+            np.maximum(hom[..., 2], np.float32(0.02), out=hom[..., 2])
+            uv = cv2.convertPointsFromHomogeneous(hom.reshape(-1, 1, 3)).reshape(sub.shape[0], sub.shape[1], 2)
+            uv = np.mod(uv, np.float32(self.world.clouds.shape[0]))
+            v = cv2.remap(self.world.clouds, uv, None, cv2.INTER_LINEAR, borderMode=cv2.BORDER_WRAP)
+            alpha = np.clip((v - np.float32(1.0 - cover)) / np.float32(0.25), 0.0, 0.95)
+            alpha *= np.clip(sin_el / np.float32(0.12), 0.0, 1.0)  # thin out towards the horizon (into the haze)
+            shade = np.clip((v - np.float32(1.0 - cover)) / np.float32(0.35), 0.0, 1.0)[..., None]  # thick: darker
+            g = st["gains"].astype(np.float32)
+            lit, dark = np.asarray(st["cloud"], np.float32) * g, np.asarray(st["cloud_shadow"], np.float32) * g
+            colour = lit + (dark - lit) * shade
+            blend = sky.astype(np.float32)
+            blend += (colour - blend) * alpha[..., None]
+            sky = np.clip(blend, 0, 255).astype(np.uint8)
+        return cv2.resize(sky, (W, rows), interpolation=cv2.INTER_LINEAR)
 
     def _draw_landmarks(self, out: U8, map_T_cam: NDArray[np.float64], st: dict[str, Any]) -> None:
         """Landmarks far to near (painter's order); only those whose bounding sphere meets the view cone."""
