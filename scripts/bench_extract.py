@@ -4,6 +4,7 @@ Writes a synthetic ROS1 bag (rosbags' writer) with ``--frames`` camera frames of
 (~100-200 KB, a few distinct images cycled) plus IMU at 4x the camera rate, then measures:
 
 - floor: ``AnyReader.messages()`` over every message (raw bytes, no deserialisation) — the library's limit;
+- decoded: the same loop with ``reader.deserialize`` of every message (how rosbags is usually used);
 - write / sha256: the floor plus writing the camera bytes to one file with fsync; one sha256 of the bag (the
   shards record their inputs' sha256) — what any extract that stores and fingerprints the bytes must also pay;
 - extract with ``--image-check header`` (JPEG pass-through, structure parsed) and ``decode`` (default), 1 worker;
@@ -84,6 +85,17 @@ def floor(path: Path) -> float:
     return time.perf_counter() - t
 
 
+def deserialize_floor(path: Path) -> float:
+    """Seconds to iterate ``path`` and deserialise every message (the usual rosbags loop)."""
+    from rosbags.highlevel import AnyReader
+
+    t = time.perf_counter()
+    with AnyReader([path]) as r:
+        for conn, _t, data in r.messages():
+            r.deserialize(data, conn.msgtype)
+    return time.perf_counter() - t
+
+
 def write_floor(path: Path, out: Path) -> float:
     """Seconds to iterate ``path`` with rosbags and write every camera payload to one file, then fsync."""
     from rosbags.highlevel import AnyReader
@@ -143,15 +155,18 @@ def main() -> None:
         best = {}
         for name, fn in [
             ("floor", lambda: floor(bag)),
+            ("decoded", lambda: deserialize_floor(bag)),
             ("write", lambda: write_floor(bag, tmp / "copy.bin")),
             ("sha256", lambda: hash_floor(bag)),
             ("header", lambda: run_extract([bag], tmp / "out", "header", 1)),
             ("decode", lambda: run_extract([bag], tmp / "out", "decode", 1)),
         ]:
             best[name] = min(fn() for _ in range(args.repeat))
-        for name in ("floor", "write", "sha256", "header", "decode"):
+        for name in ("floor", "decoded", "write", "sha256", "header", "decode"):
             s = best[name]
             ratio = "" if name == "floor" else f"  ratio to floor {best['floor'] / s:.2f}"
+            if name in ("header", "decode"):
+                ratio += f", to floor+deserialise {best['decoded'] / s:.2f}"
             print(f"{name:8s} {s:6.2f} s  {args.frames / s:7.0f} frames/s  {mb / s:7.0f} MB/s{ratio}")
         second = tmp / "bags" / "b.bag"
         shutil.copyfile(bag, second)
