@@ -345,12 +345,12 @@ class Renderer:
         for i in np.flatnonzero(visible)[np.argsort(-dist[visible])]:
             lm = self.world.landmarks[int(i)]
             haze = 1.0 - np.exp(-float(np.hypot(*rel[i, :2])) / float(st["haze_distance"]))
-            for poly_map, colour in self._landmark_faces(lm, c, st["sun"]):
+            for poly_map, colour, steps in self._landmark_faces(lm, c, st):
                 pc = _clip_near(poly_map @ cam_T_map[:3, :3].T + cam_T_map[:3, 3], NEAR_Z)
                 if len(pc) < 3:
                     continue
                 col = np.asarray(colour) * st["gains"]
-                polys.append(_densify(pc, EDGE_STEPS))
+                polys.append(_densify(pc, steps))
                 colours.append(col + (st["haze"] - col) * haze)
         if not polys:
             return
@@ -365,7 +365,9 @@ class Renderer:
             pts = np.round(np.clip(puv, -1e4, 1e4) * 16).astype(np.int32)
             cv2.fillPoly(out, [pts], tuple(float(v) for v in np.clip(col, 0, 255)), cv2.LINE_AA, 4)
 
-    def _landmark_faces(self, lm: Landmark, cam: NDArray[np.float64], sun: NDArray[np.float64]) -> list[Any]:
+    def _landmark_faces(self, lm: Landmark, cam: NDArray[np.float64], st: dict[str, Any]) -> list[Any]:
+        """``(polygon (N, 3) in map, BGR colour before gains, edge subdivisions)`` to draw in this order."""
+        sun = st["sun"]
         faces: list[Any] = []
         if lm.kind == "building":
             cy, sy = np.cos(lm.yaw), np.sin(lm.yaw)
@@ -381,10 +383,12 @@ class Renderer:
                     continue
                 shade = 0.55 + 0.45 * max(0.0, float(normal @ sun))
                 poly = np.array([[*p, 0.0], [*q, 0.0], [*q, lm.height], [*p, lm.height]])
-                faces.append((poly, np.asarray(lm.color) * shade))
+                faces.append((poly, np.asarray(lm.color) * shade, EDGE_STEPS))
+                if lm.windows:
+                    faces.extend(self._windows(p, q, normal, lm.height, np.asarray(st["window"]) * shade))
             if cam[2] > lm.height:
                 roof = np.array([[*p, lm.height] for p in corners])
-                faces.append((roof, np.asarray(lm.roof_color) * (0.6 + 0.4 * sun[2])))
+                faces.append((roof, np.asarray(lm.roof_color) * (0.6 + 0.4 * sun[2]), EDGE_STEPS))
             return faces
         # tree: trunk and crown billboards facing the camera
         view = np.array([lm.x - cam[0], lm.y - cam[1]])
@@ -396,11 +400,30 @@ class Renderer:
         base = np.array([lm.x, lm.y, 0.0])
         trunk = np.array([base - side * tw, base + side * tw, base + side * tw + [0, 0, top],
                           base - side * tw + [0, 0, top]])
-        faces.append((trunk, np.asarray(lm.roof_color) * 0.8))
+        faces.append((trunk, np.asarray(lm.roof_color) * 0.8, EDGE_STEPS))
         centre = np.array([lm.x, lm.y, lm.height - r])
         ang = np.linspace(0, 2 * np.pi, len(lm.shape), endpoint=False)
         up = np.array([0.0, 0.0, 1.0])
         crown = centre + r * lm.shape[:, None] * (np.cos(ang)[:, None] * side + np.sin(ang)[:, None] * up)
         lit = 0.7 + 0.3 * max(0.0, float(sun[2]))
-        faces.append((crown, np.asarray(lm.color) * lit))
+        faces.append((crown, np.asarray(lm.color) * lit, 2))
         return faces
+
+    @staticmethod
+    def _windows(p: NDArray[np.float64], q: NDArray[np.float64], normal: NDArray[np.float64], height: float,
+                 colour: NDArray[np.float64]) -> list[Any]:
+        """Window quads on the wall from ``p`` to ``q`` (ground corners), 2 cm proud of it."""
+        length = float(np.linalg.norm(q - p))
+        along = (q - p) / max(length, 1e-9)
+        n_cols, n_rows = int(length // 3.0), int((height - 0.8) // 3.2)
+        out: list[Any] = []
+        if n_cols < 1 or n_rows < 1:
+            return out
+        margin = (length - (n_cols - 1) * 3.0) / 2
+        for i in range(n_cols):
+            centre = p + along * (margin + 3.0 * i) + normal[:2] * 0.02
+            a, b = centre - along * 0.6, centre + along * 0.6
+            for j in range(n_rows):
+                z0 = 1.0 + 3.2 * j
+                out.append((np.array([[*a, z0], [*b, z0], [*b, z0 + 1.4], [*a, z0 + 1.4]]), colour, 1))
+        return out

@@ -108,6 +108,8 @@ class Landmark:
     roof_color: tuple[float, float, float]
     trunk_height: float = 0.0
     shape: F64 = field(default_factory=lambda: np.ones(16))
+    windows: bool = False
+    """Buildings: rows of windows on the walls (1.2 x 1.4 m, every 3 m, one row per 3.2 m storey)."""
 
 
 @dataclass
@@ -189,7 +191,8 @@ def _landmarks(rng: np.random.Generator, centre: F64, r_lo: float, r_hi: float) 
         roof = np.array([60.0, 60.0, 70.0]) * rng.uniform(0.6, 1.4)
         out.append(Landmark("building", float(x), float(y), float(rng.uniform(6, 22)), float(rng.uniform(6, 16)),
                             float(rng.uniform(3.5, 14.0)), float(rng.uniform(0, np.pi)),
-                            tuple(float(v) for v in wall), tuple(float(v) for v in roof)))  # type: ignore[arg-type]
+                            tuple(float(v) for v in wall), tuple(float(v) for v in roof),  # type: ignore[arg-type]
+                            windows=bool(rng.uniform() < 0.7)))
     for _ in range(n_trees):
         a, r = rng.uniform(0, 2 * np.pi), rng.uniform(r_lo, r_hi)
         x, y = centre + r * np.array([np.cos(a), np.sin(a)])
