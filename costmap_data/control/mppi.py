@@ -129,14 +129,17 @@ class MPPI:
         return self.plan
 
     def smooth(self) -> None:
-        """AutoRally's Savitzky-Golay smoothing of the plan, preceded by the two executed controls."""
+        """AutoRally's Savitzky-Golay smoothing of the plan, preceded by the two executed controls.
+
+        The filter's negative taps can overshoot a plan that sits at a limit, so the result is clamped again.
+        """
         last = self.plan[-1:].expand(2, CONTROL_DIM)
         padded = torch.cat([self.history, self.plan, last], dim=0)  # (T + 4, 2)
         t = self.plan.shape[0]
         out = torch.zeros_like(self.plan)
         for i, c in enumerate(SAVITZKY_GOLAY):
             out.add_(padded[i : i + t], alpha=c)
-        self.plan.copy_(out)
+        torch.clamp(out, self.low, self.high, out=self.plan)
 
     # --- the controller -------------------------------------------------------------------------------------
     def _state_tensor(self, state: Any) -> torch.Tensor:

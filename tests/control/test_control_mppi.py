@@ -159,6 +159,21 @@ def test_config_loads_from_yaml_with_overrides(tmp_path):
         build_config(MPPIConfig, path)
 
 
+def test_smoothing_matches_autorally_filter_and_respects_limits():
+    cfg = MPPIConfig(rollouts=4, horizon=8)
+    mppi = MPPI(cfg, BicycleDynamics())
+    plan = np.array([[0.0, 0.65]] * 4 + [[0.5, 0.0]] * 4, dtype=np.float32)
+    mppi.plan.copy_(torch.tensor(plan))
+    mppi.history.copy_(torch.tensor([[0.1, 0.2], [0.2, 0.4]]))
+    padded = np.vstack([[[0.1, 0.2], [0.2, 0.4]], plan, plan[-1:], plan[-1:]])
+    taps = np.array([-3, 12, 17, 12, -3]) / 35.0
+    expected = np.stack([taps @ padded[i : i + 5] for i in range(8)])
+    expected = np.clip(expected, [cfg.steering_min, cfg.throttle_min], [cfg.steering_max, cfg.throttle_max])
+    mppi.smooth()
+    np.testing.assert_allclose(mppi.plan.numpy(), expected, atol=1e-6)
+    assert mppi.plan[:, 1].max().item() <= cfg.throttle_max  # the overshoot above 0.65 is clamped
+
+
 def test_bad_state_and_noise_are_clear_errors():
     mppi = MPPI(MPPIConfig(rollouts=8, horizon=5), BicycleDynamics())
     with pytest.raises(ControlError, match="7 values"):
