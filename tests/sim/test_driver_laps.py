@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -84,6 +85,21 @@ def test_minutes_at_eight_metres_per_second():
     assert driver.lap >= 10
     assert _inside(track, states[:, :2]).all() and clearance.min() > 0.3
     assert speeds.max() > 7.0
+
+
+REAL = Path(__file__).resolve().parents[2].parent / "shared" / "real"
+
+
+@pytest.mark.parametrize("direction", ["ccw", "cw"])
+def test_stays_on_the_real_marietta_survey(direction):
+    survey = REAL / "autorally" / "marietta" / "track_boundaries.npz"
+    if not survey.is_file():
+        pytest.skip("../shared/real not present: AutoRally's Marietta survey is needed")
+    track_pkg = pytest.importorskip("costmap_data.track")
+    track = track_pkg.load_track(survey)
+    driver, clearance, speeds, states = _drive(track, direction, 7.0, laps=2, seed=1)
+    assert driver.lap >= 2
+    assert _inside(track, states[:, :2]).all() and clearance.min() > 0.3
 
 
 def test_direction_of_travel():
