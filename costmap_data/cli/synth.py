@@ -65,16 +65,18 @@ def synth_command(
         console.print(result.message)
         return
     table = Table(title=f"synth: {out_dir}", show_edge=False)
-    for col in ("run", "frames", "target m/s", "mean m/s", "max m/s", "distance m", "bag"):
-        table.add_column(col, justify="left" if col in ("run", "bag") else "right")
+    table.add_column("run", no_wrap=True)
+    for col in ("frames", "target m/s", "mean m/s", "max m/s", "dist m"):
+        table.add_column(col, justify="right")
     for r in result.runs:
         if r.skipped:
-            table.add_row(r.name, str(r.frames), f"{r.target_speed:.1f}", "-", "-", "-", r.bag + " (kept)")
+            table.add_row(r.name + " (kept)", str(r.frames), f"{r.target_speed:.1f}", "-", "-", "-")
         else:
             table.add_row(r.name, str(r.frames), f"{r.target_speed:.1f}", f"{r.mean_speed:.2f}",
-                          f"{r.max_speed:.2f}", f"{r.distance_m:.0f}", r.bag)
+                          f"{r.max_speed:.2f}", f"{r.distance_m:.0f}")
     console.print(table)
-    console.print(f"survey: {out_dir / 'survey'}   rig: {out_dir / 'rig'}   truth: {out_dir / 'truth'}")
+    for sub in ("bags", "survey", "rig", "truth"):
+        console.print(f"  {sub + ':':<8} {out_dir / sub}", soft_wrap=True)
 
 
 def register(app: typer.Typer) -> None:
