@@ -36,6 +36,9 @@ class SyncConfig(StageConfig):
     offset_max_frames: int = Field(1200, ge=30, description="Most consecutive frames decoded for the estimate.")
     offset_reduce: int = Field(4, description="Image downscale factor for the offset estimate (1, 2, 4 or 8).")
     offset_frame_step: int = Field(3, ge=1, le=10, description="Image motion measured between frames k and k+step.")
+    offset_rows: tuple[float, float] = Field(
+        (0.0, 0.5), description="Band of image rows (fractions of the height) used for image motion: distant scenery."
+    )
     offset_lateral: bool = Field(
         False, description="Also regress image motion on sideways (slip) motion when estimating the offset."
     )

@@ -116,11 +116,13 @@ def load_survey_info(path: Path) -> SurveyInfo:
 
 @dataclass(frozen=True)
 class RigInfo:
-    """Lever arm of the GPS antenna ``base_p_gps`` (3,) m and ``imu_R_base`` (3, 3) from the extrinsics."""
+    """Lever arm of the GPS antenna ``base_p_gps`` (3,) m, ``imu_R_base`` and ``base_R_camera`` (optical frame,
+    None when unknown) (3, 3) from the extrinsics."""
 
     base_p_gps: F64
     imu_R_base: F64
     source: str
+    base_R_camera: F64 | None = None
 
 
 def load_rig_info(path: Path | None) -> RigInfo:
@@ -130,4 +132,5 @@ def load_rig_info(path: Path | None) -> RigInfo:
     from costmap_data.geometry.rig import load_extrinsics
 
     ext = load_extrinsics(Path(path))
-    return RigInfo(ext["T_base_gps"][:3, 3].copy(), ext["T_base_imu"][:3, :3].T.copy(), str(path))
+    return RigInfo(ext["T_base_gps"][:3, 3].copy(), ext["T_base_imu"][:3, :3].T.copy(), str(path),
+                   ext["T_base_camera"][:3, :3].copy())

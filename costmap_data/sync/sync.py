@@ -79,11 +79,14 @@ def _fingerprint_config(config: SyncConfig) -> dict[str, Any]:
 
 
 def gyro_yaw(raw: RawRun, mt: MapTrack, rig: RigInfo) -> tuple[np.ndarray, np.ndarray] | None:
-    """Relative yaw (rad) at the IMU stamps from the gyro alone: ``ψ' = (ω_y sin φ + ω_z cos φ) / cos θ``.
+    """The camera's relative pan angle (rad) at the IMU stamps, integrated from the gyro alone.
 
-    Roll ``φ`` and pitch ``θ`` come from the pose track. A gyro bias only adds a linear trend, which the
-    offset fit's intercept absorbs; white gyro noise integrates to a small random walk. So this yaw has
-    none of the slowly varying errors of a state estimate's heading, which bias the offset fit.
+    With the camera's mounting ``base_R_camera`` known, the rate is the gyro rotated into the optical frame,
+    about its y axis (image down): exactly the rotation that moves distant scenery sideways in the image. A
+    pitched-down camera also pans when the car rolls in a turn, and roll lags yaw rate, so using plain yaw would
+    bias the offset. Without extrinsics it is the yaw rate ``(ω_y sin φ + ω_z cos φ) / cos θ`` (roll ``φ`` and
+    pitch ``θ`` from the pose track). A gyro bias only adds a linear trend, which the offset fit's intercept
+    absorbs; so this signal has none of the slowly varying errors of a state estimate's heading.
     """
     imu = raw.series.get("imu")
     if imu is None or len(imu.get("stamp_ns", [])) < 10:
@@ -95,8 +98,11 @@ def gyro_yaw(raw: RawRun, mt: MapTrack, rig: RigInfo) -> tuple[np.ndarray, np.nd
     if ok.sum() < 10:
         return None
     ns, omega = ns[ok], omega[ok]
-    roll, pitch = _rot.rpy(at.quaternion[ok])[:, 0], _rot.rpy(at.quaternion[ok])[:, 1]
-    rate = (omega[:, 1] * np.sin(roll) + omega[:, 2] * np.cos(roll)) / np.cos(pitch)
+    if rig.base_R_camera is not None:
+        rate = -(omega @ rig.base_R_camera)[:, 1]  # about -y_optical: a left turn is positive, like yaw
+    else:
+        rpy = _rot.rpy(at.quaternion[ok])
+        rate = (omega[:, 1] * np.sin(rpy[:, 0]) + omega[:, 2] * np.cos(rpy[:, 0])) / np.cos(rpy[:, 1])
     t = (ns - ns[0]) * 1e-9
     yaw = np.concatenate([[0.0], np.cumsum(0.5 * (rate[1:] + rate[:-1]) * np.diff(t))])
     return ns, yaw
@@ -117,7 +123,17 @@ def _estimate(raw: RawRun, mt: MapTrack, config: SyncConfig, jumps: np.ndarray, 
     window = np.convolve(turn, np.ones(n), mode="valid")
     start = int(np.argmax(window))
     stop = start + n
-    images = (decode_gray(b, config.offset_reduce) for b in raw.images(start, stop))
+    lo, hi = config.offset_rows
+    if not 0.0 <= lo < hi <= 1.0:
+        from costmap_data.errors import ConfigError
+
+        raise ConfigError(f"offset_rows must be two fractions 0 <= top < bottom <= 1, got {config.offset_rows}")
+
+    def band(img: np.ndarray) -> np.ndarray:
+        h = img.shape[0]
+        return img[int(lo * h):max(int(hi * h), int(lo * h) + 8)]
+
+    images = (band(decode_gray(b, config.offset_reduce)) for b in raw.images(start, stop))
     step = config.offset_frame_step
     shifts, _ = horizontal_shifts(images, step)
     keep_pair = ~(jumps[start:stop - step] | jumps[start + step:stop])

@@ -34,9 +34,9 @@ def write_survey(path: Path) -> Path:
 
 
 def write_extrinsics(path: Path) -> Path:
-    """Extrinsics YAML with the GPS lever arm :data:`LEVER`."""
+    """Extrinsics YAML with the GPS lever arm :data:`LEVER` and a level, forward-looking camera (the panorama's)."""
     path.write_text(
-        "T_base_camera: {translation: [0.4, 0.0, 0.4], rotation_rpy: [-1.8850, 0.0, -1.5708]}\n"
+        "T_base_camera: {translation: [0.4, 0.0, 0.4], rotation_quaternion: [0.5, -0.5, 0.5, -0.5]}\n"
         f"T_base_gps: {{translation: [{LEVER[0]}, {LEVER[1]}, {LEVER[2]}], rotation_rpy: [0, 0, 0]}}\n"
     )
     return path
