@@ -133,7 +133,10 @@ class World:
     @classmethod
     def generate(cls, track: Any, seed: int) -> World:
         """Draw a world for ``track`` (anything with ``inner`` (N, 2) and ``outer`` (M, 2) map boundaries)."""
-        rng = np.random.default_rng([int(seed), 0x5CE9E])
+        def stream(part: int) -> np.random.Generator:  # one generator per part: editing one leaves the others
+            return np.random.default_rng([int(seed), 0x5CE9E, part])
+
+        rng = stream(0)
         inner = np.asarray(track.inner, dtype=np.float64)
         outer = np.asarray(track.outer, dtype=np.float64)
         # grain: fine speckle (stones, clods) plus a little mid-frequency texture
@@ -158,8 +161,10 @@ class World:
         track_radius = float(np.max(np.linalg.norm(outer - centre, axis=1)))
         r_lo = max(LANDMARK_RING[0], track_radius + 20.0)
         r_hi = r_lo + (LANDMARK_RING[1] - LANDMARK_RING[0])
-        landmarks = _landmarks(rng, centre, r_lo, r_hi)
-        jitter = rng.uniform(0.92, 1.08, 3)
+        landmarks = _landmarks(stream(1), centre, r_lo, r_hi)
+        rng = stream(2)
+        # dirt: brightness varies by world, hue only a little (it stays brown: red > green > blue)
+        jitter = rng.uniform(0.88, 1.12) * (1.0 + rng.uniform(-0.03, 0.03, 3))
         palette = {
             "dirt": tuple(float(v) for v in np.array([88.0, 118.0, 148.0]) * jitter),
             "loose_dirt": tuple(float(v) for v in np.array([78.0, 104.0, 126.0]) * jitter),
@@ -173,7 +178,7 @@ class World:
             "cloud_shadow": (190.0, 186.0, 184.0),
             "window": (70.0, 62.0, 55.0),
         }
-        field_ = periodic_noise(rng, CLOUD_TILE, 3.2)[..., 0].ravel()
+        field_ = periodic_noise(stream(3), CLOUD_TILE, 3.2)[..., 0].ravel()
         clouds = np.empty_like(field_)
         clouds[np.argsort(field_)] = np.arange(field_.size, dtype=np.float32) / field_.size  # uniform ranks
         return cls(seed=int(seed), grain=grain, patches=patches, tyre_marks=marks, landmarks=landmarks,
@@ -225,7 +230,7 @@ class Appearance:
     """Sun direction azimuth in map (rad, from +x towards +y)."""
     sun_elevation: float = 0.8
     """Sun elevation (rad)."""
-    haze_distance: float = 250.0
+    haze_distance: float = 800.0
     """Distance (m) at which ~63 % of the colour is haze."""
     vignetting: float = 0.25
     """Brightness loss at the image corners (0..1)."""
@@ -245,7 +250,7 @@ class Appearance:
             white_balance=_white_balance(float(rng.uniform(-0.08, 0.08)), float(rng.uniform(-0.03, 0.03))),
             sun_azimuth=float(rng.uniform(0, 2 * np.pi)),
             sun_elevation=float(rng.uniform(np.deg2rad(20), np.deg2rad(70))),
-            haze_distance=float(rng.uniform(150.0, 400.0)),
+            haze_distance=float(rng.uniform(400.0, 1500.0)),
             vignetting=float(rng.uniform(0.1, 0.35)),
             noise_sigma=float(rng.uniform(1.0, 4.0)),
             jpeg_quality=int(rng.integers(80, 96)),
