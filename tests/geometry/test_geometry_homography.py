@@ -97,3 +97,21 @@ def test_pixel_ground_points_project_back_to_pixel_centres(size: tuple[int, int]
     assert np.abs(uv - np.stack([u, v], -1)[seen]).max() < 0.05
     far = pixel_ground_points(rig.camera, camera_T_map, w, h, max_range=10.0)
     assert np.isfinite(far[..., 0]).sum() < seen.sum()
+
+
+def test_homography_at_network_input_size_follows_the_pixel_convention() -> None:
+    """img_H_map with the scaled K maps ground points to (u_full + 0.5) * s - 0.5 (docs/ARCHITECTURE.md)."""
+    rig = default_rig()
+    cam0 = replace(rig.camera, D=np.zeros(5), _rays={})
+    small = cam0.scaled(640, 512)
+    map_T_base = _pose()
+    camera_T_map = camera_T_map_of(map_T_base, rig.base_T_camera)
+    pts = _ground_points_ahead(map_T_base, 200)[:, :2]
+    uv_full, ok_f = apply_homography(img_H_map(cam0.K, camera_T_map), pts)
+    uv_small, ok_s = apply_homography(img_H_map(small.K, camera_T_map), pts)
+    assert ok_f.all() and ok_s.all()
+    np.testing.assert_allclose(uv_small, (uv_full + 0.5) * 0.5 - 0.5, atol=1e-9)
+    # and with distortion, the exact projection of the scaled camera obeys the same convention
+    uv_d_full, _ = project_ground(rig.camera, camera_T_map, pts)
+    uv_d_small, _ = project_ground(rig.camera.scaled(640, 512), camera_T_map, pts)
+    np.testing.assert_allclose(uv_d_small, (uv_d_full + 0.5) * 0.5 - 0.5, atol=1e-9)
