@@ -92,7 +92,11 @@ def train_command(
                 bar.update(task["id"], completed=e.step, loss=f"{e.loss:.4f}", ips=f"{e.images_per_s:.1f} img/s")
 
         result = train(data, run, cfg, resume=resume, progress=show)
-    if dist.main:
+    if dist.main and result.skipped:
+        score = f", best val score {result.best_score:.4f} at step {result.best_step}" if result.best_score else ""
+        console.print(f"up to date: {run} already holds this run ({result.steps} steps{score}); "
+                      "nothing to do (pass --resume --iterations N to train further)")
+    elif dist.main:
         best = f"best val score {result.best_score:.4f} at step {result.best_step}" if result.best_score is not None \
             else "no test split: no validation"
         console.print(f"trained {result.steps} steps (from {result.start_step}), last loss {result.last_loss:.4f}; "

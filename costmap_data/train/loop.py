@@ -31,7 +31,7 @@ import torch
 from torch.utils.data import DataLoader, Sampler
 
 from costmap_data.errors import ConfigError, TrainError
-from costmap_data.io import atomic_write_json, atomic_write_text
+from costmap_data.io import atomic_write_json, atomic_write_text, sha256_file
 from costmap_data.train.checkpoint import (
     BEST,
     CHECKPOINTS,
@@ -42,7 +42,7 @@ from costmap_data.train.checkpoint import (
     set_rng_state,
 )
 from costmap_data.train.config import Device, Schedule, TrainConfig
-from costmap_data.train.data import LabeledDataset, Split, seed_worker
+from costmap_data.train.data import LabeledDataset, Split, read_manifest, seed_worker
 from costmap_data.train.models import NetConfig, build_model, net_config
 
 METRICS = "metrics.csv"
@@ -82,6 +82,8 @@ class TrainResult:
     """Training loss of every step this call ran (start_step+1 .. steps), averaged over processes."""
     param_digests: list[str] = field(default_factory=list)
     """sha256 of the final parameters on each rank (all equal under DDP)."""
+    skipped: bool = False
+    """True when the run folder already held this run, complete: nothing was trained."""
 
 
 def learning_rate(step: int, cfg: TrainConfig) -> float:
@@ -243,24 +245,40 @@ def _validate(model: torch.nn.Module, ds: LabeledDataset, cfg: TrainConfig, dist
     return (1.0 - err / cnt if cnt else float("nan")), (lsum / lcnt if lcnt else float("nan"))
 
 
-def _check_resume(run_dir: Path, cfg: TrainConfig, resume: bool) -> dict[str, Any] | None:
+RUNTIME_FIELDS = frozenset({"workers", "threads", "device", "cache_mb", "tensorboard", "log_every"})
+"""Config fields that change how a run executes, not what it computes: they may differ between attempts."""
+
+
+def _check_resume(run_dir: Path, cfg: TrainConfig, resume: bool, data_sha: str) -> tuple[dict[str, Any] | None, bool]:
+    """(checkpoint to continue from or None, whether the run is already complete with these settings).
+
+    Without ``--resume`` a run folder holding the same settings is continued (an interrupted run resumes) or, when
+    complete, left alone (a repeated command is a no-op); other settings are refused. ``--resume`` continues with
+    changed settings (e.g. more ``iterations``), except the ones that define the run.
+    """
     last = run_dir / CHECKPOINTS / LAST
-    if not resume:
-        if last.exists():
-            raise TrainError("run folder already has checkpoints", path=run_dir,
-                             hint="pass --resume to continue it, or choose another --out")
-        return None
     if not last.exists():
-        raise TrainError("--resume but there is no checkpoints/last.pt", path=run_dir,
-                         hint="start the run without --resume")
+        if resume:
+            raise TrainError("--resume but there is no checkpoints/last.pt", path=run_dir,
+                             hint="start the run without --resume")
+        return None, False
     ckpt = load_checkpoint(last)
-    old = ckpt["config"]
+    old, new = ckpt["config"], cfg.model_dump(mode="json")
     for key in ("target", "preset", "batch_size", "seed"):
-        new = cfg.model_dump(mode="json")[key]
-        if old.get(key) != new:
-            raise ConfigError(f"--resume with {key}={new!r}, but the run was started with {old.get(key)!r}",
-                              path=last, hint=f"drop the {key} option or start a new run")
-    return ckpt
+        if old.get(key) != new[key]:
+            raise ConfigError(f"{key}={new[key]!r}, but the run in this folder was started with {old.get(key)!r}",
+                              path=last, hint=f"drop the {key} option or choose another --out")
+    if ckpt.get("data_sha256") not in (None, data_sha):
+        raise TrainError("the run in this folder was trained on other data (DATA/manifest.json differs)",
+                         path=run_dir, hint="choose another --out, or delete the run folder to retrain")
+    if resume:
+        return ckpt, False
+    changed = [f"{k}: {old.get(k)!r} -> {new[k]!r}" for k in sorted(new)
+               if k not in RUNTIME_FIELDS and old.get(k) != new[k]]
+    if changed:
+        raise TrainError(f"the run folder holds a run with other settings ({'; '.join(changed)})", path=run_dir,
+                         hint="pass --resume to continue it with the new settings, or choose another --out")
+    return ckpt, int(ckpt["step"]) >= int(new["iterations"])
 
 
 def train(data_dir: Path, run_dir: Path, config: TrainConfig, *, resume: bool = False,
@@ -291,7 +309,11 @@ def train(data_dir: Path, run_dir: Path, config: TrainConfig, *, resume: bool = 
 def _train(data_dir: Path, run_dir: Path, cfg: TrainConfig, resume: bool, progress: Progress | None,
            net: NetConfig | None, dist: DistInfo, device: torch.device) -> TrainResult:
     assert cfg.iterations is not None and cfg.val_every is not None and cfg.checkpoint_every is not None
-    ckpt = _check_resume(run_dir, cfg, resume)
+    data_sha = sha256_file(read_manifest(data_dir).path)
+    ckpt, done = _check_resume(run_dir, cfg, resume, data_sha)
+    if done and ckpt is not None:
+        return TrainResult(run_dir, int(ckpt["step"]), int(ckpt["step"]), float("nan"), ckpt.get("best_score"),
+                           ckpt.get("best_step"), None, dist.world_size, skipped=True)
     netcfg = NetConfig.model_validate(ckpt["model_config"]) if ckpt else (net or net_config(cfg.preset, cfg.target))
     train_ds = LabeledDataset(data_dir, Split.train, cfg.target, netcfg.input_size, augment=True,
                               wb_sigma=cfg.wb_sigma, wb_clip=cfg.wb_clip, seed=cfg.seed, cache_mb=cfg.cache_mb)
@@ -331,7 +353,8 @@ def _train(data_dir: Path, run_dir: Path, cfg: TrainConfig, resume: bool, progre
     def payload(step: int) -> dict[str, Any]:
         return {"model": model.state_dict(), "optimizer": optimizer.state_dict(), "step": step, "rng": rng_state(),
                 "config": cfg.model_dump(mode="json"), "model_config": netcfg.model_dump(mode="json"),
-                "normalization": train_ds.norm.to_dict(), "best_score": best_score, "best_step": best_step}
+                "normalization": train_ds.norm.to_dict(), "best_score": best_score, "best_step": best_step,
+                "data_sha256": data_sha}
 
     sampler = StepBatchSampler(len(train_ds), cfg.batch_size, cfg.seed, start_step, cfg.iterations,
                                dist.rank, dist.world_size)

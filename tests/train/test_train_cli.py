@@ -23,10 +23,13 @@ def trained_run(labeled_data: Path, tmp_path_factory: pytest.TempPathFactory) ->
     cfg = root / "train.yaml"
     cfg.write_text("threads: 1\ntensorboard: false\nlr: 0.003\nwarmup: 2\nval_every: 6\n")
     run = root / "run"
-    res = runner.invoke(app, ["train", str(labeled_data), "--out", str(run), "--preset", "tiny", "--iterations",
-                              "6", "--workers", "0", "--config", str(cfg)])
+    args = ["train", str(labeled_data), "--out", str(run), "--preset", "tiny", "--iterations", "6", "--workers", "0",
+            "--config", str(cfg)]
+    res = runner.invoke(app, args)
     assert res.exit_code == 0, res.output
     assert "trained 6 steps" in res.output and "best val score" in res.output
+    again = runner.invoke(app, args)  # the same command again is a no-op
+    assert again.exit_code == 0 and "up to date" in again.output, again.output
     return run
 
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import json
+import shutil
 from pathlib import Path
 
 import pytest
@@ -109,7 +110,7 @@ def test_resume_continues_exactly_like_an_uninterrupted_run(labeled_data: Path, 
     with pytest.raises(_Interrupt):
         train(labeled_data, tmp_path / "cut", cfg, progress=crash)
     assert load_checkpoint(tmp_path / "cut" / "checkpoints" / "last.pt")["step"] == 6
-    res = train(labeled_data, tmp_path / "cut", cfg, resume=True)
+    res = train(labeled_data, tmp_path / "cut", cfg)  # the same command again: it resumes by itself
     assert res.start_step == 6
     assert res.losses == pytest.approx(ref.losses[6:], rel=1e-5, abs=1e-7)
     assert res.best_score == pytest.approx(ref.best_score, abs=1e-6)
@@ -138,17 +139,26 @@ def test_non_finite_loss_stops_and_keeps_the_last_good_checkpoint(
     assert load_checkpoint(run / "checkpoints" / "last.pt")["step"] == 4
 
 
-def test_resume_and_overwrite_mistakes_are_refused(labeled_data: Path, tmp_path: Path) -> None:
+def test_repeat_is_a_no_op_and_mistakes_are_refused(labeled_data: Path, tmp_path: Path) -> None:
     run = tmp_path / "run"
     with pytest.raises(TrainError, match="no checkpoints/last.pt"):
         train(labeled_data, run, _cfg(iterations=2), resume=True)
     train(labeled_data, run, _cfg(iterations=2, val_every=2))
-    with pytest.raises(TrainError, match="already has checkpoints"):
-        train(labeled_data, run, _cfg(iterations=2))
+    before = (run / "metrics.csv").read_text()
+    again = train(labeled_data, run, _cfg(iterations=2, val_every=2, workers=1))  # runtime fields may differ
+    assert again.skipped and again.steps == 2 and (run / "metrics.csv").read_text() == before
+    with pytest.raises(TrainError, match=r"other settings \(lr: 0.003 -> 0.01\)"):
+        train(labeled_data, run, _cfg(iterations=2, val_every=2, lr=0.01))
     with pytest.raises(ConfigError, match="target='imageplane'"):
         train(labeled_data, run, _cfg(iterations=4, target="imageplane"), resume=True)
     with pytest.raises(TrainError, match="already has 2 of 2 iterations"):
-        train(labeled_data, run, _cfg(iterations=2), resume=True)
+        train(labeled_data, run, _cfg(iterations=2, val_every=2), resume=True)
+    manifest = labeled_data / "manifest.json"
+    other = tmp_path / "other"
+    shutil.copytree(labeled_data, other)
+    (other / "manifest.json").write_text(manifest.read_text().replace('"date": null', '"date": "2017-01-01"'))
+    with pytest.raises(TrainError, match="trained on other data"):
+        train(other, run, _cfg(iterations=2, val_every=2))
 
 
 def test_no_data_is_a_clear_error(tmp_path: Path) -> None:
