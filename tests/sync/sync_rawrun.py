@@ -1,9 +1,9 @@
 """Write a fabricated raw run (``DATA/raw/<run>/``) and a GeoJSON survey for the sync stage tests.
 
 The run follows :mod:`sync_fabricate`'s analytic drive: IMU 200 Hz, GPS 10 Hz (antenna on a lever arm, 1 cm
-noise, optional dropout), a state estimate at 50 Hz in an ``odom`` frame rotated and shifted from ``map`` (with slowly varying errors), and
-30 Hz camera frames (160x96 JPEGs of a wrap-around panorama turned by the true yaw) whose header stamps run
-``offset_ns`` ahead of the true capture time, with an optional camera clock jump.
+noise, optional dropout), a state estimate at 50 Hz in an ``odom`` frame rotated and shifted from ``map``
+(slowly varying errors), and 30 Hz camera frames (160x96 JPEGs of a wrap-around panorama turned by the true
+yaw) whose header stamps run ``offset_ns`` ahead of the true capture time, with an optional camera clock jump.
 """
 
 from __future__ import annotations

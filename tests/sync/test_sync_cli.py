@@ -11,7 +11,7 @@ from costmap_data.cli.main import app
 
 
 def test_cli_syncs_a_run_and_says_so(tmp_path: Path) -> None:
-    write_raw_run(tmp_path / "data" / "raw" / "a", seconds=6.0)
+    write_raw_run(tmp_path / "data" / "raw" / "a", seconds=4.0)
     survey = write_survey(tmp_path / "t.geojson")
     res = CliRunner().invoke(app, ["sync", str(tmp_path / "data"), "--survey", str(survey),
                                    "--camera-offset-ms", "0", "--max-gap-ms", "60"])

@@ -7,8 +7,6 @@ resolution (the same pixel scale as a 1280x1024 camera decoded at 1/4).
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 import pytest
 
@@ -16,7 +14,7 @@ from costmap_data.sync import _rot
 
 pytestmark = pytest.mark.slow
 
-DURATION_S = 14.0
+DURATION_S = 12.0
 
 
 @pytest.fixture(scope="module")

@@ -57,7 +57,7 @@ def test_phase_correlation_measures_the_rendered_rotation_without_bias() -> None
 
 @pytest.mark.parametrize(("offset_ms", "step"), [(25.0, 3), (-40.0, 1)])
 def test_injected_offset_is_recovered_within_5ms(offset_ms: float, step: int) -> None:
-    stamp_ns, frames, pose_ns, pose_yaw = _data(int(offset_ms * 1e6))
+    stamp_ns, frames, pose_ns, pose_yaw = _data(int(offset_ms * 1e6), seconds=20.0)
     shift, _ = horizontal_shifts(frames, step)
     est = estimate_offset(stamp_ns, shift, pose_ns, pose_yaw, step=step)
     assert abs(est.offset_ns / 1e6 - offset_ms) < 5.0
