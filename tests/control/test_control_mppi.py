@@ -17,6 +17,15 @@ from costmap_data.sim.vehicle import step
 HALF_WIDTH = 1.25
 
 
+@pytest.fixture(autouse=True)
+def _one_torch_thread():
+    """Tiny tensors: one intra-op thread (OpenMP workers stall on this shared 2-core machine); restored after."""
+    previous = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(previous)
+
+
 def corridor(ppm: float = 10.0) -> MapCostSampler:
     """A straight track along +x, 2.5 m wide: channel0 = |y| / 1.25 (0 centre, 1 boundary), capped at 2.5."""
     xs = np.arange(-10.0, 100.0, 1.0 / ppm)

@@ -21,6 +21,15 @@ from costmap_data.sim.vehicle import (
 P = VehicleParams()
 
 
+@pytest.fixture(autouse=True)
+def _one_torch_thread():
+    """Tiny tensors: one intra-op thread (OpenMP workers stall on this shared 2-core machine); restored after."""
+    previous = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(previous)
+
+
 def _circle_run(speed: float, radius: float = 4.5, dt: float = 0.005, seconds: float = 12.0) -> np.ndarray:
     """Track a circle of ``radius`` CCW at ``speed`` with full steering authority; returns (radius, vx) per step."""
     s = np.array([radius, 0.0, math.pi / 2, 0.0, speed, 0.0, speed / radius])
