@@ -6,19 +6,21 @@ frame of the rollout states (metres). Two are provided:
 - :class:`MapCostSampler`: an AutoRally ``channel0`` raster in ``map`` (a :class:`costmap_data.track.CostMap`),
   bilinear between pixel centres ``(xmin + (c + 0.5) / ppm, ymin + (r + 0.5) / ppm)``. (AutoRally itself reads its
   texture with point filtering; bilinear gives MPPI a smoother signal and agrees at pixel centres.)
-  Both samplers are one ``grid_sample`` call on a raster padded with the outside value.
 - :class:`BodyFrameCostSampler`: a network's 128 x 160 top-down map in the vehicle-centric grid of
   docs/ARCHITECTURE.md, taken at a pose ``(x0, y0, yaw0)`` in the rollouts' frame; rollout points are moved into
   that pose's body frame and looked up there. Points beside or beyond the map cost ``outside_value`` (1 = "no
   track"); points behind the bottom row (the vehicle) reuse the bottom row, because the back sample point of the
   car lies behind the vehicle.
 
+Both are one ``grid_sample`` call on the raster padded with its outside value (no masks, no gathers).
+
 Running cost (paper eq. 3, AutoRally's conventions where the paper is silent), for states ``(T, K, 7)``:
-``q_t = w1 C_M + w2 (vx - vd)^2 + w3 discount^t I_crash + w4 (vy / max(|vx|, v_min))^2`` where ``C_M`` is the mean
-(or max) of the track cost at the points ``track_point_offset`` ahead of and behind the centre of gravity along
-the heading, and ``I_crash`` is 1 from the first step at which either point's cost reaches ``crash_threshold``,
-|roll| exceeds ``max_roll``, |yaw rate| exceeds ``max_yaw_rate`` or the slip angle exceeds ``max_slip_angle``
-(AutoRally keeps the flag set for the rest of the rollout). ``t`` counts from 1 for the first predicted state.
+``q_t = w1 C_M + w2 (vx - vd)^2 + w3 discount^t I_crash + w4 (vy / max(|vx|, v_min))^2``. ``C_M`` is the mean
+(AutoRally: ``(|C(front)| + |C(back)|) / 2``; or the max) of the track cost at the points ``track_point_offset``
+ahead of and behind the centre of gravity along the heading. ``I_crash`` is 1 from the first step at which either
+point's cost reaches ``crash_threshold``, |roll| exceeds ``max_roll``, |yaw rate| exceeds ``max_yaw_rate`` or the
+slip angle exceeds ``max_slip_angle`` (AutoRally keeps the flag set for the rest of the rollout). ``t`` counts
+from 1 for the first predicted state.
 """
 
 from __future__ import annotations
