@@ -108,7 +108,7 @@ class MPPIConfig(StageConfig):
     )
     seed: int = Field(default=0, ge=0, description="Seed of the exploration noise.")
     compile: bool = Field(
-        default=False, description="torch.compile the dynamics step (helps on some machines; optional)."
+        default=False, description="torch.compile the bicycle step when MPPI builds its own dynamics (~3x, ~20 s once)."
     )
     threads: int | None = Field(
         default=1,
