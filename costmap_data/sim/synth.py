@@ -463,6 +463,7 @@ def synth(out: Path, config: SynthConfig, progress: ProgressFn | None = None) ->
     if record.up_to_date:
         return SynthResult(out=out, skipped=True, message=record.skip_message,
                            runs=[_skipped_summary(out, config, i, p) for i, p in enumerate(plans)])
+    _remove_stale_runs(out, record.previous, {p[0] for p in plans})
     record.begin()
     world = build_world(config)
     if not record.item_done("survey"):
@@ -527,6 +528,27 @@ def _run_pool(out: Path, config: SynthConfig, world: World, todo: list[int], pla
             if pending:
                 drain(0.2)
         drain(0.0)
+
+
+def _remove_stale_runs(out: Path, previous: dict[str, Any] | None, keep: set[str]) -> None:
+    """Delete the bags and truth files an earlier ``synth`` recorded in ``OUT/stage.json`` for runs that are not in
+    the current plan (fewer runs, another seed or speed range), so ``OUT/bags`` holds exactly this world."""
+    import shutil
+
+    if not previous or previous.get("stage") != STAGE:
+        return
+    root = out.resolve()
+    for name, entry in previous.get("items", {}).items():
+        if name == "survey" or name in keep:
+            continue
+        for rel in entry.get("outputs", []):
+            path = (out / rel).resolve()
+            if root not in path.parents:
+                continue  # never outside OUT
+            if path.is_dir():
+                shutil.rmtree(path)
+            elif path.exists():
+                path.unlink()
 
 
 def _skipped_summary(out: Path, config: SynthConfig, index: int, plan: tuple[str, str, float]) -> RunSummary:

@@ -65,6 +65,10 @@ def test_repeat_is_a_noop_and_a_lost_run_is_redone(tmp_path: Path) -> None:
     # a changed config starts afresh
     changed = synth(out, small(jpeg_quality=70))
     assert not changed.skipped and bag_hashes(out) != before
+    # runs of an earlier plan that the new one does not have are removed: OUT holds exactly this world
+    fewer = synth(out, small(jpeg_quality=70, runs=1))
+    assert sorted(bag_hashes(out)) == [f"{fewer.runs[0].name}.bag"]
+    assert sorted(p.name for p in (out / "truth").iterdir()) == [f"{fewer.runs[0].name}.h5"]
 
 
 def test_worker_pool_writes_the_same_bytes(tmp_path: Path) -> None:
