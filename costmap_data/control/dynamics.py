@@ -166,7 +166,8 @@ class AutoRallyNNDynamics:
         """States (T, K, 7) after each of ``controls`` (T, K, 2) from ``state`` (7,); same result as T ``step``s.
 
         Faster than stepping: each step writes into preallocated per-component buffers with fused
-        multiply-adds, and the (T, K, 7) result is assembled once at the end.
+        multiply-adds, and the result is assembled once at the end, component-major: it is a (T, K, 7) view of a
+        contiguous (7, T, K) tensor, which is the layout the batched cost evaluation reads.
         """
         t_steps, k = controls.shape[:2]
         dev, dtype = controls.device, controls.dtype
@@ -187,7 +188,10 @@ class AutoRallyNNDynamics:
             torch.addcmul(y, vx, sin_y, value=dt, out=ys[t]).addcmul_(vy, cos_y, value=dt)
             torch.add(yaw, d[:, 3], alpha=dt, out=yaws[t])
             torch.add(d, deriv, alpha=dt, out=dyn[t])
-        return torch.cat([xs[..., None], ys[..., None], yaws[..., None], dyn], dim=-1)
+        out = torch.empty((STATE_DIM, t_steps, k), device=dev, dtype=dtype)
+        out[0], out[1], out[2] = xs, ys, yaws
+        out[3:].copy_(dyn.permute(2, 0, 1))
+        return out.permute(1, 2, 0)
 
 
 def _step_loop(dynamics: Any, state: torch.Tensor, controls: torch.Tensor, dt: float) -> torch.Tensor:
