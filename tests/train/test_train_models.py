@@ -28,9 +28,10 @@ ALL = [(p, t) for p in Preset for t in Target]
 
 
 def _structural_copy(cfg: NetConfig) -> nn.Module:
-    """The same layer geometry with 1-channel mean filters, no ReLU and average pooling, in float64.
+    """The same layer geometry with 1-channel mean filters, no ReLU and average pooling (float32 suffices:
 
-    Every input pixel inside an output pixel's receptive field then has a strictly positive gradient.
+    the smallest gradient, ~9^-14, is far above float32's underflow); every input pixel inside an output pixel's
+    receptive field then has a strictly positive gradient.
     """
     one = NetConfig(
         input_size=cfg.input_size,
@@ -39,7 +40,7 @@ def _structural_copy(cfg: NetConfig) -> nn.Module:
         width=1,
         dilations=cfg.dilations,
     )
-    model = build_model(one).double()
+    model = build_model(one)
     for name, module in list(model.features.named_children()):
         if isinstance(module, nn.ReLU):
             model.features._modules[name] = nn.Identity()
@@ -57,7 +58,7 @@ def _influence(cfg: NetConfig, row: int, col: int) -> torch.Tensor:
     """(H_in, W_in) bool: input pixels with a non-zero gradient on native output pixel (row, col)."""
     model = _structural_copy(cfg)
     w, h = cfg.input_size
-    x = torch.ones(1, 3, h, w, dtype=torch.float64, requires_grad=True)
+    x = torch.ones(1, 3, h, w, requires_grad=True)
     model(x)[0, 0, row, col].backward()
     assert x.grad is not None
     return x.grad[0].abs().sum(0) > 0
@@ -66,10 +67,10 @@ def _influence(cfg: NetConfig, row: int, col: int) -> torch.Tensor:
 @pytest.mark.parametrize(("preset", "target"), ALL)
 def test_output_shape_is_160x128_for_every_preset(preset: Preset, target: Target) -> None:
     cfg = net_config(preset, target)
-    model = build_model(cfg)
+    model = build_model(cfg).to("meta")  # shapes only, no arithmetic
     w, h = cfg.input_size
     with torch.no_grad():
-        y = model(torch.zeros(1, 3, h, w))
+        y = model(torch.zeros(1, 3, h, w, device="meta"))
     assert y.shape == (1, 1, 128, 160)
     assert cfg.native_size == (w // 4, h // 4)
 
@@ -129,8 +130,8 @@ def test_analytic_flops_and_params_match_torch(preset: Preset, target: Target) -
     assert count_params(cfg) == sum(p.numel() for p in model.parameters())
     w, h = cfg.input_size
     counter = FlopCounterMode(display=False)
-    with counter, torch.no_grad():
-        model(torch.zeros(1, 3, h, w))
+    with counter, torch.no_grad():  # on the meta device: the counter sees every op's shapes, nothing is computed
+        model.to("meta")(torch.zeros(1, 3, h, w, device="meta"))
     assert count_flops(cfg) == counter.get_total_flops()
 
 
