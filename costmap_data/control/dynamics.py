@@ -195,11 +195,12 @@ class AutoRallyNNDynamics:
 
 
 def _step_loop(dynamics: Any, state: torch.Tensor, controls: torch.Tensor, dt: float) -> torch.Tensor:
-    """States (T, K, 7) from T calls of ``dynamics.step`` (the generic rollout)."""
+    """States (T, K, 7) from T calls of ``dynamics.step`` (the generic rollout), as a view of a component-major
+    (7, T, K) tensor like :meth:`AutoRallyNNDynamics.rollout`."""
     t_steps, k = controls.shape[:2]
-    states = torch.empty((t_steps, k, STATE_DIM), device=controls.device, dtype=controls.dtype)
+    out = torch.empty((STATE_DIM, t_steps, k), device=controls.device, dtype=controls.dtype)
     s = state.expand(k, STATE_DIM).contiguous()
     for t in range(t_steps):
         s = dynamics.step(s, controls[t], dt)
-        states[t] = s
-    return states
+        out[:, t] = s.t()
+    return out.permute(1, 2, 0)
