@@ -47,35 +47,18 @@ class DatumLike(Protocol):
     alt: float
 
 
-def _ecef_to_enu_matrix(lat_deg: float, lon_deg: float) -> F64:
-    lat, lon = np.radians(lat_deg), np.radians(lon_deg)
-    sl, cl, sp, cp = np.sin(lon), np.cos(lon), np.sin(lat), np.cos(lat)
-    return np.array([[-sl, cl, 0.0], [-sp * cl, -sp * sl, cp], [cp * cl, cp * sl, sp]])
-
-
 def gps_to_map(lat: F64, lon: F64, alt: F64, datum: DatumLike) -> F64:
     """WGS84 fixes (N,) degrees / metres → ``map`` ENU positions (N, 3) m at ``datum``.
 
-    Uses :class:`costmap_data.geometry.geodesy.LocalENU` when that module is installed, otherwise the same
-    computation here: pyproj geodetic (EPSG:4979) → geocentric (EPSG:4978), then the exact ECEF→ENU rotation.
+    Through :class:`costmap_data.geometry.geodesy.LocalENU` (pyproj: geodetic → geocentric → topocentric ENU
+    at the datum, exact; no flat-earth shortcut).
     """
-    lat = np.asarray(lat, dtype=np.float64)
-    lon = np.asarray(lon, dtype=np.float64)
-    alt = np.asarray(alt, dtype=np.float64)
-    try:
-        from costmap_data.geometry.geodesy import LocalENU
-    except ImportError:
-        LocalENU = None  # noqa: N806  (module of another subpackage, not landed yet)
-    if LocalENU is not None:
-        e, n, u = LocalENU(datum).to_enu(lat, lon, alt)
-        return np.stack([np.asarray(e), np.asarray(n), np.asarray(u)], axis=-1).astype(np.float64)
-    from pyproj import Transformer
+    from costmap_data.geometry.geodesy import Datum, LocalENU
 
-    tr = Transformer.from_crs("EPSG:4979", "EPSG:4978", always_xy=True)
-    x, y, z = tr.transform(lon, lat, alt)
-    x0, y0, z0 = tr.transform(datum.lon, datum.lat, datum.alt)
-    d = np.stack([np.asarray(x) - x0, np.asarray(y) - y0, np.asarray(z) - z0], axis=-1)
-    return d @ _ecef_to_enu_matrix(datum.lat, datum.lon).T
+    enu = LocalENU(Datum(float(datum.lat), float(datum.lon), float(datum.alt)))
+    e, n, u = enu.to_enu(np.asarray(lat, dtype=np.float64), np.asarray(lon, dtype=np.float64),
+                         np.asarray(alt, dtype=np.float64))
+    return np.stack([np.asarray(e), np.asarray(n), np.asarray(u)], axis=-1).astype(np.float64)
 
 
 def fix_weights(

@@ -87,8 +87,8 @@ def estimate_yaw_offset(imu: ImuSeries, gps: GpsFixes, window_s: float = 3.0, *,
     windows.
     """
     t0 = int(imu.stamp_ns[0])
-    ti = (imu.stamp_ns - t0) * 1e-9
-    tg = (gps.stamp_ns - t0) * 1e-9
+    ti = ((imu.stamp_ns - t0) * 1e-9).astype(np.float64)
+    tg = ((gps.stamp_ns - t0) * 1e-9).astype(np.float64)
     inside = (tg >= ti[0]) & (tg <= ti[-1])
     tg, pg = tg[inside], gps.position[inside, :2]
     d_all = _imu_displacement_in_world(imu, ti)

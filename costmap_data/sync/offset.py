@@ -144,7 +144,7 @@ def horizontal_shifts(images: Iterable[F64], step: int = 1) -> tuple[F64, F64]:
     for img in images:
         cur = np.asarray(img, dtype=np.float64)
         if window is None:
-            window = cv2.createHanningWindow((cur.shape[1], cur.shape[0]), cv2.CV_64F)
+            window = np.asarray(cv2.createHanningWindow((cur.shape[1], cur.shape[0]), cv2.CV_64F), np.float64)
             shape = (cur.shape[0], cur.shape[1])
         if cur.shape != shape:
             raise SyncError(f"images change size within a run ({shape} then {cur.shape})")
@@ -215,7 +215,7 @@ def estimate_offset(
         raise SyncError(f"need one shift per frame pair (k, k+{step}): {len(frame_ns)} frames, "
                         f"{len(shift_px)} shifts")
     base = int(pose_ns[0])
-    tp = (np.asarray(pose_ns, dtype=np.int64) - base) * 1e-9
+    tp = ((np.asarray(pose_ns, dtype=np.int64) - base) * 1e-9).astype(np.float64)
     signals: list[tuple[F64, F64]] = []
     yaw = np.asarray(pose_yaw, dtype=np.float64)
     rate = finite_difference(pose_ns, yaw[:, None])[:, 0] if pose_yaw_rate is None else np.asarray(pose_yaw_rate)
@@ -225,7 +225,7 @@ def estimate_offset(
         lat_v = (finite_difference(pose_ns, lat[:, None])[:, 0] if pose_lateral_velocity is None
                  else np.asarray(pose_lateral_velocity, dtype=np.float64))
         signals.append((lat, lat_v))
-    tf = (frame_ns - base) * 1e-9
+    tf = ((frame_ns - base) * 1e-9).astype(np.float64)
     ta, tb = tf[:-step], tf[step:]
     dt = tb - ta
     med = float(np.median(dt)) if len(dt) else 0.0

@@ -42,18 +42,18 @@ def _exp(rotvec: F64) -> F64:
 
 
 def _integrate(q0: F64, omega: F64, dt: F64) -> F64:
-    """Attitudes (N, 4) from ``q0`` by the body rates (N, 3) rad/s held over ``dt`` (N-1,) s (midpoint rule)."""
-    steps = _exp(0.5 * (omega[1:] + omega[:-1]) * dt[:, None]).tolist()
-    out = np.empty((len(omega), 4))
-    x, y, z, w = (float(v) for v in q0)
-    out[0] = (x, y, z, w)
-    for k, (bx, by, bz, bw) in enumerate(steps, start=1):
-        x, y, z, w = (w * bx + x * bw + y * bz - z * by, w * by - x * bz + y * bw + z * bx,
-                      w * bz + x * by - y * bx + z * bw, w * bw - x * bx - y * by - z * bz)
-        n = (x * x + y * y + z * z + w * w) ** 0.5
-        x, y, z, w = x / n, y / n, z / n, w / n
-        out[k] = (x, y, z, w)
-    return out
+    """Attitudes (N, 4) from ``q0`` by the body rates (N, 3) rad/s held over ``dt`` (N-1,) s (midpoint rule).
+
+    The running product ``q0 ⊗ δ1 ⊗ … ⊗ δk`` is a prefix scan (Hillis–Steele: log2 N vectorised products,
+    valid because the quaternion product is associative), renormalised at the end.
+    """
+    prod = np.concatenate([np.asarray(q0, dtype=np.float64)[None, :],
+                           _exp(0.5 * (omega[1:] + omega[:-1]) * dt[:, None])])
+    shift = 1
+    while shift < len(prod):
+        prod[shift:] = _rot.mul(prod[:-shift], prod[shift:])
+        shift *= 2
+    return _rot.normalize(prod)
 
 
 def local_linear_smooth(values: F64, sigma_samples: float, weights: F64 | None = None) -> F64:
@@ -61,17 +61,24 @@ def local_linear_smooth(values: F64, sigma_samples: float, weights: F64 | None =
 
     ``weights`` (N,) weigh the samples (e.g. ``1/σ²``; zero: no sample there); default all ones.
     """
-    from scipy.ndimage import gaussian_filter1d
+    from scipy.signal import fftconvolve
 
     n = len(values)
     x = np.arange(n, dtype=np.float64)
     w = np.ones(n) if weights is None else np.asarray(weights, dtype=np.float64)
-    kw = {"sigma": sigma_samples, "axis": 0, "mode": "constant", "cval": 0.0, "truncate": 4.0}
-    s0 = np.maximum(gaussian_filter1d(w, **kw), 1e-300)
-    s1 = gaussian_filter1d(w * x, **kw)
-    s2 = gaussian_filter1d(w * x * x, **kw)
-    sy = gaussian_filter1d(values * w[:, None], **kw)
-    sxy = gaussian_filter1d(values * (w * x)[:, None], **kw)
+    half = int(np.ceil(4.0 * sigma_samples))
+    kernel = np.exp(-0.5 * (np.arange(-half, half + 1) / sigma_samples) ** 2)
+    kernel /= kernel.sum()
+
+    def gauss(a: F64) -> F64:  # zero padding outside the samples; FFT because kernels span thousands of samples
+        k = kernel if a.ndim == 1 else kernel[:, None]
+        return np.asarray(fftconvolve(a, k, mode="same", axes=0))
+
+    s0 = np.maximum(gauss(w), 1e-300)
+    s1 = gauss(w * x)
+    s2 = gauss(w * x * x)
+    sy = gauss(values * w[:, None])
+    sxy = gauss(values * (w * x)[:, None])
     # local line a + b (x - x_k) evaluated at x_k, with centred moments for conditioning
     m1 = s1 / s0 - x
     c2 = s2 / s0 - 2 * x * (s1 / s0) + x * x - m1 * m1
