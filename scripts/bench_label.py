@@ -2,10 +2,13 @@
 """Benchmark of the labelling stage against its raw library floor, measured in the same run.
 
 Floor: the bare OpenCV calls that any labeller of these targets must make per frame, one ``cv2.warpAffine``
-(top-down 160x128 from the survey raster) and one ``cv2.remap`` (image-plane 160x128) of a 1-channel raster.
-Measured: (a) the target builder (both targets, known masks, homographies), (b) + masks, (c) the whole
-``label_run`` (targets, masks, JPEG pass-through from raw shards, HDF5 labelled shards written), all frames/s
-and as ratios to the floor. Prints a Markdown table for BENCHMARKS.md.
+(top-down 160x128 from the survey raster) and one ``cv2.warpPerspective`` (image-plane 160x128 through the
+frame's flat-ground homography, the paper's method without lens distortion) of the 1-channel raster, at the
+benchmark's own poses. Also shown: the same with ``cv2.remap`` for the image plane (what exact distortion needs).
+Measured: (a) the target builder (both targets, known masks, homographies), (b) the score + loss masks of both
+targets, (c) the whole ``label_run`` as the stage calls it (rig and survey loaded once by the stage; targets,
+masks, JPEG bytes passed through from the raw shards, HDF5 labelled shards written and hashed), all frames/s and
+as ratios to the floor. Prints a Markdown table for BENCHMARKS.md.
 
     .venv/bin/python scripts/bench_label.py [--frames 400]
 """
@@ -55,16 +58,35 @@ def main() -> None:
         t[:2, 3] = centre[i]
         poses.append(t)
 
-    # Floor: the bare warps of the same sizes from the same raster.
+    # Floor: the bare warps of the same sizes from the same raster, at the same poses.
     raster = np.clip(survey.costmap.channel0, 0, 1).astype(np.float32)
-    m = raster_affine(survey.costmap)
-    mapx = np.random.default_rng(0).uniform(0, raster.shape[1] - 1, (128, 160)).astype(np.float32)
-    mapy = np.random.default_rng(1).uniform(0, raster.shape[0] - 1, (128, 160)).astype(np.float32)
+    a3 = np.vstack([raster_affine(survey.costmap), [0.0, 0.0, 1.0]])  # map (x, y, 1) -> raster (col, row, 1)
+    out_k = np.asarray(builder.output_camera.K)
+    td_affines, ip_homs, ip_maps = [], [], []
+    for p in poses:
+        # top-down: output pixel -> raster, as the builder composes it
+        yaw = np.arctan2(p[1, 0], p[0, 0])
+        mb = np.array([[np.cos(yaw), -np.sin(yaw), p[0, 3]], [np.sin(yaw), np.cos(yaw), p[1, 3]], [0, 0, 1]])
+        res, (gw, gh) = cfg.td_resolution, cfg.td_size
+        td = np.array([[0.0, -res, (gh - 1) * res], [-res, 0.0, (gw - 1) / 2 * res], [0.0, 0.0, 1.0]])
+        td_affines.append((a3 @ mb @ td)[:2])
+        # image plane: output pixel -> raster through the undistorted flat-ground homography
+        h_map = np.asarray(builder.homographies(p)[0])
+        ip_homs.append(a3 @ np.linalg.inv(out_k @ np.linalg.inv(builder.input_camera.K) @ h_map))
+        pts, _ = builder.ground_points(p)
+        ip_maps.append(((a3[0, 0] * pts[..., 0] + a3[0, 2]).astype(np.float32),
+                        (a3[1, 1] * pts[..., 1] + a3[1, 2]).astype(np.float32)))
+    flags = cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP
     t0 = time.perf_counter()
-    for _ in poses:
-        cv2.warpAffine(raster, m, (160, 128), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP)
-        cv2.remap(raster, mapx, mapy, cv2.INTER_LINEAR)
+    for m, h in zip(td_affines, ip_homs, strict=True):
+        cv2.warpAffine(raster, m, (gw, gh), flags=flags, borderMode=cv2.BORDER_CONSTANT, borderValue=1.0)
+        cv2.warpPerspective(raster, h, cfg.output_size, flags=flags, borderMode=cv2.BORDER_CONSTANT, borderValue=1.0)
     floor = len(poses) / (time.perf_counter() - t0)
+    t0 = time.perf_counter()
+    for m, (mapx, mapy) in zip(td_affines, ip_maps, strict=True):
+        cv2.warpAffine(raster, m, (gw, gh), flags=flags, borderMode=cv2.BORDER_CONSTANT, borderValue=1.0)
+        cv2.remap(raster, mapx, mapy, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=1.0)
+    floor_remap = len(poses) / (time.perf_counter() - t0)
 
     t0 = time.perf_counter()
     built = [builder.build(p) for p in poses]
@@ -86,14 +108,15 @@ def main() -> None:
         plan = RunPlan("bench", data / "synced" / "bench" / "poses.h5", data / "raw" / "bench", len(poses),
                        len(poses), None)
         t0 = time.perf_counter()
-        label_run(plan, LabelInputs(data, None, cam_yaml, ext_yaml), cfg, root / "out")
+        label_run(plan, LabelInputs(data, None, cam_yaml, ext_yaml), cfg, root / "out", rig=rig, survey=survey)
         whole = len(poses) / (time.perf_counter() - t0)
         size = sum(p.stat().st_size for p in (root / "out").glob("*.h5"))
 
     print(f"machine: {platform.processor() or platform.machine()}, {platform.python_version()}, "
           f"OpenCV {cv2.__version__}, 1 OpenCV thread, {len(poses)} frames on the built-in track")
     print("| step | frames/s | ratio to the bare warps |\n|---|---|---|")
-    for name, fps in (("bare cv2.warpAffine + cv2.remap (floor)", floor), ("targets (TargetBuilder.build)", targets),
+    for name, fps in (("bare cv2.warpAffine + cv2.warpPerspective (floor)", floor),
+                      ("bare cv2.warpAffine + cv2.remap", floor_remap), ("targets (TargetBuilder.build)", targets),
                       ("score + loss masks (both targets)", masks_only), ("whole label_run (incl. HDF5, JPEG)", whole)):
         print(f"| {name} | {fps:,.0f} | {fps / floor:.2f} |")
     print(f"labelled shard bytes per frame: {size / len(poses) / 1024:.1f} KiB")

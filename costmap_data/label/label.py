@@ -152,9 +152,22 @@ class _RawFrames:
         self.shards = [open_shard(p, "costmap-data/raw-frames") for p in list_shards(raw_dir, layout.FRAMES)]
         self.starts = np.cumsum([0] + [s.frames for s in self.shards])
 
-    def image(self, index: int) -> bytes:
-        k = int(np.searchsorted(self.starts, index, side="right") - 1)
-        return bytes(np.asarray(self.shards[k]["image"][index - self.starts[k]], np.uint8).tobytes())
+    def images(self, indices: Sequence[int]) -> list[bytes]:
+        """JPEG bytes of frames ``indices`` (global, in any order): one read per shard and batch, not per frame."""
+        idx = np.asarray(indices, dtype=np.int64)
+        out: list[bytes] = [b""] * len(idx)
+        owner = np.searchsorted(self.starts, idx, side="right") - 1
+        for k in np.unique(owner):
+            pos = np.flatnonzero(owner == k)
+            local = idx[pos] - self.starts[k]
+            lo, hi = int(local.min()), int(local.max())
+            if hi - lo + 1 == len(local) and np.all(np.diff(local) == 1):  # a contiguous run: one slice read
+                got = self.shards[int(k)].read("image", slice(lo, hi + 1))
+            else:
+                got = self.shards[int(k)].read("image", local)
+            for p, data in zip(pos, got, strict=True):
+                out[int(p)] = data
+        return out
 
     def close(self) -> None:
         for s in self.shards:
@@ -197,7 +210,8 @@ def label_run(plan: RunPlan, inputs: LabelInputs, config: LabelConfig, out_dir: 
             for start in range(0, len(keep), batch):
                 sel = range(start, min(start + batch, len(keep)))
                 frames: dict[str, list[Any]] = {}
-                for j in sel:
+                images = raw.images([int(cols["frame_index"][keep[j]]) for j in sel])
+                for j, image in zip(sel, images, strict=True):
                     i = keep[j]
                     t = builder.build(poses[j])
                     td_score = score_mask(t.topdown, t.topdown_known)
@@ -205,7 +219,7 @@ def label_run(plan: RunPlan, inputs: LabelInputs, config: LabelConfig, out_dir: 
                     row = {
                         "stamp_ns": np.int64(cols["stamp_ns"][i]),
                         "frame_index": np.int64(cols["frame_index"][i]),
-                        "image": raw.image(int(cols["frame_index"][i])),
+                        "image": image,
                         "topdown": t.topdown.astype(np.float16),
                         "topdown_loss_mask": loss_mask(td_score, config.loss_band_px),
                         "topdown_score_mask": td_score,

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from functools import lru_cache
+
 import cv2
 import numpy as np
 
@@ -17,10 +19,20 @@ def score_mask(target: np.ndarray, known: np.ndarray | None = None) -> np.ndarra
     return mask.astype(np.uint8)
 
 
+@lru_cache(maxsize=8)
+def _disk(band_px: int) -> np.ndarray:
+    """(2b+1, 2b+1) uint8 structuring element: the pixel offsets within Euclidean distance ``band_px``."""
+    yy, xx = np.mgrid[-band_px:band_px + 1, -band_px:band_px + 1]
+    disk = ((xx * xx + yy * yy) <= band_px * band_px).astype(np.uint8)
+    disk.setflags(write=False)
+    return disk
+
+
 def loss_mask(score: np.ndarray, band_px: int) -> np.ndarray:
     """Pixels within ``band_px`` pixels (Euclidean) of a track pixel, track included: (H, W) uint8."""
     if band_px <= 0 or not score.any():
         return score.astype(np.uint8)
-    # Distance of every pixel to the nearest track pixel (track pixels are the zeros of the input).
-    dist = cv2.distanceTransform((score == 0).astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
-    return (dist <= band_px).astype(np.uint8)
+    # Dilation by the Euclidean disk: exactly the pixels whose distance to the nearest track pixel is <= band_px
+    # (the same set as thresholding cv2.distanceTransform(DIST_MASK_PRECISE), ~4x faster at 160x128).
+    return cv2.dilate((score != 0).astype(np.uint8), _disk(int(band_px)), borderType=cv2.BORDER_CONSTANT,
+                      borderValue=0)

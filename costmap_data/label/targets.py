@@ -67,21 +67,30 @@ class TargetBuilder:
         self.rig = rig
         self.config = config
         self.costmap = costmap
-        cost = np.clip(costmap.channel0, 0.0, WHITE).astype(np.float32)
-        # Channel 0: cost; channel 1: 1 inside the raster. One warp gives the target and its 'known' mask,
-        # and the border value (WHITE, 0) marks everything outside the survey's raster as white and unknown.
-        self._raster = np.ascontiguousarray(np.dstack([cost, np.ones_like(cost)]))
+        # The cost raster, clipped at white. Every warp uses BORDER_CONSTANT WHITE, so everything outside the
+        # survey's raster is white; a pixel is *known* when its sample point lies inside the raster (all four
+        # bilinear neighbours are raster cells), computed from the sample coordinates themselves.
+        self._cost = np.ascontiguousarray(np.clip(costmap.channel0, 0.0, WHITE).astype(np.float32))
+        self._raster_max = (float(self._cost.shape[1] - 1), float(self._cost.shape[0] - 1))  # (col, row)
         self._map_to_raster = raster_affine(costmap)
         self.grid = TopdownGrid(config.td_size[0], config.td_size[1], config.td_resolution)
         # Top-down: output pixel (c, r) -> base (x fwd, y left), affine.
         gw, gh, res = self.grid.width, self.grid.height, self.grid.resolution
         # x_fwd = (H - 1 - r) * res, y_left = ((W - 1) / 2 - c) * res
         self._base_from_td = np.array([[0.0, -res, (gh - 1) * res], [-res, 0.0, (gw - 1) / 2 * res]])
+        cols, rows = np.meshgrid(np.arange(gw, dtype=np.float32), np.arange(gh, dtype=np.float32))
+        self._td_pixels = np.ascontiguousarray(np.dstack([cols, rows]))  # (H, W, 2) output (col, row)
         # Image plane: rays of the output pixels in the camera optical frame, (Ho, Wo, 3).
         ow, oh = config.output_size
         self.output_camera: CameraModel = rig.camera.scaled(ow, oh)
         self.input_camera: CameraModel = rig.camera.scaled(*config.input_size)
         self._rays_cam = self.output_camera.pixel_rays().reshape(-1, 3).astype(np.float64)
+        self._rays32 = np.ascontiguousarray(self._rays_cam.reshape(oh, ow, 3).astype(np.float32))
+
+    def _known(self, col: np.ndarray, row: np.ndarray) -> np.ndarray:
+        """(H, W) bool: raster sample points ``(col, row)`` whose bilinear neighbours all lie in the raster."""
+        cmax, rmax = self._raster_max
+        return (col >= 0.0) & (col <= cmax) & (row >= 0.0) & (row <= rmax)
 
     # ------------------------------------------------------------------ top-down
     def topdown(self, map_T_base: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -92,9 +101,9 @@ class TargetBuilder:
         m = _compose(self._map_to_raster, _compose(map_from_base, self._base_from_td))
         size = (self.grid.width, self.grid.height)
         flags = cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP
-        out = cv2.warpAffine(self._raster, m, size, flags=flags, borderMode=cv2.BORDER_CONSTANT,
-                             borderValue=(WHITE, 0.0, 0.0, 0.0))
-        return np.ascontiguousarray(out[..., 0]), (out[..., 1] > 0.999).astype(np.uint8)
+        out = cv2.warpAffine(self._cost, m, size, flags=flags, borderMode=cv2.BORDER_CONSTANT, borderValue=WHITE)
+        src = cv2.transform(self._td_pixels, m.astype(np.float32))  # (H, W, 2) raster (col, row) of each pixel
+        return out, self._known(src[..., 0], src[..., 1]).astype(np.uint8)
 
     # --------------------------------------------------------------- image plane
     def ground_points(self, map_T_base: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -112,19 +121,34 @@ class TargetBuilder:
         return pts.reshape(oh, ow, 2), seen.reshape(oh, ow)
 
     def imageplane(self, map_T_base: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Image-plane target and known mask for one pose: ((Ho, Wo) float32, (Ho, Wo) uint8)."""
-        pts, seen = self.ground_points(map_T_base)
+        """Image-plane target and known mask for one pose: ((Ho, Wo) float32, (Ho, Wo) uint8).
+
+        Same ground points as :meth:`ground_points`, computed in one ``cv2.transform`` of the fixed rays: for a
+        map-frame ray d from the camera centre o, ``(col w, row w, w) = M d`` with w = -d_z > 0 on the ground
+        and ``M`` holding o and the raster affine, so the raster coordinates are one division away.
+        """
+        map_T_cam = map_T_base @ self.rig.base_T_camera
+        rot, o = map_T_cam[:3, :3], map_T_cam[:3, 3]
         a = self._map_to_raster
-        mapx = (a[0, 0] * pts[..., 0] + a[0, 2]).astype(np.float32)
-        mapy = (a[1, 1] * pts[..., 1] + a[1, 2]).astype(np.float32)
+        ppm = a[0, 0]
+        c0, r0 = ppm * o[0] + a[0, 2], ppm * o[1] + a[1, 2]  # raster (col, row) under the camera
+        m = np.array([[ppm * o[2], 0.0, -c0], [0.0, ppm * o[2], -r0], [0.0, 0.0, -1.0]]) @ rot
+        hom = cv2.transform(self._rays32, m.astype(np.float32))  # (Ho, Wo, 3)
+        w = hom[..., 2]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            inv = np.float32(1.0) / w
+            mapx = hom[..., 0] * inv
+            mapy = hom[..., 1] * inv
+            reach = np.float32((self.config.max_ground_range * ppm) ** 2)
+            seen = (w > 1e-9) & ((mapx - np.float32(c0)) ** 2 + (mapy - np.float32(r0)) ** 2 < reach)
+        if not o[2] > 0:  # camera at or below the ground plane: it sees no ground
+            seen[:] = False
         mapx[~seen] = -1e6
         mapy[~seen] = -1e6
-        out = cv2.remap(self._raster, mapx, mapy, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT,
-                        borderValue=(WHITE, 0.0, 0.0, 0.0))
-        target = np.ascontiguousarray(out[..., 0])
-        known = seen & (out[..., 1] > 0.999)
+        target = cv2.remap(self._cost, mapx, mapy, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT,
+                           borderValue=WHITE)
         target[~seen] = WHITE
-        return target, known.astype(np.uint8)
+        return target, (seen & self._known(mapx, mapy)).astype(np.uint8)
 
     # ----------------------------------------------------------------- homography
     def homographies(self, map_T_base: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
