@@ -157,7 +157,7 @@ def _estimate(raw: RawRun, mt: MapTrack, config: SyncConfig, jumps: np.ndarray, 
 
 def sync_run(raw_dir: Path, out_dir: Path, config: SyncConfig, survey: SurveyInfo, rig: RigInfo) -> RunReport:
     """Synchronise one raw run into ``out_dir`` (poses.h5, sync_report.json, sync.png). Raises on failure."""
-    from costmap_data.io import atomic_path, atomic_write_json
+    from costmap_data.io import atomic_write_json
     from costmap_data.shards.layout import POSES, SYNCED
     from costmap_data.shards.writer import write_file
     from costmap_data.sync.plot import plot_run
@@ -198,13 +198,8 @@ def sync_run(raw_dir: Path, out_dir: Path, config: SyncConfig, survey: SurveyInf
              "camera_offset_sigma_ns": float("nan") if estimate is None else estimate.sigma_ns}
     out_dir.mkdir(parents=True, exist_ok=True)
     final = out_dir / POSES
-    with atomic_path(final) as tmp:
-        write_file(tmp, SYNCED, config=_fingerprint_config(config), inputs=raw.inputs, datasets=datasets,
-                   attrs=attrs, frames=len(stamp))
-        import h5py
-
-        with h5py.File(tmp, "r+") as h5:  # the contract puts the code table on the reason dataset itself
-            h5["reason"].attrs["reason_codes"] = codes_json
+    write_file(final, SYNCED, config=_fingerprint_config(config), inputs=raw.inputs, datasets=datasets,
+               attrs=attrs, frames=len(stamp), dataset_attrs={"reason": {"reason_codes": codes_json}})
     report = RunReport(
         run=raw.run, status="done", frames=len(stamp), usable=int(usable.sum()), reasons=histogram(reason),
         pose_source=mt.source, camera_offset_ms=offset_ns / 1e6,

@@ -62,6 +62,9 @@ def test_poses_are_accurate_at_the_camera_stamps_and_names_follow_the_contract(s
     assert abs(off / 1e6 - 25.0) < 5.0
     np.testing.assert_array_equal(poses["stamp_ns"], info["stamp_ns"] - off)
     assert poses["_attrs"]["odom_to_map_rms_m"] < 0.05
+    from costmap_data.shards.validate import validate_shard
+
+    assert validate_shard(root / "data" / "synced" / "run1" / "poses.h5") == []
 
 
 def test_dropout_and_time_jump_are_flagged_not_interpolated(synced) -> None:
@@ -103,6 +106,9 @@ def test_filter_source_without_state_estimate(tmp_path: Path) -> None:
     assert np.all(poses["gps_status"][(t > 5.05) & (t < 5.95)] == -1)
     err = _errors(poses, info["capture_ns"], int(info["t0_ns"][0]))
     assert err["pos"] < 0.03 and err["yaw"] < 0.3 and err["roll"] < 0.3 and err["pitch"] < 0.3, err
+    from costmap_data.shards.validate import validate_shard
+
+    assert validate_shard(tmp_path / "data" / "synced" / "r" / "poses.h5") == []
 
 
 def test_gps_from_elsewhere_is_refused_with_a_clear_message(tmp_path: Path) -> None:
