@@ -183,6 +183,19 @@ def test_smoothing_matches_autorally_filter_and_respects_limits():
     assert mppi.plan[:, 1].max().item() <= cfg.throttle_max  # the overshoot above 0.65 is clamped
 
 
+def test_same_seed_same_controls_and_reset_restarts():
+    cost_map = corridor()
+    state = np.array([0.0, 0.3, 0.05, 0.0, 5.0, 0.0, 0.0])
+    runs = []
+    for seed in (1, 1, 2):
+        mppi = MPPI(MPPIConfig(rollouts=32, horizon=10, seed=seed), BicycleDynamics())
+        runs.append(np.array([mppi.command(state, cost_map) for _ in range(3)]))
+    np.testing.assert_array_equal(runs[0], runs[1])
+    assert np.abs(runs[0] - runs[2]).max() > 1e-4
+    mppi.reset()
+    assert torch.all(mppi.plan == mppi.init_u) and mppi.last_costs is None
+
+
 def test_bad_state_and_noise_are_clear_errors():
     mppi = MPPI(MPPIConfig(rollouts=8, horizon=5), BicycleDynamics())
     with pytest.raises(ControlError, match="7 values"):
