@@ -5,6 +5,10 @@ from image motion by :mod:`costmap_data.sync.offset`), interpolation at the corr
 (:mod:`costmap_data.sync.interp`), quality flags (:mod:`costmap_data.sync.flags`), then ``poses.h5`` (schema
 ``costmap-data/synced``), ``sync_report.json`` and ``sync.png``, each written atomically, and ``stage.json``
 (:class:`costmap_data.stage.StageRun`) so a finished run with unchanged inputs and config is skipped.
+
+Columns beyond their names: ``velocity_body`` is the base_link (x forward, y left) velocity in m/s,
+``yaw_rate`` the base_link z angular rate in rad/s (the state estimate's twist, else the bias-corrected gyro),
+``gap_ns`` -1 and the pose columns NaN where there is no bracket (outside the track, or a time jump).
 """
 
 from __future__ import annotations

@@ -116,3 +116,16 @@ def test_gps_from_elsewhere_is_refused_with_a_clear_message(tmp_path: Path) -> N
     cfg = SyncConfig(survey=write_survey(tmp_path / "t.geojson"))
     with pytest.raises(SyncError, match="different places"):
         sync(tmp_path / "data", cfg)
+
+
+def test_one_bad_run_of_two_fails_alone_in_parallel(tmp_path: Path) -> None:
+    from costmap_data.errors import StageFailed
+
+    write_raw_run(tmp_path / "data" / "raw" / "good", seconds=4.0)
+    write_raw_run(tmp_path / "data" / "raw" / "far", seconds=4.0, gps_far_m=3000.0)
+    cfg = SyncConfig(survey=write_survey(tmp_path / "t.geojson"), workers=2)
+    with pytest.raises(StageFailed) as err:
+        sync(tmp_path / "data", cfg)
+    assert set(err.value.failed) == {"far"} and "different places" in err.value.failed["far"]
+    assert (tmp_path / "data" / "synced" / "good" / "poses.h5").is_file()
+    assert not (tmp_path / "data" / "synced" / "far" / "poses.h5").exists()
