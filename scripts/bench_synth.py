@@ -33,6 +33,7 @@ def main(argv: list[str] | None = None) -> int:
 
     from costmap_data.cli.common import parse_size
     from costmap_data.geometry.rotations import pose_matrix
+    from costmap_data.sim.bagwriter import encode_jpeg
     from costmap_data.sim.render import Appearance
     from costmap_data.sim.synth import (
         _APPEARANCE,
@@ -41,7 +42,6 @@ def main(argv: list[str] | None = None) -> int:
         _run_rng,
         build_world,
         drive,
-        encode_jpeg,
         measure,
         run_plan,
         synth_run,

@@ -296,6 +296,16 @@ class Messages:
         )
 
 
+def encode_jpeg(image: np.ndarray, quality: int) -> bytes:
+    """JPEG bytes of a BGR uint8 image (OpenCV/libjpeg, deterministic for the same pixels and quality)."""
+    import cv2
+
+    ok, buf = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, int(quality)])
+    if not ok:
+        raise BagWriteError(f"JPEG encoding failed for an image of shape {image.shape}")
+    return buf.tobytes()
+
+
 class BagWriter:
     """Write one bag in ``fmt`` at ``path`` (``bag_path``'s layout), atomically.
 

@@ -45,6 +45,7 @@ from costmap_data.sim.bagwriter import (
     Topics,
     bag_path,
     camera_info_fields,
+    encode_jpeg,
     sensor_events,
     sensor_message,
 )
@@ -285,41 +286,15 @@ def write_survey_and_rig(out: Path, world: World) -> list[Path]:
 
 # ------------------------------------------------------------------------------------------- one run: motion
 def drive(world: World, config: SynthConfig, index: int, direction: str, speed: float) -> Trajectory:
-    """Simulate run ``index`` at ``SIM_HZ``; returns the true trajectory starting at the run's start stamp."""
-    from costmap_data.sim.driver import HumanDriver
-    from costmap_data.sim.sensors import body_rates
-    from costmap_data.sim.vehicle import VehicleParams, body_acceleration, derivatives, step
+    """The true trajectory of run ``index`` at ``SIM_HZ``, from the run's start stamp."""
+    from costmap_data.sim.truth import simulate_drive
 
-    params = VehicleParams()
-    driver = HumanDriver(world.track, direction, speed, _run_rng(config.seed, index, _DRIVER), vehicle=params)
-    n = int(round(config.duration_s * SIM_HZ))
-    dt = 1.0 / SIM_HZ
-    states = np.empty((n + 1, 7))
-    controls = np.empty((n + 1, 2))
-    states[0] = driver.initial_state()
-    for k in range(n + 1):
-        controls[k] = driver.control(states[k], k * dt)
-        if k < n:
-            states[k + 1] = step(states[k], controls[k], params, dt)
-    if not np.all(np.isfinite(states)):
-        raise ConfigError(f"run {index}: the vehicle simulation diverged (non-finite state)")
-    deriv = derivatives(states, controls, params)
-    ax, ay = body_acceleration(states, controls, params)
-    yaw, roll, vx, vy = states[:, 2], states[:, 3], states[:, 4], states[:, 5]
-    cy, sy = np.cos(yaw), np.sin(yaw)
-    zeros = np.zeros(n + 1)
-    rpy = np.stack([roll, zeros, np.angle(np.exp(1j * yaw))], axis=-1)
     start = config.start_time_ns + index * max(RUN_SPACING_NS, int(math.ceil(config.duration_s + 60)) * NS)
-    return Trajectory(
-        t_ns=start + np.round(np.arange(n + 1) * (NS / SIM_HZ)).astype(np.int64),
-        position=np.stack([states[:, 0], states[:, 1], zeros], axis=-1),
-        rpy=rpy,
-        velocity_map=np.stack([vx * cy - vy * sy, vx * sy + vy * cy, zeros], axis=-1),
-        acceleration_map=np.stack([ax * cy - ay * sy, ax * sy + ay * cy, zeros], axis=-1),
-        angular_velocity_body=body_rates(rpy, np.stack([deriv[:, 3], zeros, states[:, 6]], axis=-1)),
-        steering=controls[:, 0].copy(),
-        throttle=controls[:, 1].copy(),
-    )
+    try:
+        return simulate_drive(world.track, direction, speed, _run_rng(config.seed, index, _DRIVER),
+                              duration_s=config.duration_s, start_ns=start, hz=SIM_HZ)
+    except FloatingPointError as err:
+        raise ConfigError(f"run {index}: {err}") from err
 
 
 def measure(world: World, config: SynthConfig, index: int, traj: Trajectory) -> SensorLog:
@@ -344,16 +319,6 @@ def measure(world: World, config: SynthConfig, index: int, traj: Trajectory) -> 
 
 
 # --------------------------------------------------------------------------------------------- one run: logging
-def encode_jpeg(image: np.ndarray, quality: int) -> bytes:
-    """JPEG bytes of a BGR uint8 image (OpenCV/libjpeg, deterministic for the same pixels and quality)."""
-    import cv2
-
-    ok, buf = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, int(quality)])
-    if not ok:
-        raise ConfigError(f"JPEG encoding failed for an image of shape {image.shape}")
-    return buf.tobytes()
-
-
 def synth_run(out: Path, world: World, config: SynthConfig, index: int, renderer: Any,
               progress: ProgressFn | None = None) -> RunSummary:
     """Simulate, measure, render and write run ``index``: its bag and its truth file."""

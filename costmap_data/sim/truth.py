@@ -1,4 +1,5 @@
-"""Ground truth of a synthetic run: ``OUT/truth/<run>.h5`` (schema ``costmap-data/truth``), written and read.
+"""Ground truth of a synthetic run: the true motion (:func:`simulate_drive`) and ``OUT/truth/<run>.h5`` (schema
+``costmap-data/truth``), written and read.
 
 Groups (first axis = sample, sorted by time):
 
@@ -28,6 +29,52 @@ from costmap_data.sim.sensors import CameraTiming, Trajectory
 
 GROUP_FIELDS = ("stamp_ns", "position", "quaternion", "rpy", "velocity_body", "angular_velocity_body",
                 "steering", "throttle")
+
+
+def simulate_drive(
+    track: Any, direction: str, speed: float, rng: np.random.Generator, *, duration_s: float, start_ns: int,
+    hz: int = 200,
+) -> Trajectory:
+    """Drive ``track`` with the human-like driver and the dynamic bicycle at ``hz`` for ``duration_s`` seconds.
+
+    Returns the true trajectory of ``base_link`` (the centre of gravity on the ground; roll from the vehicle's
+    roll state, pitch 0 on the flat track) with stamps ``start_ns + k / hz``. Controls are held over each step; the
+    accelerations and rates are the model's derivatives at each sample. Raises ``FloatingPointError`` if the
+    simulation diverges.
+    """
+    from costmap_data.sim.driver import HumanDriver
+    from costmap_data.sim.sensors import NS, body_rates
+    from costmap_data.sim.vehicle import VehicleParams, body_acceleration, derivatives, step
+
+    params = VehicleParams()
+    driver = HumanDriver(track, direction, speed, rng, vehicle=params)
+    n = int(round(duration_s * hz))
+    dt = 1.0 / hz
+    states = np.empty((n + 1, 7))
+    controls = np.empty((n + 1, 2))
+    states[0] = driver.initial_state()
+    for k in range(n + 1):
+        controls[k] = driver.control(states[k], k * dt)
+        if k < n:
+            states[k + 1] = step(states[k], controls[k], params, dt)
+    if not np.all(np.isfinite(states)):
+        raise FloatingPointError("the vehicle simulation diverged (non-finite state)")
+    deriv = derivatives(states, controls, params)
+    ax, ay = body_acceleration(states, controls, params)
+    yaw, roll, vx, vy = states[:, 2], states[:, 3], states[:, 4], states[:, 5]
+    cy, sy = np.cos(yaw), np.sin(yaw)
+    zeros = np.zeros(n + 1)
+    rpy = np.stack([roll, zeros, np.angle(np.exp(1j * yaw))], axis=-1)
+    return Trajectory(
+        t_ns=start_ns + np.round(np.arange(n + 1) * (NS / hz)).astype(np.int64),
+        position=np.stack([states[:, 0], states[:, 1], zeros], axis=-1),
+        rpy=rpy,
+        velocity_map=np.stack([vx * cy - vy * sy, vx * sy + vy * cy, zeros], axis=-1),
+        acceleration_map=np.stack([ax * cy - ay * sy, ax * sy + ay * cy, zeros], axis=-1),
+        angular_velocity_body=body_rates(rpy, np.stack([deriv[:, 3], zeros, states[:, 6]], axis=-1)),
+        steering=controls[:, 0].copy(),
+        throttle=controls[:, 1].copy(),
+    )
 
 
 def group_of(traj: Trajectory) -> dict[str, np.ndarray]:
