@@ -81,7 +81,8 @@ def test_stays_on_track_for_two_laps(track, direction, speed):
 
 def test_minutes_at_eight_metres_per_second():
     track = _tracks()[-1].values[0]  # the built-in track when the track package provides it
-    driver, clearance, speeds, states = _drive(track, "cw", 8.0, laps=100, seed=4, dt=0.01)  # stops at 120 s
+    # Two minutes (the run stops at 120 s), driver and simulator at 50 Hz.
+    driver, clearance, speeds, states = _drive(track, "cw", 8.0, laps=100, seed=4, dt=0.02)
     assert driver.lap >= 10
     assert _inside(track, states[:, :2]).all() and clearance.min() > 0.3
     assert speeds.max() > 7.0
