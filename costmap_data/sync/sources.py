@@ -112,6 +112,12 @@ def map_track(raw: RawRun, survey: SurveyInfo, rig: RigInfo, config: SyncConfig,
     if imu is None:
         raise SyncError(f"{where} has neither a state estimate nor an IMU: no attitude for the poses",
                         path=raw.raw_dir)
+    cov = raw.series["imu"].get("orientation_covariance")
+    norms = np.linalg.norm(imu.orientation, axis=1)
+    if (cov is not None and np.all(np.asarray(cov)[:, 0] == -1)) or not np.all(np.abs(norms - 1) < 0.1):
+        raise SyncError(f"{where}: the IMU reports no orientation (orientation_covariance[0] = -1 or zero "
+                        "quaternions) and there is no state estimate, so the poses have no attitude",
+                        path=raw.raw_dir, hint="log the state estimate (nav_msgs/Odometry) or an IMU with orientation")
     fused = fuse_gps_imu(imu, gps.fixes(), imu_R_base=rig.imu_R_base, base_p_gps=rig.base_p_gps,
                          accel_noise=config.filter_accel_noise, estimate_yaw=config.filter_estimate_yaw)
     return MapTrack(fused.track, "filter", details={"imu_yaw_offset_deg": float(np.degrees(fused.yaw_offset))})

@@ -50,6 +50,12 @@ def test_gps_to_map_agrees_with_closed_form_ecef_enu_over_500m() -> None:
                   [np.cos(la) * np.cos(lo), np.cos(la) * np.sin(lo), np.sin(la)]])
     ref = (_ecef(lat, lon, alt) - _ecef(np.array(CCRF.lat), np.array(CCRF.lon), np.array(CCRF.alt))) @ r.T
     assert np.abs(enu - ref).max() < 1e-3
+    # round trip WGS84 -> map -> WGS84 within 1 mm (as ECEF distance)
+    from costmap_data.geometry.geodesy import Datum, LocalENU
+
+    lat2, lon2, alt2 = LocalENU(Datum(CCRF.lat, CCRF.lon, CCRF.alt)).to_wgs84(enu[:, 0], enu[:, 1], enu[:, 2])
+    assert np.linalg.norm(_ecef(np.asarray(lat2), np.asarray(lon2), np.asarray(alt2)) - _ecef(lat, lon, alt),
+                          axis=1).max() < 1e-3
     assert np.abs(enu[:, :2]).max() > 250  # the area really spans hundreds of metres
     np.testing.assert_allclose(gps_to_map(np.array([CCRF.lat]), np.array([CCRF.lon]), np.array([CCRF.alt]),
                                           CCRF), [[0, 0, 0]], atol=1e-6)
