@@ -5,10 +5,10 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from conftest import CAMERA, GPS, IMU, make_log
 from typer.testing import CliRunner
 
 from costmap_data.cli.main import app
+from tests.bags.bagfixtures import CAMERA, GPS, IMU, make_log
 
 runner = CliRunner()
 

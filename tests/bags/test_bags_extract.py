@@ -7,13 +7,26 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import CAMERA, CHASSIS, GPS, IMU, LOG_DELAY, ODOM, T0, TYPES, build, make_log, stamp, write_ros1
 
 from costmap_data.bags.config import ExtractConfig
 from costmap_data.bags.extract import REPORT, extract
 from costmap_data.bags.reader import make_typestore
 from costmap_data.shards.layout import FRAMES, SERIES
 from costmap_data.shards.reader import list_shards, open_shard
+from tests.bags.bagfixtures import (
+    CAMERA,
+    CHASSIS,
+    GPS,
+    IMU,
+    LOG_DELAY,
+    ODOM,
+    T0,
+    TYPES,
+    build,
+    make_log,
+    stamp,
+    write_ros1,
+)
 
 FORMATS = ["ros1", "sqlite3", "mcap", "mcap_ros1", "sqlite3_zstd_message"]
 
@@ -94,7 +107,7 @@ def test_use_log_time(tmp_path: Path) -> None:
 
 def test_out_of_order_and_duplicate_stamps_sorted_and_reported(tmp_path: Path) -> None:
     store = make_typestore("ros1_noetic")
-    from conftest import jpeg
+    from tests.bags.bagfixtures import jpeg
 
     # header stamps (ms): 0, 20, 10, 10, 30 logged in this order; IMU: 0, 5, 5, 3
     msgs = []
@@ -288,7 +301,7 @@ def test_undecodable_message_dropped_rest_extracted(tmp_path: Path) -> None:
 
 @pytest.mark.parametrize("compression", ["file", "message"])
 def test_bare_storage_files_without_metadata(tmp_path: Path, compression: str) -> None:
-    from conftest import messages, write_ros2
+    from tests.bags.bagfixtures import messages, write_ros2
 
     store = make_typestore("ros2_humble")
     msgs, syn = messages(store)

@@ -108,10 +108,9 @@ def test_unsupported_encoding_and_short_buffer() -> None:
 @pytest.mark.parametrize("frame_id", ["", "a", "ab", "abc", "left_camera"])
 @pytest.mark.parametrize("fmt", ["jpeg", "rgb8; jpeg compressed bgr8"])
 def test_compressed_fast_path_equals_deserialisation(ros1: bool, frame_id: str, fmt: str) -> None:
-    from conftest import build, stamp
-
     from costmap_data.bags.frames import parse_compressed
     from costmap_data.bags.reader import make_typestore
+    from tests.bags.bagfixtures import build, stamp
 
     store = make_typestore("ros1_noetic" if ros1 else "ros2_humble")
     data = cv2.imencode(".jpg", _img())[1].tobytes()[:-1] + b"\xd9"

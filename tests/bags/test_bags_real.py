@@ -13,7 +13,6 @@ import cv2
 import hdf5plugin  # noqa: F401  (zstd filter for datasets read straight through h5py)
 import numpy as np
 import pytest
-from conftest import REAL
 
 from costmap_data.bags.config import ExtractConfig, InfoConfig
 from costmap_data.bags.discover import BagKind, discover
@@ -22,6 +21,7 @@ from costmap_data.bags.info import bag_info
 from costmap_data.bags.reader import BagReadError
 from costmap_data.shards.layout import FRAMES, SERIES
 from costmap_data.shards.reader import list_shards, open_shard
+from tests.bags.bagfixtures import REAL
 
 BROKEN = {  # run id -> what the one-line reason must say
     "invalid": "truncated or its index is damaged",
