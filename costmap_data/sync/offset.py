@@ -1,21 +1,25 @@
-"""Camera − pose time offset: estimated by aligning image-to-image rotation with the pose track's yaw.
+"""Camera − pose time offset: estimated by aligning image-to-image rotation with the rotation the IMU measured.
 
 What is observable. The camera stamps are the only clock that can disagree with the poses, and only the images
-show when the camera really fired. Between consecutive frames the dominant image motion of a driving camera is
-horizontal and proportional to the change of yaw (a yaw of ``Δψ`` shifts distant scenery by ``≈ fx · Δψ``
-pixels); so the horizontal shift ``u_k`` between frames ``k`` and ``k+1`` measured by phase correlation
-(downscaled grey images, Hanning window, DFT-upsampled sub-pixel peak; optionally between frames ``k`` and
-``k + step`` for larger shifts) is compared with the pose track's yaw change over the same interval,
-evaluated at the *corrected* stamps ``t − τ``:
+show when the camera really fired. Between frames the image motion of distant scenery is horizontal and
+proportional to the camera's pan (a pan of ``Δψ`` shifts it by ``≈ fx · Δψ`` pixels); nearby ground also moves
+with the car's translation, so only a band of upper rows is used (``offset_rows``). The horizontal shift ``u_k``
+between frames ``k`` and ``k + step`` is measured by phase correlation (downscaled grey images, Hanning window,
+DFT-upsampled sub-pixel peak) and compared with the pan angle ``ψ`` over the same interval, evaluated at the
+*corrected* stamps ``t − τ``:
 
-    u_k ≈ s · (ψ(t_{k+1} − τ) − ψ(t_k − τ)) + b
+    u_k ≈ s · (ψ(t_{k+step} − τ) − ψ(t_k − τ)) + b
 
-``s`` (pixels per radian; sign and focal length need not be known) and ``b`` are solved in closed form for each
-candidate ``τ`` on a grid (``step_ms`` over ``±search_ms``); the best ``τ`` is refined by a parabola through the
-three grid points around the minimum of the residual sum of squares, after one pass that drops outlier pairs
-(residuals above 3.5 robust σ). The uncertainty is the Gauss–Newton standard error
-``σ_τ = σ_res · sqrt(step / Σ (s · ∂Δψ/∂τ)²)`` with ``∂Δψ/∂τ = −(ω(t_{k+step} − τ) − ω(t_k − τ))``; the factor
-``step`` accounts for overlapping pairs sharing their images' noise.
+``ψ`` is what the caller passes: the stage integrates the gyro rotated into the camera's optical frame (the
+rotation about the image's vertical axis; a pitched-down camera also pans when the car rolls, and roll lags yaw
+rate in a turn, which biased a plain-yaw version by ~6 ms on synthetic runs), or the pose track's yaw without an
+IMU. Optional extra regressors (sideways motion) enter the same linear fit. ``s`` (pixels per radian; sign and
+focal length need not be known) and ``b`` are solved in closed form for each candidate ``τ`` on a grid (``step_ms``
+over ``±search_ms``); the best ``τ`` is refined by a parabola through the three grid points around the minimum of
+the residual sum of squares, after one pass that drops outlier pairs (residuals above 3.5 robust σ). The
+uncertainty is the Gauss–Newton standard error ``σ_τ = σ_res · sqrt(step / Σ (s · ∂Δψ/∂τ)²)`` with
+``∂Δψ/∂τ = −(ω(t_{k+step} − τ) − ω(t_k − τ))``; the factor ``step`` accounts for overlapping pairs sharing their
+images' noise. It does not include errors of ``ψ`` itself.
 
 Convention: the camera clock runs ahead of the pose clock by ``τ`` (``camera_offset_ns``): an image stamped
 ``t`` was taken at pose time ``t − τ``, and the synced stamp is ``t − τ``.

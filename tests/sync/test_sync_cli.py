@@ -13,12 +13,17 @@ from costmap_data.cli.main import app
 def test_cli_syncs_a_run_and_says_so(tmp_path: Path) -> None:
     write_raw_run(tmp_path / "data" / "raw" / "a", seconds=4.0)
     survey = write_survey(tmp_path / "t.geojson")
-    res = CliRunner().invoke(app, ["sync", str(tmp_path / "data"), "--survey", str(survey),
-                                   "--camera-offset-ms", "0", "--max-gap-ms", "60"])
+    (tmp_path / "sync.yaml").write_text("gps_max_gap_ms: 400\nmax_gap_ms: 90\n")
+    args = ["sync", str(tmp_path / "data"), "--survey", str(survey), "--camera-offset-ms", "0", "--max-gap-ms", "60",
+            "--config", str(tmp_path / "sync.yaml")]
+    res = CliRunner().invoke(app, args)
     assert res.exit_code == 0, res.output
     assert "frames usable" in res.output and (tmp_path / "data" / "synced" / "a" / "poses.h5").is_file()
-    again = CliRunner().invoke(app, ["sync", str(tmp_path / "data"), "--survey", str(survey),
-                                     "--camera-offset-ms", "0", "--max-gap-ms", "60"])
+    import json
+
+    recorded = json.loads((tmp_path / "data" / "synced" / "a" / "stage.json").read_text())["config"]
+    assert recorded["gps_max_gap_ms"] == 400 and recorded["max_gap_ms"] == 60  # file < flags
+    again = CliRunner().invoke(app, args)
     assert again.exit_code == 0 and "nothing to do" in again.output
 
 
