@@ -233,3 +233,14 @@ def test_logged_frames_show_the_track_where_the_truth_pose_projects_it(world: tu
         assert mean["centre"] > 1.5 * max(mean["inner"], mean["outer"]), (k, mean)  # dirt vs dark pipe
         checked += 1
     assert checked >= 5
+
+
+def test_the_car_stays_on_the_track(world: tuple[Path, object]) -> None:
+    from costmap_data.sim.truth import read_truth
+    from costmap_data.track import CostMap
+
+    out, result = world
+    costmap = CostMap.from_npz(out / "survey" / "costmap.npz")
+    for run in result.runs:  # type: ignore[attr-defined]
+        p = read_truth(out / run.truth).imu["position"]
+        assert np.max(costmap.sample(p[:, 0], p[:, 1])) < 1.0  # channel0 < 1: inside the surveyed boundaries
