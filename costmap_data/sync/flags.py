@@ -35,17 +35,23 @@ NO_GPS_STATUS = -1
 """``gps_status`` of a frame when the run has no GPS at all (ROS ``STATUS_NO_FIX``)."""
 
 
-def camera_time_jumps(header_ns: I64, log_ns: I64, threshold_ns: int) -> B:
-    """Frames whose ``header − log`` time differs from the run's median by more than ``threshold_ns``.
+def camera_time_jumps(header_ns: I64, log_ns: I64, threshold_ns: int, window: int = 25) -> B:
+    """Frames whose ``header − log`` time sits more than ``threshold_ns`` away from the run's median.
 
-    The receive (log) clock is monotonic and steady while a camera clock may step; the median picks the
-    majority's clock, so after a step the frames on the minority side are flagged.
+    The receive (log) clock is monotonic and steady while a camera clock may step; the run's median picks the
+    majority's clock, so after a step the frames on the minority side are flagged. ``header − log`` is first
+    passed through a running median of ``window`` frames, so a burst of late-logged frames (a recorder stall,
+    shorter than half the window) is not mistaken for a clock step, while a step that lasts is.
     """
+    from scipy.ndimage import median_filter
+
     d = np.asarray(header_ns, dtype=np.int64) - np.asarray(log_ns, dtype=np.int64)
     if len(d) == 0:
         return np.zeros(0, dtype=bool)
     ref = np.median(d)
-    return np.abs(d - ref) > threshold_ns
+    size = max(1, min(window, len(d)) | 1)  # odd
+    smooth = median_filter(d.astype(np.float64), size=size, mode="nearest")
+    return np.abs(smooth - ref) > threshold_ns
 
 
 def bracket_gap(sample_ns: I64, query_ns: I64) -> I64:

@@ -129,3 +129,16 @@ def test_one_bad_run_of_two_fails_alone_in_parallel(tmp_path: Path) -> None:
     assert set(err.value.failed) == {"far"} and "different places" in err.value.failed["far"]
     assert (tmp_path / "data" / "synced" / "good" / "poses.h5").is_file()
     assert not (tmp_path / "data" / "synced" / "far" / "poses.h5").exists()
+
+
+def test_clock_step_is_a_jump_but_a_logging_stall_is_not() -> None:
+    from costmap_data.sync.flags import camera_time_jumps
+
+    capture = np.arange(400, dtype=np.int64) * 25_000_000
+    header = capture + 5_000_000
+    log = capture + 12_000_000
+    log[100:108] += 150_000_000  # the recorder stalled: 8 frames logged 150 ms late
+    header[300:] += 200_000_000  # the camera clock stepped by 200 ms
+    jumps = camera_time_jumps(header, log, 20_000_000)
+    assert not jumps[:295].any()
+    assert jumps[306:].all()
