@@ -225,18 +225,18 @@ def sync_run(raw_dir: Path, out_dir: Path, config: SyncConfig, survey: SurveyInf
     return report
 
 
-def _run_one(args: tuple[Path, Path, SyncConfig], raise_errors: bool = False) -> RunReport:
+def _run_one(args: tuple[Path, Path, SyncConfig, SurveyInfo, RigInfo], raise_errors: bool = False) -> RunReport:
     """Worker: one run, with its own StageRun record; failures come back as a failed report (or raise)."""
     from costmap_data.stage import StageRun
 
-    raw_dir, out_dir, config = args
+    raw_dir, out_dir, config, survey, rig = args
     inputs = [raw_dir, config.survey] + ([config.extrinsics] if config.extrinsics is not None else [])
     record = StageRun(out_dir, STAGE, _fingerprint_config(config), inputs)
     if record.up_to_date:
         return RunReport(run=raw_dir.name, status="skipped")
     try:
         record.begin()
-        report = sync_run(raw_dir, out_dir, config, load_survey_info(config.survey), load_rig_info(config.extrinsics))
+        report = sync_run(raw_dir, out_dir, config, survey, rig)
     except CostmapDataError as err:
         if raise_errors:
             raise
@@ -269,10 +269,10 @@ def sync(data_dir: Path, config: SyncConfig, progress: ProgressFn | None = None)
         runs = [p for p in runs if p.name in set(config.runs)]
     if not runs:
         raise InputError("no raw runs (raw/<run>/series.h5)", path=raw_root, hint="run costmap-data extract first")
-    load_survey_info(config.survey)  # fail fast on a bad survey or rig, before any run
-    load_rig_info(config.extrinsics)
+    survey = load_survey_info(config.survey)  # once, and failing fast on a bad survey or rig before any run
+    rig = load_rig_info(config.extrinsics)
     out_root = data_dir / "synced"
-    jobs = [(p, out_root / p.name, config) for p in runs]
+    jobs = [(p, out_root / p.name, config, survey, rig) for p in runs]
     reports: list[RunReport] = []
     if config.workers > 1 and len(jobs) > 1:
         with ProcessPoolExecutor(max_workers=min(config.workers, len(jobs))) as pool:
