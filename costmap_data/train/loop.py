@@ -362,6 +362,7 @@ def _train(data_dir: Path, run_dir: Path, cfg: TrainConfig, resume: bool, progre
                         pin_memory=device.type == "cuda", prefetch_factor=4 if cfg.workers else None,
                         generator=torch.Generator().manual_seed(cfg.seed))
     losses: list[float] = []
+    saved_step: int | None = start_step if ckpt is not None else None
     last_score: float | None = None
     loss_v = float("nan")
     t0 = time.perf_counter()
@@ -379,10 +380,10 @@ def _train(data_dir: Path, run_dir: Path, cfg: TrainConfig, resume: bool, progre
             loss = masked_l1(pred, tgt, lm)
             (loss_v,) = _all_mean([float(loss.detach())], dist, device)
             if not math.isfinite(loss_v):
-                raise TrainError(
-                    f"non-finite training loss ({loss_v}) at step {step}; training stopped and "
-                    f"checkpoints/last.pt was left as it was (the last good one)", path=run_dir,
-                    hint="resume with a lower --lr, or check the data of the train split")
+                kept = (f"checkpoints/last.pt (step {saved_step}) was left as it was, the last good one"
+                        if saved_step is not None else "no checkpoint had been written yet")
+                raise TrainError(f"non-finite training loss ({loss_v}) at step {step}; training stopped and {kept}",
+                                 path=run_dir, hint="resume with a lower --lr, or check the data of the train split")
             optimizer.zero_grad(set_to_none=True)
             loss.backward()
             optimizer.step()
@@ -417,6 +418,7 @@ def _train(data_dir: Path, run_dir: Path, cfg: TrainConfig, resume: bool, progre
                     progress(ProgressEvent("val", step, cfg.iterations, val_loss, lr, ips, last_score))
             if dist.main and (step % cfg.checkpoint_every == 0 or step == cfg.iterations):
                 save_checkpoint(ckpt_dir / LAST, payload(step))
+                saved_step = step
                 if len(test_ds) == 0:
                     save_checkpoint(ckpt_dir / BEST, payload(step))
     finally:

@@ -134,7 +134,7 @@ def test_non_finite_loss_stops_and_keeps_the_last_good_checkpoint(
 
     monkeypatch.setattr(loop, "masked_l1", poisoned)
     run = tmp_path / "run"
-    with pytest.raises(TrainError, match=r"non-finite training loss \(nan\) at step 5"):
+    with pytest.raises(TrainError, match=r"non-finite training loss \(nan\) at step 5; .*last\.pt \(step 4\)"):
         train(labeled_data, run, _cfg(iterations=10, val_every=100, checkpoint_every=2))
     assert load_checkpoint(run / "checkpoints" / "last.pt")["step"] == 4
 
