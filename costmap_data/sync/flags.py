@@ -9,7 +9,8 @@ Every frame is kept; ``usable`` is False and ``reason`` names the first problem 
 3. ``gap_too_long`` — the pose samples bracketing the stamp are more than ``max_gap_ms`` apart;
 4. ``no_fix`` — the GPS message nearest in time reports no fix (``status < 0``);
 5. ``gps_dropout`` — the valid GPS fixes bracketing the stamp are more than ``gps_max_gap_ms`` apart (or there
-   is none on one side): the map alignment / filter is not supported by GPS there.
+   is none on one side): the map alignment / filter is not supported by GPS there;
+6. ``invalid_pose`` — the interpolated pose is not finite (non-finite samples in the source).
 """
 
 from __future__ import annotations
@@ -27,6 +28,7 @@ REASONS: dict[int, str] = {
     3: "outside_pose_range",
     4: "time_jump",
     5: "no_fix",
+    6: "invalid_pose",
 }
 """Reason code -> name, as written to the ``reason`` dataset's ``reason_codes`` attribute."""
 CODE = {name: code for code, name in REASONS.items()}
@@ -91,6 +93,7 @@ def reasons(
     gps_status: NDArray[np.int8],
     gps_gap_ns: I64,
     gps_max_gap_ns: int,
+    finite: B | None = None,
 ) -> NDArray[np.uint8]:
     """Reason code (N,) u1 per frame, first problem wins (see the module docstring)."""
     n = len(inside)
@@ -101,6 +104,7 @@ def reasons(
         (gap_ns > max_gap_ns, "gap_too_long"),
         (gps_status < 0, "no_fix"),
         (gps_gap_ns > gps_max_gap_ns, "gps_dropout"),
+        (np.zeros(n, bool) if finite is None else ~np.asarray(finite, bool), "invalid_pose"),
     ]
     for mask, name in checks:
         out[(out == 0) & mask] = CODE[name]

@@ -187,7 +187,8 @@ def sync_run(raw_dir: Path, out_dir: Path, config: SyncConfig, survey: SurveyInf
     status = nearest_status(gps.stamp_ns, gps.status, stamp) if gps is not None else np.full(len(stamp), -1, np.int8)
     gps_gap = bracket_gap(gps.stamp_ns[gps.valid] if gps is not None else np.zeros(0, np.int64), stamp)
     reason = reasons(inside=at.inside, jump=jump, gap_ns=at.gap_ns, max_gap_ns=int(config.max_gap_ms * 1e6),
-                     gps_status=status, gps_gap_ns=gps_gap, gps_max_gap_ns=int(config.gps_max_gap_ms * 1e6))
+                     gps_status=status, gps_gap_ns=gps_gap, gps_max_gap_ns=int(config.gps_max_gap_ms * 1e6),
+                     finite=np.isfinite(position).all(1) & good & np.isfinite(vel_body).all(1))
     usable = reason == 0
     rms = mt.odom_to_map_rms_m
     codes_json = json.dumps({str(k): v for k, v in REASONS.items()})
