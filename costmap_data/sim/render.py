@@ -8,6 +8,10 @@ mapping). Above the horizon a sky gradient; distant landmarks (buildings, trees)
 outlines are clipped, densified and projected through the same camera model, so they parallax with the pose. Then
 haze, lighting / exposure / white balance, vignetting and sensor noise. No per-pixel Python.
 
+Limitation: the mip level is chosen per band of rows (the coarsest the row needs), which is right for the small
+body roll of the car (< ~0.1 rad); with a strongly tilted horizon the far ground on the low side of a row is
+rendered blurrier than a camera would see it.
+
 The ground rendered on track is exactly where the cost map's channel0 < 1, and the dark pipe band (0.12 m) is
 centred on the surveyed boundaries, so labels projected through the same camera and pose agree with the image.
 """
