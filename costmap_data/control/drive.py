@@ -180,10 +180,12 @@ def drive(config: DriveConfig, run_dir: Path | None = None, progress: Progress |
 
     if config.costmap is CostmapSource.model and run_dir is None:
         raise ControlError("--costmap model needs a training RUN folder", hint="costmap-data drive RUN --costmap model")
+    if config.costmap is CostmapSource.truth:
+        run_dir = None
     device = resolve_device(config.device)
     world = build_world(SynthConfig(seed=config.world_seed, track=config.track))
     track = world.track
-    predictor = Predictor.load(run_dir, device) if config.costmap is CostmapSource.model else None
+    predictor = Predictor.load(run_dir, device) if run_dir is not None else None
     source = _MapSource(config, world, predictor, device)
     mppi_cfg = config.mppi.model_copy(update={"desired_speed": config.target_speed, "seed": config.seed})
     params = VehicleParams()

@@ -127,12 +127,11 @@ def evaluate(run_dir: Path, data_dir: Path, config: EvaluateConfig, out_dir: Pat
                 reprojector = Reprojector(grid, np.asarray(attrs["camera_K"]), np.asarray(attrs["camera_D"]),
                                           tuple(int(v) for v in attrs["input_size"]),  # type: ignore[arg-type]
                                           tuple(int(v) for v in attrs["output_size"]))  # type: ignore[arg-type]
-            src_size = tuple(int(v) for v in attrs["camera_size"])
             for start in range(0, len(items), config.batch_size):
                 chunk = items[start:start + config.batch_size]
                 idx = [i for _, i in chunk]
                 images = [np.asarray(shard["image"][i], np.uint8) for i in idx]
-                pred = predictor.predict_encoded(images, src_size)  # type: ignore[arg-type]
+                pred = predictor.predict_encoded(images)
                 truth = np.stack([shard[target][i] for i in idx]).astype(np.float32)
                 mask = np.stack([shard[f"{target}_score_mask"][i] for i in idx]).astype(bool)
                 sums, counts = frame_errors(pred, truth, mask)
@@ -199,21 +198,19 @@ def evaluate(run_dir: Path, data_dir: Path, config: EvaluateConfig, out_dir: Pat
     picks = {"worst": order[0], "median": order[len(order) // 2], "best": order[-1]}
     from costmap_data.evaluate.panels import ablation_figure, frame_grid, reprojection_figure
 
-    figures = [frame_grid(out / "frames.png", predictor, picks, reprojector)]  # type: ignore[arg-type]
-    figures.append(reprojection_figure(out / "reprojection.png", predictor, picks["median"],
-                                       reprojector))  # type: ignore[arg-type]
+    figures = [frame_grid(out / "frames.png", predictor, picks, reprojector)]
+    figures.append(reprojection_figure(out / "reprojection.png", predictor, picks["median"], reprojector))
     if config.ablation:
         chosen = [order[int(k)] for k in np.linspace(0, len(order) - 1, config.ablation_frames)]
         abl: dict[str, Any] = {}
         for n, ref in enumerate(chosen):
             with open_shard(ref.path, "costmap-data/labeled") as shard:
                 img = np.asarray(shard["image"][ref.index], np.uint8)
-                src = tuple(int(v) for v in shard.attrs["camera_size"])
-                x = predictor.normalise_encoded([img], src)[0]  # type: ignore[arg-type]
+                x = predictor.normalise_encoded([img])[0]
                 truth = shard[target][ref.index].astype(np.float32)
                 mask = shard[f"{target}_score_mask"][ref.index].astype(bool)
             sens = [occlusion_sensitivity(predictor.forward_normalised, x, truth, mask, b) for b in config.boxes]
-            figures.append(ablation_figure(out / f"ablation_{n}.png", predictor, img, src, sens))
+            figures.append(ablation_figure(out / f"ablation_{n}.png", predictor, img, sens))
             abl[f"{ref.run}#{ref.index}"] = {
                 str(s.box): {"base_error": s.base_error, "max_increase": float(s.error_increase.max())}
                 for s in sens}

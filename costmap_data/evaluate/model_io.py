@@ -47,17 +47,18 @@ class Predictor:
 
     @property
     def input_size(self) -> tuple[int, int]:
-        return tuple(self.model.cfg.input_size)  # type: ignore[return-value]
+        w, h = self.model.cfg.input_size
+        return int(w), int(h)
 
-    def decode(self, encoded: Sequence[np.ndarray], src_size: tuple[int, int]) -> list[np.ndarray]:
+    def decode(self, encoded: Sequence[np.ndarray]) -> list[np.ndarray]:
         """BGR uint8 images at the network input size (reduced JPEG decode where exact)."""
         from costmap_data.train.data import decode_image
 
         return [decode_image(np.asarray(e, np.uint8).tobytes(), self.input_size) for e in encoded]
 
-    def normalise_encoded(self, encoded: Sequence[np.ndarray], src_size: tuple[int, int]) -> np.ndarray:
+    def normalise_encoded(self, encoded: Sequence[np.ndarray]) -> np.ndarray:
         """(N, 3, H, W) float32 network inputs."""
-        return np.asarray(self.norm.apply(np.stack(self.decode(encoded, src_size))), np.float32)
+        return np.asarray(self.norm.apply(np.stack(self.decode(encoded))), np.float32)
 
     def forward_normalised(self, x: np.ndarray) -> np.ndarray:
         """(N, 3, H, W) normalised inputs -> (N, Ho, Wo) cost maps clipped to [0, 1]."""
@@ -67,6 +68,6 @@ class Predictor:
             y = self.model(torch.from_numpy(np.ascontiguousarray(x, np.float32)).to(self.device))[:, 0]
         return y.clamp(0.0, 1.0).float().cpu().numpy()
 
-    def predict_encoded(self, encoded: Sequence[np.ndarray], src_size: tuple[int, int]) -> np.ndarray:
+    def predict_encoded(self, encoded: Sequence[np.ndarray]) -> np.ndarray:
         """(N, Ho, Wo) cost maps for encoded frames."""
-        return self.forward_normalised(self.normalise_encoded(encoded, src_size))
+        return self.forward_normalised(self.normalise_encoded(encoded))

@@ -37,7 +37,6 @@ def _frame(ref: Any) -> dict[str, Any]:
         keys = ("topdown", "topdown_score_mask", "imageplane", "imageplane_score_mask", "img_H_map")
         d: dict[str, Any] = {k: np.asarray(shard[k][i]) for k in keys}
         d["image"] = np.asarray(shard["image"][i], np.uint8)
-        d["src"] = tuple(int(v) for v in shard.attrs["camera_size"])
         d["pose"] = _pose(shard, i)
     return d
 
@@ -45,7 +44,7 @@ def _frame(ref: Any) -> dict[str, Any]:
 def _input_panel(predictor: Any, d: Mapping[str, Any]) -> np.ndarray:
     import cv2
 
-    img = predictor.decode([d["image"]], d["src"])[0]
+    img = predictor.decode([d["image"]])[0]
     scale = ROW_HEIGHT / img.shape[0]
     return cv2.resize(img, (int(round(img.shape[1] * scale)), ROW_HEIGHT), interpolation=cv2.INTER_AREA)
 
@@ -56,7 +55,7 @@ def frame_grid(path: Path, predictor: Any, picks: Mapping[str, Any], reprojector
     t = predictor.target
     for name, ref in picks.items():
         d = _frame(ref)
-        pred = predictor.predict_encoded([d["image"]], d["src"])[0]
+        pred = predictor.predict_encoded([d["image"]])[0]
         rows.append([
             label(_input_panel(predictor, d), f"{name}: {ref.run} #{ref.index} score {ref.score:.3f}"),
             label(cost_image(d[t], ROW_HEIGHT), f"truth ({t})"),
@@ -69,7 +68,7 @@ def frame_grid(path: Path, predictor: Any, picks: Mapping[str, Any], reprojector
 def reprojection_figure(path: Path, predictor: Any, ref: Any, reprojector: Any) -> Path:
     """The paper's reprojection comparison for one frame."""
     d = _frame(ref)
-    pred = predictor.predict_encoded([d["image"]], d["src"])[0]
+    pred = predictor.predict_encoded([d["image"]])[0]
     if predictor.target == "imageplane":
         ip, ip_name, td, td_name = pred, "image-plane prediction", d["topdown"], "top-down truth"
     else:
@@ -84,10 +83,9 @@ def reprojection_figure(path: Path, predictor: Any, ref: Any, reprojector: Any) 
     return save_png(path, hstack_rows([row]))
 
 
-def ablation_figure(path: Path, predictor: Any, encoded: np.ndarray, src: tuple[int, int],
-                    sensitivities: Sequence[Any]) -> Path:
+def ablation_figure(path: Path, predictor: Any, encoded: np.ndarray, sensitivities: Sequence[Any]) -> Path:
     """Sensitivity maps of one frame, one panel per box size, over the network's input image."""
-    img = predictor.decode([encoded], src)[0]
+    img = predictor.decode([encoded])[0]
     h, w = img.shape[:2]
     panels = [label(img.copy(), "input")]
     for s in sensitivities:

@@ -24,9 +24,8 @@ class ShowResult:
 
 
 def _colour(target: np.ndarray, size: tuple[int, int]) -> np.ndarray:
-    img = (np.clip(target.astype(np.float32), 0, 1) * 255).astype(np.uint8)
-    img = cv2.resize(img, size, interpolation=cv2.INTER_NEAREST)
-    return cv2.cvtColor(img, cv2.COLOR_GRAY2BGR)
+    grey = (np.clip(target.astype(np.float32), 0, 1) * 255).astype(np.uint8)
+    return cv2.cvtColor(cv2.resize(grey, size, interpolation=cv2.INTER_NEAREST), cv2.COLOR_GRAY2BGR)
 
 
 def _polylines(img: np.ndarray, uv: np.ndarray, valid: np.ndarray, colour: tuple[int, int, int]) -> None:
@@ -56,8 +55,9 @@ def render_sheet(shard: object, index: int, track: object | None) -> np.ndarray:
     camera = CameraModel(width=in_w, height=in_h, K=np.asarray(attrs["camera_K"], np.float64),
                          D=np.asarray(attrs["camera_D"], np.float64))
     base_T_camera = np.asarray(attrs["base_T_camera"], np.float64)
-    src = tuple(int(v) for v in attrs["camera_size"])
-    image = decode_at_size(np.asarray(shard["image"][index], np.uint8), (in_w, in_h), src)  # type: ignore[index]
+    src_w, src_h = (int(v) for v in attrs["camera_size"])
+    image = decode_at_size(np.asarray(shard["image"][index], np.uint8), (in_w, in_h),  # type: ignore[index]
+                           (src_w, src_h))
     map_T_base = np.eye(4)
     map_T_base[:3, :3] = rot_from_quat(np.asarray(shard["quaternion"][index], np.float64))  # type: ignore[index]
     map_T_base[:3, 3] = shard["position"][index]  # type: ignore[index]
@@ -113,7 +113,7 @@ def show(data_dir: Path, out_dir: Path, runs: list[str] | None = None, frames: i
     track_cache: dict[str, object | None] = {}
     for run in chosen:
         shards = list_shards(labeled / run, layout.SHARD)
-        refs = []
+        refs: list[tuple[Path, int]] = []
         for path in shards:
             with open_shard(path, "costmap-data/labeled") as shard:
                 refs.extend((path, i) for i in range(shard.frames))
