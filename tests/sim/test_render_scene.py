@@ -278,3 +278,22 @@ def test_world_layout(world: World) -> None:
     pts = np.concatenate([m.points for m in world.tyre_marks])
     assert np.mean(COST.sample(pts[:, 0], pts[:, 1]) < 1.0) > 0.98
     assert world.grain.dtype == np.uint8 and abs(float(world.grain.mean()) - 128) < 3
+
+
+def test_half_size_render_is_the_full_frame_downsampled(world: World, renderer: Renderer) -> None:
+    """The 640x512 camera (CameraModel.scaled convention) sees what the 1280x1024 one sees, pixel for pixel."""
+    full = Renderer(default_rig(), TRACK, COST, world)
+    app = replace(APPEARANCE, noise_sigma=0.0)
+    pose = pose_on_track(5.5, 0.2)
+    big = full.render(pose, app, np.random.default_rng(0))
+    small = renderer.render(pose, app, np.random.default_rng(0)).astype(float)
+    down = cv2.resize(big, (640, 512), interpolation=cv2.INTER_AREA).astype(float)
+    core = (slice(40, -40), slice(40, -40))
+
+    def err(du: int, dv: int) -> float:
+        shifted = np.roll(np.roll(down, dv, axis=0), du, axis=1)
+        return float(np.abs(shifted[core] - small[core]).mean())
+
+    e0 = err(0, 0)
+    assert e0 < 4.0  # same scene (measured 1.4); differences are texture filtering only
+    assert all(e0 < err(du, dv) for du, dv in [(1, 0), (-1, 0), (0, 1), (0, -1)])  # and no shift between them
