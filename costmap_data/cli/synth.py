@@ -20,7 +20,7 @@ def synth_command(
     seed: int | None = typer.Option(None, "--seed", help="Seed of everything random (default 0)."),
     track: Path | None = typer.Option(None, "--track", help="Survey to drive on (npz, GeoJSON, cost map)."),
     image_size: str | None = typer.Option(None, "--image-size", help="Camera image WIDTHxHEIGHT (default 1280x1024)."),
-    workers: int | None = typer.Option(None, "--workers", help="Processes rendering runs in parallel (default 1)."),
+    workers: int | None = typer.Option(None, "--workers", help="Runs rendered at once (default: all cores)."),
     camera_offset_ms: float | None = typer.Option(
         None, "--camera-offset-ms", help="Inject a camera - IMU clock offset (ms) (default 0)."
     ),

@@ -88,7 +88,7 @@ class SynthConfig(StageConfig):
         default=(1280, 1024), description="Camera image size (width, height) in pixels."
     )
     workers: int = Field(
-        default=1, ge=1, le=256, description="Processes rendering runs in parallel (does not change output)."
+        default=0, ge=0, le=256, description="Processes rendering runs at once; 0: one per core (output unchanged)."
     )
     speed_range: tuple[float, float] = Field(default=(3.0, 8.0), description="Per-run target speed range (m/s).")
     direction: Direction = Field(
@@ -448,7 +448,8 @@ def synth(out: Path, config: SynthConfig, progress: ProgressFn | None = None) ->
         summaries[summary.index] = summary
         record.mark_item(summary.name, [out / summary.bag, out / summary.truth])
 
-    if config.workers <= 1 or len(todo) <= 1:
+    workers = min(config.workers or _cores(), len(todo))
+    if workers <= 1:
         renderer = world.renderer() if todo else None
         for i in todo:
             try:
@@ -457,7 +458,7 @@ def synth(out: Path, config: SynthConfig, progress: ProgressFn | None = None) ->
                 failed[plans[i][0]] = err.message
     else:
         world.renderer()  # built once here and shipped to the workers with the world (tens of MB, no rebuild)
-        _run_pool(out, config, world, todo, plans, report, finished, failed)
+        _run_pool(out, config, world, workers, todo, plans, report, finished, failed)
     if failed:
         raise StageFailed(STAGE, failed)
     runs = [summaries[i] for i in sorted(summaries)]
@@ -465,11 +466,11 @@ def synth(out: Path, config: SynthConfig, progress: ProgressFn | None = None) ->
     return SynthResult(out=out, runs=runs, message=f"synth: {len(runs)} run(s) in {out}")
 
 
-def _run_pool(out: Path, config: SynthConfig, world: World, todo: list[int], plans: list[tuple[str, str, float]],
+def _run_pool(out: Path, config: SynthConfig, world: World, workers: int, todo: list[int],
+              plans: list[tuple[str, str, float]],
               report: ProgressFn, finished: Callable[[RunSummary], None], failed: dict[str, str]) -> None:
     ctx = mp.get_context("spawn")  # no fork of a process that may hold threads (progress display)
     events = ctx.Queue()
-    workers = min(config.workers, len(todo))
     with ProcessPoolExecutor(workers, mp_context=ctx, initializer=_worker_init,
                              initargs=(str(out), config.model_dump_json(), world, events)) as pool:
         pending: dict[Future[RunSummary], int] = {pool.submit(_worker_run, i): i for i in todo}
@@ -493,6 +494,16 @@ def _run_pool(out: Path, config: SynthConfig, world: World, todo: list[int], pla
             if pending:
                 drain(0.2)
         drain(0.0)
+
+
+def _cores() -> int:
+    """CPU cores this process may use."""
+    import os
+
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # not on Linux
+        return max(1, os.cpu_count() or 1)
 
 
 def _remove_stale_runs(out: Path, previous: dict[str, Any] | None, keep: set[str]) -> None:

@@ -46,7 +46,7 @@ def stamp_ns(msg: object) -> int:
 @pytest.fixture(scope="module")
 def world(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, object]:
     out = tmp_path_factory.mktemp("synth") / "world"
-    cfg = SynthConfig(runs=2, duration_s=DURATION, image_size=SIZE, seed=3, camera_offset_ms=12.5)
+    cfg = SynthConfig(runs=2, duration_s=DURATION, image_size=SIZE, seed=3, camera_offset_ms=12.5, workers=1)
     return out, synth(out, cfg)
 
 

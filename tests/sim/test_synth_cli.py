@@ -13,7 +13,7 @@ def test_synth_command_writes_a_world_and_repeats_as_a_noop(tmp_path: Path) -> N
     runner = CliRunner()
     out = tmp_path / "w"
     args = ["synth", str(out), "--runs", "1", "--duration", "1", "--camera-hz", "20", "--format", "mcap",
-            "--seed", "3", "--image-size", "320x256"]
+            "--seed", "3", "--image-size", "320x256", "--workers", "1"]
     res = runner.invoke(app, args)
     assert res.exit_code == 0, res.output
     bags = list((out / "bags").iterdir())

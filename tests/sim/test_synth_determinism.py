@@ -16,7 +16,7 @@ SIZE = (320, 256)
 
 
 def small(**kw: object) -> SynthConfig:
-    base = {"runs": 2, "duration_s": 1.0, "image_size": SIZE, "seed": 3}
+    base = {"runs": 2, "duration_s": 1.0, "image_size": SIZE, "seed": 3, "workers": 1}
     base.update(kw)
     return SynthConfig(**base)  # type: ignore[arg-type]
 
