@@ -6,9 +6,17 @@ from pathlib import Path
 
 import typer
 
+from costmap_data.cli._topics import (
+    CameraInfoTopic,
+    CameraTopic,
+    ChassisTopic,
+    GpsTopic,
+    ImuTopic,
+    OdomTopic,
+    OptionalTypestore,
+    TopicMap,
+)
 from costmap_data.cli.common import command
-
-ROLE_HELP = "Topic for the {role} role (default: auto-detected from the message types)."
 
 
 def register(app: typer.Typer) -> None:
@@ -21,24 +29,20 @@ def register(app: typer.Typer) -> None:
         out: Path = typer.Option(..., "--out", "-o", help="Data folder; runs go to OUT/raw/<run>/."),
         workers: int | None = typer.Option(None, "--workers", "-j", help="Parallel processes (default: cores)."),
         config_file: Path | None = typer.Option(None, "--config", help="YAML/TOML file with extract settings."),
-        typestore: str | None = typer.Option(
-            None, "--typestore", help="Type store for logs without definitions (e.g. ros2_humble, ros1_noetic)."
-        ),
+        typestore: OptionalTypestore = None,
         use_log_time: bool | None = typer.Option(
             None, "--use-log-time/--use-header-stamp", help="Stamp with the log time instead of header.stamp."
         ),
         image_check: str | None = typer.Option(
             None, "--image-check", help="decode (default: decode every JPEG/PNG once) or header (parse only)."
         ),
-        camera_topic: str | None = typer.Option(None, "--camera-topic", help=ROLE_HELP.format(role="camera")),
-        camera_info_topic: str | None = typer.Option(
-            None, "--camera-info-topic", help=ROLE_HELP.format(role="camera_info")
-        ),
-        imu_topic: str | None = typer.Option(None, "--imu-topic", help=ROLE_HELP.format(role="IMU")),
-        gps_topic: str | None = typer.Option(None, "--gps-topic", help=ROLE_HELP.format(role="GPS")),
-        odom_topic: str | None = typer.Option(None, "--odom-topic", help=ROLE_HELP.format(role="state estimate")),
-        chassis_topic: str | None = typer.Option(None, "--chassis-topic", help=ROLE_HELP.format(role="chassis")),
-        topic_map: Path | None = typer.Option(None, "--topic-map", help="YAML file {role: topic} of overrides."),
+        camera_topic: CameraTopic = None,
+        camera_info_topic: CameraInfoTopic = None,
+        imu_topic: ImuTopic = None,
+        gps_topic: GpsTopic = None,
+        odom_topic: OdomTopic = None,
+        chassis_topic: ChassisTopic = None,
+        topic_map: TopicMap = None,
         keep_going: bool = typer.Option(
             False, "--keep-going",
             help="Exit 0 even if some logs failed. Without it every log is still tried and the good ones are "

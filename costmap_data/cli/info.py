@@ -7,12 +7,21 @@ from typing import TYPE_CHECKING
 
 import typer
 
+from costmap_data.cli._topics import (
+    CameraInfoTopic,
+    CameraTopic,
+    ChassisTopic,
+    GpsTopic,
+    ImuTopic,
+    OdomTopic,
+    TopicMap,
+    Typestore,
+)
 from costmap_data.cli.common import command
 
 if TYPE_CHECKING:
     from costmap_data.bags.info import BagInfo
 
-ROLE_HELP = "Topic for the {role} role (default: auto-detected from the message types)."
 
 
 def _fmt_ns(ns: int | None) -> str:
@@ -27,18 +36,14 @@ def register(app: typer.Typer) -> None:
     def info(
         bags: list[Path] = typer.Argument(..., help="Bag files and/or folders (searched recursively)."),
         as_json: bool = typer.Option(False, "--json", help="Print one JSON document to stdout instead of tables."),
-        typestore: str = typer.Option(
-            "auto", "--typestore", help="Type store for logs without definitions (e.g. ros2_humble, ros1_noetic)."
-        ),
-        camera_topic: str | None = typer.Option(None, "--camera-topic", help=ROLE_HELP.format(role="camera")),
-        camera_info_topic: str | None = typer.Option(
-            None, "--camera-info-topic", help=ROLE_HELP.format(role="camera_info")
-        ),
-        imu_topic: str | None = typer.Option(None, "--imu-topic", help=ROLE_HELP.format(role="IMU")),
-        gps_topic: str | None = typer.Option(None, "--gps-topic", help=ROLE_HELP.format(role="GPS")),
-        odom_topic: str | None = typer.Option(None, "--odom-topic", help=ROLE_HELP.format(role="state estimate")),
-        chassis_topic: str | None = typer.Option(None, "--chassis-topic", help=ROLE_HELP.format(role="chassis")),
-        topic_map: Path | None = typer.Option(None, "--topic-map", help="YAML file {role: topic} of overrides."),
+        typestore: Typestore = "auto",
+        camera_topic: CameraTopic = None,
+        camera_info_topic: CameraInfoTopic = None,
+        imu_topic: ImuTopic = None,
+        gps_topic: GpsTopic = None,
+        odom_topic: OdomTopic = None,
+        chassis_topic: ChassisTopic = None,
+        topic_map: TopicMap = None,
         gap_factor: float = typer.Option(5.0, "--gap-factor", help="A gap is a pause > this many median periods."),
     ) -> None:
         """Per topic: type, count, rate, time span and gaps; and the topics chosen for each role."""
