@@ -62,6 +62,8 @@ NEAR_Z = 0.3
 
 def _clip_near(poly: NDArray[np.float64], z_near: float) -> NDArray[np.float64]:
     """Sutherland-Hodgman clip of a 3-D polygon ``(N, 3)`` (optical frame) to ``z >= z_near``."""
+    if poly[:, 2].min() >= z_near:  # the usual case: wholly in front
+        return poly
     out: list[NDArray[np.float64]] = []
     n = len(poly)
     for i in range(n):
@@ -76,6 +78,8 @@ def _clip_near(poly: NDArray[np.float64], z_near: float) -> NDArray[np.float64]:
 
 
 def _densify(poly: NDArray[np.float64], steps: int) -> NDArray[np.float64]:
+    if steps <= 1:
+        return poly
     t = np.arange(steps)[:, None] / steps
     nxt = np.roll(poly, -1, axis=0)
     return (poly[:, None, :] + t[None] * (nxt - poly)[:, None, :]).reshape(-1, 3)
