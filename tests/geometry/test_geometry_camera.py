@@ -166,3 +166,22 @@ def test_zero_distortion_is_pinhole() -> None:
     p = np.array([[0.3, -0.2, 2.0]])
     uv, _ = cam.project(p)
     np.testing.assert_allclose(uv[0], [cam.fx * 0.15 + cam.cx, cam.fy * -0.1 + cam.cy])
+
+
+def test_fold_back_of_strong_distortion_is_invalid_not_wrong() -> None:
+    """With k1 strongly negative, r (1 + k1 r^2) folds back beyond r = 1 / sqrt(3 |k1|): far-off-axis points
+    would land inside the image again. project() marks them invalid; pixel rays there are NaN."""
+    cam = CameraModel(640, 480, np.array([[300.0, 0, 319.5], [0, 300.0, 239.5], [0, 0, 1]]),
+                      np.array([-0.4, 0.0, 0.0, 0.0, 0.0]))
+    r_max = cam.max_radius()
+    assert r_max == pytest.approx(1 / np.sqrt(1.2))
+    inside = np.array([[0.5 * r_max, 0.0, 1.0]])
+    beyond = np.array([[1.5 * r_max, 0.0, 1.0]])
+    assert cam.project(inside)[1].all()
+    uv, ok = cam.project(beyond)
+    assert not ok.any() and np.isnan(uv).all()
+    # the monotonic range's image edge: radius r_max (1 + k1 r_max^2) * f = ~183 px; corners lie beyond it
+    rays = cam.pixel_rays()
+    assert np.isfinite(rays[240, 320]).all()
+    assert np.isnan(rays[0, 0]).all()
+    assert FLEA3_1280x1024.max_radius() == np.inf

@@ -297,3 +297,14 @@ def test_half_size_render_is_the_full_frame_downsampled(world: World, renderer: 
     e0 = err(0, 0)
     assert e0 < 4.0  # same scene (measured 1.4); differences are texture filtering only
     assert all(e0 < err(du, dv) for du, dv in [(1, 0), (-1, 0), (0, 1), (0, -1)])  # and no shift between them
+
+
+def test_camera_whose_distortion_cannot_be_inverted_is_refused(world: World) -> None:
+    from costmap_data.geometry.camera import CameraModel
+    from costmap_data.geometry.errors import GeometryError
+    from costmap_data.geometry.rig import Rig
+
+    cam = CameraModel(64, 48, np.array([[30.0, 0, 31.5], [0, 30.0, 23.5], [0, 0, 1]]), np.array([-0.4, 0, 0, 0, 0]))
+    rig = Rig(cam, default_rig().base_T_camera)
+    with pytest.raises(GeometryError, match="ray cannot be computed"):
+        Renderer(rig, TRACK, COST, world)
