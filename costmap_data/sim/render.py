@@ -89,8 +89,10 @@ class Renderer:
     """Renders BGR frames of a world from vehicle poses.
 
     ``rig``: camera model and ``base_T_camera``; ``image_size`` ``(width, height)`` renders the camera scaled to
-    that size (e.g. ``(640, 512)``), default the calibration's size. Construction precomputes rays, the ground
-    albedo pyramid (~0.5-1 s); :meth:`render` is then ~10-30 ms per frame on one core.
+    that size (e.g. ``(640, 512)``), default the calibration's size. Construction precomputes the rays (cached
+    on the camera model) and the ground albedo pyramid, 1-3 s; :meth:`render` then takes ~30-35 ms per
+    1280x1024 frame and ~13-15 ms per 640x512 frame on one core (BENCHMARKS.md, ``scripts/bench_render.py``).
+    ``ground_resolution``: metres per albedo texel. Not thread-safe (per-appearance caches).
     """
 
     def __init__(
