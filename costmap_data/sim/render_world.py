@@ -32,6 +32,8 @@ CLOUD_HEIGHT = 1000.0
 """Height of the cloud layer above the ground (m)."""
 PATCH_RESOLUTION = 0.25
 """Metres per patch-field texel (the field repeats every 64 m)."""
+MAX_ALBEDO_TEXELS = 4.0e6
+"""Largest ground raster (texels); a 40 x 40 m survey fits at 2 cm, a 100 x 100 m one gets 5 cm."""
 LANDMARK_RING = (40.0, 80.0)
 """Landmark distances from the track centre (m), widened so they stay >= 20 m from the track."""
 
@@ -298,12 +300,17 @@ def ground_albedo(world: World, track: Any, costmap: Any, resolution: float = 0.
     """Rasterise the ground of the cost map's extent: dirt where channel0 < 1 (with tyre marks), dark pipes
     (0.12 m, centred on the surveyed boundaries), loose dirt just outside, grass beyond.
 
-    ``costmap`` needs ``x_bounds``, ``y_bounds``, ``resolution`` and a vectorised ``sample(x, y)``.
+    ``costmap`` needs ``x_bounds``, ``y_bounds``, ``resolution`` (or ``pixels_per_meter``) and a vectorised
+    ``sample(x, y)``. ``resolution`` (m per texel) is coarsened if the raster would exceed
+    :data:`MAX_ALBEDO_TEXELS`.
     """
     import cv2
 
     (xa, xb), (ya, yb) = costmap.x_bounds, costmap.y_bounds
-    k = max(1, int(round(min(0.05, float(costmap.resolution)) / resolution)))  # cost sampled every k texels
+    # bounded memory for large surveys (the float intermediates are ~60 bytes per texel)
+    resolution = max(float(resolution), float(np.sqrt((xb - xa) * (yb - ya) / MAX_ALBEDO_TEXELS)))
+    cost_res = float(getattr(costmap, "resolution", 0.0) or 1.0 / float(costmap.pixels_per_meter))
+    k = max(1, int(round(min(0.05, cost_res) / resolution)))  # cost sampled every k texels
     ncx, ncy = int(np.ceil((xb - xa) / (resolution * k))), int(np.ceil((yb - ya) / (resolution * k)))
     nx, ny = ncx * k, ncy * k
     x0, y0 = xa + 0.5 * resolution, ya + 0.5 * resolution

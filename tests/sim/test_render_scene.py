@@ -308,3 +308,13 @@ def test_camera_whose_distortion_cannot_be_inverted_is_refused(world: World) -> 
     rig = Rig(cam, default_rig().base_T_camera)
     with pytest.raises(GeometryError, match="ray cannot be computed"):
         Renderer(rig, TRACK, COST, world)
+
+
+def test_large_survey_gets_a_coarser_bounded_ground_raster(world: World) -> None:
+    from costmap_data.sim.render_world import MAX_ALBEDO_TEXELS, ground_albedo
+
+    big = EllipseCost(x_bounds=(-100.0, 100.0), y_bounds=(-100.0, 100.0), resolution=0.1)
+    g = ground_albedo(world, TRACK, big, resolution=0.02)
+    h, w = g.levels[0].shape[:2]
+    assert h * w <= MAX_ALBEDO_TEXELS * 1.01
+    assert g.resolution == pytest.approx(0.1)
