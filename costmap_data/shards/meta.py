@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import time
 from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass
@@ -86,13 +87,28 @@ def attr_value(name: str, value: Any) -> Any:
         raise ShardError(f"attribute {name!r} of type {type(value).__name__} cannot be stored: {err}") from err
 
 
+def _created_ns(given: int | None) -> int:
+    if given is not None:
+        return int(given)
+    epoch = os.environ.get("SOURCE_DATE_EPOCH", "").strip()
+    if epoch.isdigit():
+        return int(epoch) * 1_000_000_000
+    return time.time_ns()
+
+
 def base_attrs(
     schema: str,
     config: StageConfig | Mapping[str, Any],
     inputs: Sequence[InputRecord | Path | str],
     attrs: Mapping[str, Any] | None,
+    created_ns: int | None = None,
 ) -> dict[str, Any]:
-    """The contract attributes of a shard root (without ``frames``/``complete``) plus the caller's ``attrs``."""
+    """The contract attributes of a shard root (without ``frames``/``complete``) plus the caller's ``attrs``.
+
+    ``created_ns`` is the wall-clock time of writing unless the caller gives one (a deterministic stage passes
+    a stamp derived from its inputs, so the same inputs give byte-identical files) or ``SOURCE_DATE_EPOCH`` (the
+    reproducible-builds convention, seconds since the epoch) is set.
+    """
     if schema not in SCHEMAS:
         raise ShardError(f"unknown schema {schema!r}; known: {', '.join(sorted(SCHEMAS))}")
     out: dict[str, Any] = {
@@ -102,7 +118,7 @@ def base_attrs(
         "producer_version": __version__,
         "config": config_json(config),
         "inputs": json.dumps([asdict(r) for r in _records(inputs)]),
-        "created_ns": time.time_ns(),
+        "created_ns": _created_ns(created_ns),
     }
     for key, value in (attrs or {}).items():
         if key in RESERVED_ATTRS:

@@ -108,6 +108,7 @@ class ShardSetWriter:
         max_shard_bytes: int = 256 << 20,
         max_shard_frames: int | None = None,
         attrs: Mapping[str, Any] | None = None,
+        created_ns: int | None = None,
         dataset_attrs: Mapping[str, Mapping[str, Any]] | None = None,
         policy: StoragePolicy = DEFAULT_POLICY,
         buffer_bytes: int = 8 << 20,
@@ -123,7 +124,7 @@ class ShardSetWriter:
         self.max_shard_frames = int(max_shard_frames) if max_shard_frames else None
         self.policy = policy
         self.buffer_bytes = int(buffer_bytes)
-        self._attrs = base_attrs(schema, config, inputs, attrs)
+        self._attrs = base_attrs(schema, config, inputs, attrs, created_ns)
         self._attrs["set_id"] = uuid.uuid4().hex
         self._dataset_attrs = {k: dict(v) for k, v in (dataset_attrs or {}).items()}
         self._cols: dict[str, Column] | None = None
@@ -415,6 +416,7 @@ def write_file(
     frames: int | None = None,
     dataset_attrs: Mapping[str, Mapping[str, Any]] | None = None,
     policy: StoragePolicy = DEFAULT_POLICY,
+    created_ns: int | None = None,
 ) -> Path:
     """Write a single-file shard atomically and return ``path``.
 
@@ -424,7 +426,7 @@ def write_file(
     add attributes to datasets, keyed ``"name"`` or ``"group/name"`` (e.g. ``{"reason": {"reason_codes": …}}``).
     """
     path = Path(path)
-    root_attrs = base_attrs(schema, config, inputs, attrs)
+    root_attrs = base_attrs(schema, config, inputs, attrs, created_ns)
     for gname in group_attrs or {}:
         if gname not in (groups or {}):
             raise ShardError(f"group_attrs names group {gname!r} that is not in groups")

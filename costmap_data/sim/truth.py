@@ -104,7 +104,7 @@ def write_truth(
     cam["log_time_ns"] = np.asarray(timing.log_time_ns, dtype=np.int64)
     return write_file(
         path, TRUTH_SCHEMA, config=config, inputs=inputs, groups={"camera": cam, "imu": group_of(traj)},
-        attrs=attrs,
+        attrs=attrs, created_ns=int(traj.t_ns[0]),  # the run's own start: same seed, same bytes
     )
 
 

@@ -42,6 +42,8 @@ def test_same_seed_same_bytes_and_runs_are_independent(tmp_path: Path) -> None:
     assert len(ha) == 2 and ha == hb and len(set(ha.values())) == 2
     for ra, rb in zip(a.runs, b.runs, strict=True):
         truth_equal(tmp_path / "a" / ra.truth, tmp_path / "b" / rb.truth)
+        # byte-identical too: the truth shard's created_ns is the run's own start stamp, not the wall clock
+        assert (tmp_path / "a" / ra.truth).read_bytes() == (tmp_path / "b" / rb.truth).read_bytes()
     # adding runs does not change the earlier ones
     assert bag_hashes(tmp_path / "one") == {k: v for k, v in ha.items() if k == f"{one.runs[0].name}.bag"}
 
