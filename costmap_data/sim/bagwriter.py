@@ -240,10 +240,14 @@ class Messages:
         runstop_motion_enabled: bool = True,
         seq: int = 0,
     ) -> Any:
-        """``autorally_msgs/chassisState``: normalised steering/throttle/brake and who commands them."""
+        """``autorally_msgs/chassisState``: normalised steering/throttle/brake and who commands them.
+
+        ``steering`` is the simulator's (+ = left, REP-103); AutoRally's chassis messages count + = right (its
+        Gazebo controller sets the wheel angle to -25 deg x steering), so the message carries ``-steering``.
+        """
         return self._Chassis(
             header=self.header(stamp_ns, frame_id, seq),
-            steering=float(steering),
+            steering=-float(steering),
             throttle=float(throttle),
             frontBrake=float(front_brake),
             steeringCommander=commander,

@@ -244,3 +244,18 @@ def test_the_car_stays_on_the_track(world: tuple[Path, object]) -> None:
     for run in result.runs:  # type: ignore[attr-defined]
         p = read_truth(out / run.truth).imu["position"]
         assert np.max(costmap.sample(p[:, 0], p[:, 1])) < 1.0  # channel0 < 1: inside the surveyed boundaries
+
+
+def test_chassis_steering_has_autorally_sign(world: tuple[Path, object]) -> None:
+    """chassisState.steering is AutoRally's (+ = right): the negated steering the simulated car applied."""
+    from costmap_data.sim.truth import read_truth
+
+    out, result = world
+    run = result.runs[0]  # type: ignore[attr-defined]
+    truth = read_truth(out / run.truth)
+    bag = read_bag(out / run.bag)
+    stamps = np.array([stamp_ns(m) for _, m in bag["/chassisState"]])
+    logged = np.array([m.steering for _, m in bag["/chassisState"]])
+    applied = np.interp(stamps, truth.imu["stamp_ns"], truth.imu["steering"])
+    assert np.abs(applied).max() > 0.05  # the car did steer
+    np.testing.assert_allclose(logged, -applied, atol=0.02)
