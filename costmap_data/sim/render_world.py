@@ -296,19 +296,19 @@ class GroundRaster:
     """Albedo used beyond the raster (plain grass)."""
 
 
-def ground_albedo(world: World, track: Any, costmap: Any, resolution: float = 0.02, levels: int = 6) -> GroundRaster:
+def ground_albedo(world: World, track: Any, costmap: Any, resolution: float = 0.02, levels: int = 6,
+                  max_texels: float = MAX_ALBEDO_TEXELS) -> GroundRaster:
     """Rasterise the ground of the cost map's extent: dirt where channel0 < 1 (with tyre marks), dark pipes
     (0.12 m, centred on the surveyed boundaries), loose dirt just outside, grass beyond.
 
     ``costmap`` needs ``x_bounds``, ``y_bounds``, ``resolution`` (or ``pixels_per_meter``) and a vectorised
-    ``sample(x, y)``. ``resolution`` (m per texel) is coarsened if the raster would exceed
-    :data:`MAX_ALBEDO_TEXELS`.
+    ``sample(x, y)``. ``resolution`` (m per texel) is coarsened if the raster would exceed ``max_texels``.
     """
     import cv2
 
     (xa, xb), (ya, yb) = costmap.x_bounds, costmap.y_bounds
     # bounded memory for large surveys (the float intermediates are ~60 bytes per texel)
-    resolution = max(float(resolution), float(np.sqrt((xb - xa) * (yb - ya) / MAX_ALBEDO_TEXELS)))
+    resolution = max(float(resolution), float(np.sqrt((xb - xa) * (yb - ya) / max_texels)))
     cost_res = float(getattr(costmap, "resolution", 0.0) or 1.0 / float(costmap.pixels_per_meter))
     k = max(1, int(round(min(0.05, cost_res) / resolution)))  # cost sampled every k texels
     ncx, ncy = int(np.ceil((xb - xa) / (resolution * k))), int(np.ceil((yb - ya) / (resolution * k)))

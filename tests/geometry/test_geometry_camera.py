@@ -171,7 +171,7 @@ def test_zero_distortion_is_pinhole() -> None:
 def test_fold_back_of_strong_distortion_is_invalid_not_wrong() -> None:
     """With k1 strongly negative, r (1 + k1 r^2) folds back beyond r = 1 / sqrt(3 |k1|): far-off-axis points
     would land inside the image again. project() marks them invalid; pixel rays there are NaN."""
-    cam = CameraModel(640, 480, np.array([[300.0, 0, 319.5], [0, 300.0, 239.5], [0, 0, 1]]),
+    cam = CameraModel(64, 48, np.array([[30.0, 0, 31.5], [0, 30.0, 23.5], [0, 0, 1]]),
                       np.array([-0.4, 0.0, 0.0, 0.0, 0.0]))
     r_max = cam.max_radius()
     assert r_max == pytest.approx(1 / np.sqrt(1.2))
@@ -180,8 +180,8 @@ def test_fold_back_of_strong_distortion_is_invalid_not_wrong() -> None:
     assert cam.project(inside)[1].all()
     uv, ok = cam.project(beyond)
     assert not ok.any() and np.isnan(uv).all()
-    # the monotonic range's image edge: radius r_max (1 + k1 r_max^2) * f = ~183 px; corners lie beyond it
+    # the monotonic range's image edge: radius r_max (1 + k1 r_max^2) * f = ~18 px; corners lie beyond it
     rays = cam.pixel_rays()
-    assert np.isfinite(rays[240, 320]).all()
+    assert np.isfinite(rays[24, 32]).all()
     assert np.isnan(rays[0, 0]).all()
     assert FLEA3_1280x1024.max_radius() == np.inf

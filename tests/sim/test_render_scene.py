@@ -313,8 +313,9 @@ def test_camera_whose_distortion_cannot_be_inverted_is_refused(world: World) -> 
 def test_large_survey_gets_a_coarser_bounded_ground_raster(world: World) -> None:
     from costmap_data.sim.render_world import MAX_ALBEDO_TEXELS, ground_albedo
 
+    assert MAX_ALBEDO_TEXELS <= 5e6  # ~300 MB of float intermediates at most
     big = EllipseCost(x_bounds=(-100.0, 100.0), y_bounds=(-100.0, 100.0), resolution=0.1)
-    g = ground_albedo(world, TRACK, big, resolution=0.02)
+    g = ground_albedo(world, TRACK, big, resolution=0.02, max_texels=1e5)  # a small cap keeps the test fast
     h, w = g.levels[0].shape[:2]
-    assert h * w <= MAX_ALBEDO_TEXELS * 1.01
-    assert g.resolution == pytest.approx(0.1)
+    assert h * w <= 1e5 * 1.02
+    assert g.resolution == pytest.approx(200.0 / np.sqrt(1e5))
