@@ -166,3 +166,13 @@ def test_no_data_is_a_clear_error(tmp_path: Path) -> None:
 
     with pytest.raises(InputError, match="no manifest.json"):
         train(tmp_path, tmp_path / "run", _cfg(iterations=2))
+
+
+def test_preset_defaults_are_resolved_and_explicit_values_win() -> None:
+    demo = TrainConfig(preset="demo").resolved()
+    assert (demo.iterations, demo.val_every, demo.val_frames, demo.checkpoint_every) == (2000, 250, 500, 250)
+    assert demo.batch_size == 10 and demo.target.value == "topdown"
+    paper = TrainConfig(preset="paper", val_frames=7, checkpoint_every=99).resolved()
+    assert (paper.iterations, paper.val_every, paper.val_frames, paper.checkpoint_every) == (100_000, 2000, 7, 99)
+    with pytest.raises(ValueError, match="target"):
+        TrainConfig.model_validate({"target": "sideways"})
