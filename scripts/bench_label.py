@@ -10,7 +10,7 @@ targets, (c) the whole ``label_run`` as the stage calls it (rig and survey loade
 masks, JPEG bytes passed through from the raw shards, HDF5 labelled shards written and hashed), all frames/s and
 as ratios to the floor. Prints a Markdown table for BENCHMARKS.md.
 
-    .venv/bin/python scripts/bench_label.py [--frames 400]
+    .venv/bin/python scripts/bench_label.py [--frames 400] [--repeat 3]
 """
 
 from __future__ import annotations
@@ -29,6 +29,7 @@ import numpy as np
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--frames", type=int, default=400)
+    ap.add_argument("--repeat", type=int, default=3, help="best of this many timings (label_run: one fewer)")
     args = ap.parse_args()
     cv2.setNumThreads(1)
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # for tests.label.fixtures
@@ -77,26 +78,38 @@ def main() -> None:
         ip_maps.append(((a3[0, 0] * pts[..., 0] + a3[0, 2]).astype(np.float32),
                         (a3[1, 1] * pts[..., 1] + a3[1, 2]).astype(np.float32)))
     flags = cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP
-    t0 = time.perf_counter()
-    for m, h in zip(td_affines, ip_homs, strict=True):
-        cv2.warpAffine(raster, m, (gw, gh), flags=flags, borderMode=cv2.BORDER_CONSTANT, borderValue=1.0)
-        cv2.warpPerspective(raster, h, cfg.output_size, flags=flags, borderMode=cv2.BORDER_CONSTANT, borderValue=1.0)
-    floor = len(poses) / (time.perf_counter() - t0)
-    t0 = time.perf_counter()
-    for m, (mapx, mapy) in zip(td_affines, ip_maps, strict=True):
-        cv2.warpAffine(raster, m, (gw, gh), flags=flags, borderMode=cv2.BORDER_CONSTANT, borderValue=1.0)
-        cv2.remap(raster, mapx, mapy, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=1.0)
-    floor_remap = len(poses) / (time.perf_counter() - t0)
 
-    t0 = time.perf_counter()
+    def floor_run() -> None:
+        for m, h in zip(td_affines, ip_homs, strict=True):
+            cv2.warpAffine(raster, m, (gw, gh), flags=flags, borderMode=cv2.BORDER_CONSTANT, borderValue=1.0)
+            cv2.warpPerspective(raster, h, cfg.output_size, flags=flags, borderMode=cv2.BORDER_CONSTANT,
+                                borderValue=1.0)
+
+    def floor_remap_run() -> None:
+        for m, (mapx, mapy) in zip(td_affines, ip_maps, strict=True):
+            cv2.warpAffine(raster, m, (gw, gh), flags=flags, borderMode=cv2.BORDER_CONSTANT, borderValue=1.0)
+            cv2.remap(raster, mapx, mapy, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=1.0)
+
     built = [builder.build(p) for p in poses]
-    targets = len(poses) / (time.perf_counter() - t0)
 
-    t0 = time.perf_counter()
-    for b in built:
-        for tgt, known in ((b.topdown, b.topdown_known), (b.imageplane, b.imageplane_known)):
-            loss_mask(score_mask(tgt, known), cfg.loss_band_px)
-    masks_only = len(poses) / (time.perf_counter() - t0)
+    def targets_run() -> None:
+        for p in poses:
+            builder.build(p)
+
+    def masks_run() -> None:
+        for b in built:
+            for tgt, known in ((b.topdown, b.topdown_known), (b.imageplane, b.imageplane_known)):
+                loss_mask(score_mask(tgt, known), cfg.loss_band_px)
+
+    # best of --repeat, the steps interleaved so that a burst of load on the shared machine hits them alike
+    steps = {"floor": floor_run, "floor_remap": floor_remap_run, "targets": targets_run, "masks": masks_run}
+    fps = dict.fromkeys(steps, 0.0)
+    for _ in range(args.repeat):
+        for name, fn in steps.items():
+            t0 = time.perf_counter()
+            fn()
+            fps[name] = max(fps[name], len(poses) / (time.perf_counter() - t0))
+    floor, floor_remap, targets, masks_only = fps["floor"], fps["floor_remap"], fps["targets"], fps["masks"]
 
     with tempfile.TemporaryDirectory() as tmp:
         root = Path(tmp)
@@ -107,18 +120,23 @@ def main() -> None:
         write_run(data, "bench", poses, rig.camera, jpeg_kb=150)
         plan = RunPlan("bench", data / "synced" / "bench" / "poses.h5", data / "raw" / "bench", len(poses),
                        len(poses), None)
-        t0 = time.perf_counter()
-        label_run(plan, LabelInputs(data, None, cam_yaml, ext_yaml), cfg, root / "out", rig=rig, survey=survey)
-        whole = len(poses) / (time.perf_counter() - t0)
-        size = sum(p.stat().st_size for p in (root / "out").glob("*.h5"))
+        whole = 0.0
+        for r in range(max(1, args.repeat - 1)):
+            out = root / f"out{r}"
+            t0 = time.perf_counter()
+            label_run(plan, LabelInputs(data, None, cam_yaml, ext_yaml), cfg, out, rig=rig, survey=survey)
+            whole = max(whole, len(poses) / (time.perf_counter() - t0))
+        size = sum(p.stat().st_size for p in out.glob("*.h5"))
 
     print(f"machine: {platform.processor() or platform.machine()}, {platform.python_version()}, "
-          f"OpenCV {cv2.__version__}, 1 OpenCV thread, {len(poses)} frames on the built-in track")
+          f"OpenCV {cv2.__version__}, 1 OpenCV thread, {len(poses)} frames on the built-in track, best of "
+          f"{args.repeat} (label_run: {max(1, args.repeat - 1)})")
     print("| step | frames/s | ratio to the bare warps |\n|---|---|---|")
-    for name, fps in (("bare cv2.warpAffine + cv2.warpPerspective (floor)", floor),
-                      ("bare cv2.warpAffine + cv2.remap", floor_remap), ("targets (TargetBuilder.build)", targets),
-                      ("score + loss masks (both targets)", masks_only), ("whole label_run (incl. HDF5, JPEG)", whole)):
-        print(f"| {name} | {fps:,.0f} | {fps / floor:.2f} |")
+    for name, rate in (("bare cv2.warpAffine + cv2.warpPerspective (floor)", floor),
+                       ("bare cv2.warpAffine + cv2.remap", floor_remap), ("targets (TargetBuilder.build)", targets),
+                       ("score + loss masks (both targets)", masks_only),
+                       ("whole label_run (incl. HDF5, JPEG)", whole)):
+        print(f"| {name} | {rate:,.0f} | {rate / floor:.2f} |")
     print(f"labelled shard bytes per frame: {size / len(poses) / 1024:.1f} KiB")
 
 

@@ -87,10 +87,11 @@ class TargetBuilder:
         self._rays_cam = self.output_camera.pixel_rays().reshape(-1, 3).astype(np.float64)
         self._rays32 = np.ascontiguousarray(self._rays_cam.reshape(oh, ow, 3).astype(np.float32))
 
-    def _known(self, col: np.ndarray, row: np.ndarray) -> np.ndarray:
-        """(H, W) bool: raster sample points ``(col, row)`` whose bilinear neighbours all lie in the raster."""
+    def _known(self, coords: np.ndarray) -> np.ndarray:
+        """(H, W) uint8 {0, 1}: raster sample points ``coords`` (H, W, 2) (col, row) float32 whose bilinear
+        neighbours all lie in the raster."""
         cmax, rmax = self._raster_max
-        return (col >= 0.0) & (col <= cmax) & (row >= 0.0) & (row <= rmax)
+        return cv2.inRange(coords, (0.0, 0.0), (cmax, rmax)) // 255
 
     # ------------------------------------------------------------------ top-down
     def topdown(self, map_T_base: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -103,7 +104,7 @@ class TargetBuilder:
         flags = cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP
         out = cv2.warpAffine(self._cost, m, size, flags=flags, borderMode=cv2.BORDER_CONSTANT, borderValue=WHITE)
         src = cv2.transform(self._td_pixels, m.astype(np.float32))  # (H, W, 2) raster (col, row) of each pixel
-        return out, self._known(src[..., 0], src[..., 1]).astype(np.uint8)
+        return out, self._known(src)
 
     # --------------------------------------------------------------- image plane
     def ground_points(self, map_T_base: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -134,21 +135,19 @@ class TargetBuilder:
         c0, r0 = ppm * o[0] + a[0, 2], ppm * o[1] + a[1, 2]  # raster (col, row) under the camera
         m = np.array([[ppm * o[2], 0.0, -c0], [0.0, ppm * o[2], -r0], [0.0, 0.0, -1.0]]) @ rot
         hom = cv2.transform(self._rays32, m.astype(np.float32))  # (Ho, Wo, 3)
-        w = hom[..., 2]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            inv = np.float32(1.0) / w
-            mapx = hom[..., 0] * inv
-            mapy = hom[..., 1] * inv
-            reach = np.float32((self.config.max_ground_range * ppm) ** 2)
-            seen = (w > 1e-9) & ((mapx - np.float32(c0)) ** 2 + (mapy - np.float32(r0)) ** 2 < reach)
-        if not o[2] > 0:  # camera at or below the ground plane: it sees no ground
-            seen[:] = False
-        mapx[~seen] = -1e6
-        mapy[~seen] = -1e6
-        target = cv2.remap(self._cost, mapx, mapy, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT,
+        oh, ow = hom.shape[:2]
+        # Unit rays: the ground point's horizontal range is o_z sqrt(1 - w^2) / w, below max_ground_range R
+        # exactly when w > o_z / sqrt(R^2 + o_z^2) (and nothing is seen from at or below the ground plane).
+        r = self.config.max_ground_range
+        w_min = o[2] / np.hypot(r, o[2]) if o[2] > 0 else np.inf
+        seen = hom[..., 2] > max(w_min, 1e-9)
+        coords = cv2.convertPointsFromHomogeneous(hom.reshape(-1, 1, 3)).reshape(oh, ow, 2)
+        unseen = ~seen
+        coords[unseen] = -1e6
+        target = cv2.remap(self._cost, coords, None, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT,
                            borderValue=WHITE)
-        target[~seen] = WHITE
-        return target, (seen & self._known(mapx, mapy)).astype(np.uint8)
+        target[unseen] = WHITE
+        return target, self._known(coords)  # unseen pixels sit at -1e6: not known
 
     # ----------------------------------------------------------------- homography
     def homographies(self, map_T_base: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

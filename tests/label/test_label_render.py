@@ -153,7 +153,7 @@ def test_imageplane_track_pixels_are_track_coloured_in_the_render(scene: Scene) 
     tcs = np.array([a.track_coloured for _, a in rows])
     on_pipe = np.array([a.edge_on_pipe for _, a in rows])
     print(f"\n[label/render] {len(rows)} poses: track pixels track-coloured mean {tcs.mean():.4f} "
-          f"min {tcs.min():.4f}; near track edge on the rendered pipe (<= 1 px) mean {on_pipe.mean():.3f} "
+          f"min {tcs.min():.4f}; resolved track edge on the rendered pipe (<= 1 px) mean {on_pipe.mean():.3f} "
           f"min {on_pipe.min():.3f}")
     for name, a in rows:
         print(f"  {name:>18}: {a.track_coloured:.4f}  edge on pipe {a.edge_on_pipe:.3f}  edge {a.edge_px:.2f} px"
