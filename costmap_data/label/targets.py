@@ -86,6 +86,8 @@ class TargetBuilder:
         self.input_camera: CameraModel = rig.camera.scaled(*config.input_size)
         self._rays_cam = self.output_camera.pixel_rays().reshape(-1, 3).astype(np.float64)
         self._rays32 = np.ascontiguousarray(self._rays_cam.reshape(oh, ow, 3).astype(np.float32))
+        self._far = np.full((oh, ow, 2), -1e6, np.float32)  # sample point of unseen pixels (outside the raster)
+        self._white = np.full((oh, ow), WHITE, np.float32)
 
     def _known(self, coords: np.ndarray) -> np.ndarray:
         """(H, W) uint8 {0, 1}: raster sample points ``coords`` (H, W, 2) (col, row) float32 whose bilinear
@@ -139,14 +141,14 @@ class TargetBuilder:
         # Unit rays: the ground point's horizontal range is o_z sqrt(1 - w^2) / w, below max_ground_range R
         # exactly when w > o_z / sqrt(R^2 + o_z^2) (and nothing is seen from at or below the ground plane).
         r = self.config.max_ground_range
-        w_min = o[2] / np.hypot(r, o[2]) if o[2] > 0 else np.inf
-        seen = hom[..., 2] > max(w_min, 1e-9)
+        w_min = float(max(o[2] / np.hypot(r, o[2]), 1e-9)) if o[2] > 0 else 1e30
+        seen = cv2.compare(cv2.extractChannel(hom, 2), w_min, cv2.CMP_GT)  # 255 / 0; NaN rays are not seen
+        unseen = cv2.bitwise_not(seen)
         coords = cv2.convertPointsFromHomogeneous(hom.reshape(-1, 1, 3)).reshape(oh, ow, 2)
-        unseen = ~seen
-        coords[unseen] = -1e6
+        cv2.copyTo(self._far, unseen, coords)  # in place: unseen pixels sample nothing
         target = cv2.remap(self._cost, coords, None, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT,
                            borderValue=WHITE)
-        target[unseen] = WHITE
+        cv2.copyTo(self._white, unseen, target)
         return target, self._known(coords)  # unseen pixels sit at -1e6: not known
 
     # ----------------------------------------------------------------- homography
