@@ -168,8 +168,8 @@ class World:
         # dirt: brightness varies by world, hue only a little (it stays brown: red > green > blue)
         jitter = rng.uniform(0.88, 1.12) * (1.0 + rng.uniform(-0.03, 0.03, 3))
         palette = {
-            "dirt": tuple(float(v) for v in np.array([88.0, 118.0, 148.0]) * jitter),
-            "loose_dirt": tuple(float(v) for v in np.array([78.0, 104.0, 126.0]) * jitter),
+            "dirt": tuple(float(v) for v in np.array([72.0, 108.0, 152.0]) * jitter),  # Georgia red clay
+            "loose_dirt": tuple(float(v) for v in np.array([70.0, 98.0, 130.0]) * jitter),
             "grass": tuple(float(v) for v in np.array([52.0, 112.0, 78.0]) * rng.uniform(0.85, 1.15, 3)),
             "pipe": (26.0, 27.0, 30.0),
             "pipe_highlight": (58.0, 60.0, 64.0),

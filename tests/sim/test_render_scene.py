@@ -144,7 +144,7 @@ def test_centreline_on_dirt_and_boundary_on_pipe(renderer: Renderer, pose: tuple
         bgr, uv = _pixels(renderer, img, camera_T_map, _dense(ring), (1.0, 12.0), map_T_base, 2.5)
         if len(bgr) < 30:
             continue
-        dark = bgr.mean(axis=1) < 0.5 * dirt_lum * _vignette(renderer, uv, APPEARANCE.vignetting)
+        dark = bgr.mean(axis=1) < 0.6 * dirt_lum * _vignette(renderer, uv, APPEARANCE.vignetting)
         assert dark.mean() >= 0.95, f"only {dark.mean():.1%} of boundary pixels are pipe-dark"
     # just outside the outer boundary (0.5-1.5 m): not dirt-bright-brown-and-unlit-by-pipe, i.e. off-track colours
     outside = _dense(ellipse(1 + HALF + 0.1, 1500))
@@ -152,6 +152,21 @@ def test_centreline_on_dirt_and_boundary_on_pipe(renderer: Renderer, pose: tuple
     if len(bgr) > 30:
         dirt_out = (bgr[:, 2] > bgr[:, 1] * 1.12) & (bgr.mean(axis=1) > 0.8 * dirt_lum)
         assert dirt_out.mean() < 0.5
+
+
+def test_the_boundary_check_sees_a_25_cm_pose_error(renderer: Renderer) -> None:
+    """The pipe check above is sharp: projecting with a pose 0.25 m off sideways misses the pipe."""
+    map_T_base = pose_on_track(*POSES[0])
+    img = renderer.render(map_T_base, APPEARANCE, np.random.default_rng(0))
+    wrong = map_T_base.copy()
+    wrong[:2, 3] += 0.25 * wrong[:2, 1]  # 25 cm to the left
+    dirt_lum = renderer.material_colors(APPEARANCE)["dirt"].mean()
+    fractions = []
+    for pose in (map_T_base, wrong):
+        camera_T_map = camera_T_map_of(pose, default_rig().base_T_camera)
+        bgr, uv = _pixels(renderer, img, camera_T_map, _dense(TRACK.outer), (1.0, 12.0), pose, 2.5)
+        fractions.append(np.mean(bgr.mean(axis=1) < 0.6 * dirt_lum * _vignette(renderer, uv, 0.2)))
+    assert fractions[0] >= 0.95 and fractions[1] < 0.3, fractions
 
 
 def test_full_resolution_frame_agrees_too(world: World) -> None:
@@ -167,7 +182,7 @@ def test_full_resolution_frame_agrees_too(world: World) -> None:
     for ring in (TRACK.inner, TRACK.outer):
         bgr, uv = _pixels(r, img, camera_T_map, _dense(ring), (1.0, 12.0), map_T_base, 2.5)
         if len(bgr) >= 30:
-            dark = bgr.mean(axis=1) < 0.5 * dirt_lum * _vignette(r, uv, APPEARANCE.vignetting)
+            dark = bgr.mean(axis=1) < 0.6 * dirt_lum * _vignette(r, uv, APPEARANCE.vignetting)
             assert dark.mean() >= 0.95
 
 
