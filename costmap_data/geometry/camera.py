@@ -327,11 +327,17 @@ def _yaml_matrix(name: str, arr: F64) -> str:
     return f"{name}:\n  rows: {rows}\n  cols: {cols}\n  data: [{values}]\n"
 
 
+def _yaml_scalar(text: str) -> str:
+    """``text`` as a YAML scalar that reads back as the same string (plain when that is safe, as ROS writes it)."""
+    dumped = yaml.safe_dump(str(text), default_flow_style=True, width=10_000).strip()
+    return dumped[: -len("...")].strip() if dumped.endswith("...") else dumped
+
+
 def camera_info_yaml_text(camera: CameraModel) -> str:
     """The ROS camera_info YAML text of ``camera`` (the layout camera_calibration_parsers writes)."""
     assert camera.R is not None and camera.P is not None
     return (
-        f"image_width: {camera.width}\nimage_height: {camera.height}\ncamera_name: {camera.name}\n"
+        f"image_width: {camera.width}\nimage_height: {camera.height}\ncamera_name: {_yaml_scalar(camera.name)}\n"
         + _yaml_matrix("camera_matrix", camera.K)
         + f"distortion_model: {camera.distortion_model}\n"
         + _yaml_matrix("distortion_coefficients", camera.D)

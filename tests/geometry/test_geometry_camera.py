@@ -185,3 +185,10 @@ def test_fold_back_of_strong_distortion_is_invalid_not_wrong() -> None:
     assert np.isfinite(rays[24, 32]).all()
     assert np.isnan(rays[0, 0]).all()
     assert FLEA3_1280x1024.max_radius() == np.inf
+
+
+@pytest.mark.parametrize("name", ["flea3", "0012", "left: camera", "true"])
+def test_camera_name_round_trips(tmp_path: Path, name: str) -> None:
+    path = tmp_path / "camera.yaml"
+    save_camera_info_yaml(replace(FLEA3_1280x1024, name=name, _rays={}), path)
+    assert load_camera_info_yaml(path).name == name
