@@ -80,6 +80,7 @@ class TargetBuilder:
         self._base_from_td = np.array([[0.0, -res, (gh - 1) * res], [-res, 0.0, (gw - 1) / 2 * res]])
         cols, rows = np.meshgrid(np.arange(gw, dtype=np.float32), np.arange(gh, dtype=np.float32))
         self._td_pixels = np.ascontiguousarray(np.dstack([cols, rows]))  # (H, W, 2) output (col, row)
+        self._td_corners = np.array([[0.0, 0.0], [gw - 1, 0.0], [0.0, gh - 1], [gw - 1, gh - 1]])
         # Image plane: rays of the output pixels in the camera optical frame, (Ho, Wo, 3).
         ow, oh = config.output_size
         self.output_camera: CameraModel = rig.camera.scaled(ow, oh)
@@ -105,6 +106,12 @@ class TargetBuilder:
         size = (self.grid.width, self.grid.height)
         flags = cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP
         out = cv2.warpAffine(self._cost, m, size, flags=flags, borderMode=cv2.BORDER_CONSTANT, borderValue=WHITE)
+        # The grid maps to a parallelogram: inside the (convex) raster when its corners are, with a margin that
+        # covers float32 rounding; otherwise decide per pixel.
+        corners = self._td_corners @ m[:, :2].T + m[:, 2]
+        cmax, rmax = self._raster_max
+        if corners.min() >= 0.01 and corners[:, 0].max() <= cmax - 0.01 and corners[:, 1].max() <= rmax - 0.01:
+            return out, np.ones(out.shape, np.uint8)
         src = cv2.transform(self._td_pixels, m.astype(np.float32))  # (H, W, 2) raster (col, row) of each pixel
         return out, self._known(src)
 
