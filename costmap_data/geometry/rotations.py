@@ -211,3 +211,64 @@ def pose_matrix(position: ArrayLike, attitude: ArrayLike) -> F64:
     else:
         raise GeometryError(f"attitude must be rpy (..., 3) or a quaternion (..., 4), got shape {att.shape}")
     return se3(R, position)
+
+
+# --- Kernels added for the sync stage, which runs them on whole runs (vectorised, no per-sample loops). ---
+
+
+def quat_rotate(q: ArrayLike, v: ArrayLike) -> F64:
+    """Rotate vectors ``v`` ``(..., 3)`` by quaternions ``q`` ``(..., 4)`` xyzw, broadcast: ``R(q) @ v``.
+
+    For ``q`` = ``F←B`` (e.g. ``map←base_link``) this maps vectors expressed in ``B`` into ``F``; rotate by
+    :func:`quat_conjugate` for ``F`` to ``B``. ``q`` must be unit: it is not normalised here (the caller's
+    quaternions already are, and this runs on whole runs), so normalise first with :func:`quat_normalize`.
+    """
+    q = _last(q, 4, "quaternion")
+    v = _last(v, 3, "vector")
+    u = q[..., :3]
+    t = 2.0 * np.cross(u, v)
+    return v + q[..., 3:] * t + np.cross(u, t)
+
+
+def quat_from_yaw(yaw: ArrayLike) -> F64:
+    """Quaternions ``(..., 4)`` xyzw of rotations by ``yaw`` ``(...)`` rad about the frame's +z axis.
+
+    Positive yaw turns +x towards +y (counter-clockwise seen from above), as :func:`quat_from_rpy` with zero roll
+    and pitch. No wrapping: ``w = cos(yaw / 2)`` is negative for ``|yaw| > pi`` (the same rotation).
+    """
+    yaw = np.asarray(yaw, dtype=np.float64)
+    zero = np.zeros_like(yaw)
+    return np.stack([zero, zero, np.sin(yaw / 2), np.cos(yaw / 2)], axis=-1)
+
+
+def quat_continuous(q: ArrayLike) -> F64:
+    """A copy of the time series ``q`` ``(N, ..., 4)`` xyzw with signs flipped along the first (time) axis.
+
+    Each sample is negated where needed so that consecutive samples lie in the same hemisphere
+    (``q[k] · q[k-1] >= 0``); ``q[0]`` is kept. Rotations are unchanged (``q`` and ``-q`` are the same one); this
+    makes the components continuous for interpolation and smoothing. NaN samples are passed through unflipped.
+    """
+    q = _last(q, 4, "quaternion")
+    if q.ndim < 2:
+        raise GeometryError(f"quaternion time series must have shape (N, ..., 4), got {q.shape}")
+    flips = np.zeros(q.shape[:-1], dtype=bool)  # flips[k]: q[k] lies opposite q[k-1]
+    np.less(np.einsum("...i,...i->...", q[1:], q[:-1]), 0.0, out=flips[1:])
+    odd = np.logical_xor.accumulate(flips, axis=0)  # an odd number of flips so far: negate
+    return np.where(odd[..., None], -q, q)
+
+
+def quat_log_delta(q0: ArrayLike, q1: ArrayLike) -> F64:
+    """Rotation vectors ``(..., 3)`` rad of ``q0⁻¹ ⊗ q1`` for quaternions ``q0``, ``q1`` ``(..., 4)`` xyzw, broadcast.
+
+    With ``q0`` = ``W←B0`` and ``q1`` = ``W←B1`` this is the rotation ``B0←B1`` expressed in ``B0`` (the body frame
+    of ``q0``): axis times angle, angle in ``[0, pi]`` (the shorter way round, whatever the signs of the inputs).
+    Divided by the time between two attitudes it is the mean body angular velocity. Inputs are normalised first.
+    """
+    d = quat_multiply(quat_conjugate(quat_normalize(q0)), quat_normalize(q1))
+    d = np.where(d[..., 3:] < 0, -d, d)
+    vec = d[..., :3]
+    n = np.linalg.norm(vec, axis=-1, keepdims=True)
+    angle = 2.0 * np.arctan2(n, d[..., 3:])
+    # angle / sin(angle / 2) -> 2 as the angle -> 0 (and |vec| = sin(angle / 2))
+    scale = np.where(n > 1e-12, angle / np.where(n > 1e-12, n, 1.0), 2.0)
+    return vec * scale
