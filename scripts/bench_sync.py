@@ -41,7 +41,7 @@ def main() -> None:
     parser.add_argument("--frames", type=int, default=200, help="Image pairs for the phase-correlation figure.")
     args = parser.parse_args()
 
-    from costmap_data.sync import _rot
+    from costmap_data.geometry.rotations import quat_from_rpy, quat_log_delta
     from costmap_data.sync.filter import GpsFixes
     from costmap_data.sync.interp import PoseTrack, interpolate
     from costmap_data.sync.refine import fuse_velocity_gps, gyro_smoothed_attitude
@@ -53,7 +53,7 @@ def main() -> None:
     def quat(t: np.ndarray) -> np.ndarray:
         v = (pos(t + 1e-4) - pos(t - 1e-4)) / 2e-4
         yaw = np.unwrap(np.arctan2(v[:, 1], v[:, 0])) + 0.03 * np.sin(1.3 * t)
-        return _rot.from_rpy(np.stack([0.05 * np.sin(0.9 * t), 0.03 * np.sin(1.1 * t), yaw], axis=-1))
+        return quat_from_rpy(np.stack([0.05 * np.sin(0.9 * t), 0.03 * np.sin(1.1 * t), yaw], axis=-1))
 
     rng = np.random.default_rng(0)
     odom_ns = np.arange(0, int(args.seconds * 1e9), 20_000_000, dtype=np.int64)
@@ -76,7 +76,7 @@ def main() -> None:
     print(f"interpolate (Hermite+slerp+quality) {m / t_interp:12,.0f} poses/s  = {t_interp / t_floor:5.1f}x floor")
 
     imu_ns = np.arange(0, odom_ns[-1], 5_000_000, dtype=np.int64)
-    gyro = _rot.log_delta(quat(imu_ns * 1e-9 - 1e-5), quat(imu_ns * 1e-9 + 1e-5)) / 2e-5
+    gyro = quat_log_delta(quat(imu_ns * 1e-9 - 1e-5), quat(imu_ns * 1e-9 + 1e-5)) / 2e-5
     gyro += rng.normal(0, 0.01, gyro.shape)
     gps_ns = np.arange(3_000_000, odom_ns[-1], 100_000_000, dtype=np.int64)
     gps = GpsFixes(gps_ns, pos(gps_ns * 1e-9) + rng.normal(0, 0.01, (len(gps_ns), 3)),

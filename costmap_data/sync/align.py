@@ -26,7 +26,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from costmap_data.errors import SyncError
-from costmap_data.sync import _rot
+from costmap_data.geometry.rotations import quat_rotate
 from costmap_data.sync.interp import PoseTrack, interpolate
 
 F64 = NDArray[np.float64]
@@ -164,7 +164,7 @@ def antenna_positions(track: PoseTrack, stamp_ns: NDArray[np.int64], base_p_gps:
     """GPS antenna positions (M, 3) in the track's frame at ``stamp_ns``, and which stamps the track covers."""
     at = interpolate(track, stamp_ns)
     lever = np.broadcast_to(np.asarray(base_p_gps, dtype=np.float64), at.position.shape)
-    pos = at.position + _rot.rotate(np.where(at.valid[:, None], at.quaternion, [0, 0, 0, 1.0]), lever)
+    pos = at.position + quat_rotate(np.where(at.valid[:, None], at.quaternion, [0, 0, 0, 1.0]), lever)
     return pos, at.valid
 
 

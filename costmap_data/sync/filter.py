@@ -29,7 +29,15 @@ import numpy as np
 from numpy.typing import NDArray
 
 from costmap_data.errors import SyncError
-from costmap_data.sync import _rot
+from costmap_data.geometry.rotations import (
+    quat_conjugate,
+    quat_continuous,
+    quat_from_rot,
+    quat_from_yaw,
+    quat_multiply,
+    quat_normalize,
+    quat_rotate,
+)
 from costmap_data.sync.interp import PoseTrack
 
 F64 = NDArray[np.float64]
@@ -70,7 +78,7 @@ class FusedTrack:
 
 def _imu_displacement_in_world(imu: ImuSeries, t: F64) -> F64:
     """Double integral (N, 3) m in ``W`` of the gravity-compensated specific force (trapezoid, zero start)."""
-    acc = _rot.rotate(imu.orientation, imu.linear_acceleration) - [0.0, 0.0, GRAVITY]
+    acc = quat_rotate(imu.orientation, imu.linear_acceleration) - [0.0, 0.0, GRAVITY]
     h = np.diff(t)[:, None]
     v = np.concatenate([np.zeros((1, 3)), np.cumsum(0.5 * (acc[1:] + acc[:-1]) * h, axis=0)])
     return np.concatenate([np.zeros((1, 3)), np.cumsum(0.5 * (v[1:] + v[:-1]) * h, axis=0)])
@@ -93,9 +101,9 @@ def estimate_yaw_offset(imu: ImuSeries, gps: GpsFixes, window_s: float = 3.0, *,
     tg, pg = tg[inside], gps.position[inside, :2]
     d_all = _imu_displacement_in_world(imu, ti)
     if base_p_gps is not None:
-        q_imu_base = _rot.from_matrix(np.eye(3) if imu_R_base is None else np.asarray(imu_R_base))
-        q_w_base = _rot.mul(imu.orientation, q_imu_base)
-        d_all = d_all + _rot.rotate(q_w_base, np.broadcast_to(np.asarray(base_p_gps, float), d_all.shape))
+        q_imu_base = quat_from_rot(np.eye(3) if imu_R_base is None else np.asarray(imu_R_base))
+        q_w_base = quat_multiply(imu.orientation, q_imu_base)
+        d_all = d_all + quat_rotate(q_w_base, np.broadcast_to(np.asarray(base_p_gps, float), d_all.shape))
     d = np.stack([np.interp(tg, ti, d_all[:, k]) for k in range(2)], axis=1)
     rows_a: list[F64] = []
     rows_b: list[F64] = []
@@ -147,11 +155,11 @@ def fuse_gps_imu(
     lever = np.zeros(3) if base_p_gps is None else np.asarray(base_p_gps, dtype=np.float64)
     delta = (estimate_yaw_offset(imu, gps, window_s, imu_R_base=imu_R_base, base_p_gps=lever)
              if estimate_yaw else float(yaw_offset))
-    q_delta = _rot.from_yaw(np.array(delta))
-    q_map_imu = _rot.mul(q_delta, _rot.continuous(_rot.normalize(imu.orientation)))
-    q_imu_base = _rot.from_matrix(imu_R_base)
-    q_map_base = _rot.continuous(_rot.mul(q_map_imu, q_imu_base))
-    acc_imu = _rot.rotate(q_map_imu, imu.linear_acceleration) - [0.0, 0.0, GRAVITY]
+    q_delta = quat_from_yaw(np.array(delta))
+    q_map_imu = quat_multiply(q_delta, quat_continuous(quat_normalize(imu.orientation)))
+    q_imu_base = quat_from_rot(imu_R_base)
+    q_map_base = quat_continuous(quat_multiply(q_map_imu, q_imu_base))
+    acc_imu = quat_rotate(q_map_imu, imu.linear_acceleration) - [0.0, 0.0, GRAVITY]
 
     # merged time line: every IMU stamp plus every GPS stamp inside the IMU range
     g_in = (gps.stamp_ns >= imu.stamp_ns[0]) & (gps.stamp_ns <= imu.stamp_ns[-1])
@@ -164,7 +172,7 @@ def fuse_gps_imu(
     from costmap_data.sync.interp import interpolate
 
     att = interpolate(PoseTrack(imu.stamp_ns, np.zeros((n, 3)), q_map_base), g_ns).quaternion
-    z_base = gps.position[g_in] - _rot.rotate(att, np.broadcast_to(lever, (len(g_ns), 3)))
+    z_base = gps.position[g_in] - quat_rotate(att, np.broadcast_to(lever, (len(g_ns), 3)))
     r_var = np.maximum(gps.sigma[g_in], 1e-4) ** 2
     meas_at = np.searchsorted(stamps, g_ns)
 
@@ -180,7 +188,7 @@ def fuse_gps_imu(
     for axis in range(3):
         xs[axis], ps[axis] = _smooth_axis(dt.tolist(), acc[:, axis].tolist(), zk[:, axis].tolist(),
                                           rk[:, axis].tolist(), q2, float(z_base[0, axis]))
-    ang_body = _rot.rotate(_rot.conj(q_imu_base)[None, :], imu.angular_velocity)  # base frame rates
+    ang_body = quat_rotate(quat_conjugate(q_imu_base)[None, :], imu.angular_velocity)  # base frame rates
     ang = np.stack([np.interp(t, ti, ang_body[:, k]) for k in range(3)], axis=1)
     quat = interpolate(PoseTrack(imu.stamp_ns, np.zeros((n, 3)), q_map_base), stamps).quaternion
     track = PoseTrack(stamps, xs[:, :, 0].T.copy(), quat, velocity=xs[:, :, 1].T.copy(), angular_velocity=ang)

@@ -24,7 +24,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from costmap_data.errors import SyncError
-from costmap_data.sync import _rot
+from costmap_data.geometry.rotations import quat_log_delta, quat_slerp
 
 F64 = NDArray[np.float64]
 I64 = NDArray[np.int64]
@@ -124,7 +124,7 @@ def angular_velocity_from_quaternions(stamp_ns: I64, quaternion: F64) -> F64:
     """Body angular velocity ``(N, 3)`` rad/s from consecutive attitudes (mean of the adjacent intervals)."""
     t = np.asarray(stamp_ns, dtype=np.int64)
     dt = np.diff(t).astype(np.float64) * 1e-9
-    rates = _rot.log_delta(quaternion[:-1], quaternion[1:]) / dt[:, None]
+    rates = quat_log_delta(quaternion[:-1], quaternion[1:]) / dt[:, None]
     out = np.empty((len(t), 3))
     out[0] = rates[0]
     out[-1] = rates[-1]
@@ -158,7 +158,7 @@ def _interp_monotonic(track: PoseTrack, query_ns: I64) -> tuple[F64, F64, F64, F
     pos = (2 * s3 - 3 * s2 + 1) * p0 + (s3 - 2 * s2 + s1) * m0 + (-2 * s3 + 3 * s2) * p1 + (s3 - s2) * m1
     dpos = ((6 * s2 - 6 * s1) * p0 + (3 * s2 - 4 * s1 + 1) * m0 + (-6 * s2 + 6 * s1) * p1 + (3 * s2 - 2 * s1) * m1)
     velocity = dpos / h[:, None]
-    quat = _rot.slerp(track.quaternion[left], track.quaternion[right], s)
+    quat = quat_slerp(track.quaternion[left], track.quaternion[right], s)
     omega = (
         track.angular_velocity
         if track.angular_velocity is not None

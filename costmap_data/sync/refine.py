@@ -25,7 +25,15 @@ import numpy as np
 from numpy.typing import NDArray
 
 from costmap_data.errors import SyncError
-from costmap_data.sync import _rot
+from costmap_data.geometry.rotations import (
+    quat_continuous,
+    quat_log_delta,
+    quat_multiply,
+    quat_normalize,
+    quat_rotate,
+    rot_from_quat,
+    rpy_from_quat,
+)
 from costmap_data.sync.filter import GpsFixes
 from costmap_data.sync.interp import PoseTrack, interpolate
 
@@ -51,9 +59,9 @@ def _integrate(q0: F64, omega: F64, dt: F64) -> F64:
                            _exp(0.5 * (omega[1:] + omega[:-1]) * dt[:, None])])
     shift = 1
     while shift < len(prod):
-        prod[shift:] = _rot.mul(prod[:-shift], prod[shift:])
+        prod[shift:] = quat_multiply(prod[:-shift], prod[shift:])
         shift *= 2
-    return _rot.normalize(prod)
+    return quat_normalize(prod)
 
 
 def local_linear_smooth(values: F64, sigma_samples: float, weights: F64 | None = None) -> F64:
@@ -103,7 +111,7 @@ def gyro_smoothed_attitude(
     g_ns = np.asarray(gyro_ns, dtype=np.int64)
     if len(g_ns) < 10 or np.any(np.diff(g_ns) <= 0):
         raise SyncError("gyro-aided attitude needs at least 10 strictly increasing IMU samples")
-    track = PoseTrack(np.asarray(stamp_ns, np.int64), np.zeros((len(stamp_ns), 3)), _rot.continuous(quaternion))
+    track = PoseTrack(np.asarray(stamp_ns, np.int64), np.zeros((len(stamp_ns), 3)), quat_continuous(quaternion))
     absolute = interpolate(track, g_ns)
     ok = absolute.valid
     if ok.sum() < 10:
@@ -113,9 +121,9 @@ def gyro_smoothed_attitude(
     t = (g_ns - g_ns[0]) * 1e-9
     dt = np.diff(t)
     q_g = _integrate(q_abs[0], omega, dt)
-    delta = _rot.log_delta(q_g, q_abs)  # body-frame q_g⁻¹ q_abs; the world-frame error is R_g · this
-    world = _rot.rotate(q_g, delta)
-    r_g = _rot.to_matrix(q_g)
+    delta = quat_log_delta(q_g, q_abs)  # body-frame q_g⁻¹ q_abs; the world-frame error is R_g · this
+    world = quat_rotate(q_g, delta)
+    r_g = rot_from_quat(q_g)
     a = -np.concatenate([np.zeros((1, 3, 3)), np.cumsum(0.5 * (r_g[1:] + r_g[:-1]) * dt[:, None, None], 0)])
     step = max(1, len(t) // 4000)
     rows = np.concatenate([np.tile(np.eye(3), (len(t[::step]), 1, 1)), a[::step]], axis=2).reshape(-1, 6)
@@ -123,7 +131,7 @@ def gyro_smoothed_attitude(
     bias = sol[3:]
     omega_c = omega - bias
     q_g = _integrate(q_abs[0], omega_c, dt)
-    world = _rot.rotate(q_g, _rot.log_delta(q_g, q_abs))
+    world = quat_rotate(q_g, quat_log_delta(q_g, q_abs))
     period = float(np.median(dt))
     sig = max(sigma_s / period, 1.0)
     smooth = local_linear_smooth(world, sig)
@@ -132,7 +140,7 @@ def gyro_smoothed_attitude(
         j = np.clip(np.searchsorted(g_ns, h_ns), 0, len(g_ns) - 1)
         inside = (h_ns >= g_ns[0]) & (h_ns <= g_ns[-1])
         j, h_yaw, h_sig = j[inside], h_yaw[inside], h_sig[inside]
-        yaw_g = _rot.rpy(q_g[j])[:, 2]
+        yaw_g = rpy_from_quat(q_g[j])[:, 2]
         dz = np.angle(np.exp(1j * (h_yaw - yaw_g)))  # yaw of the measurement relative to q_g, wrapped
         w = np.zeros(len(g_ns))
         vals = world[:, 2].copy()
@@ -141,7 +149,7 @@ def gyro_smoothed_attitude(
         w[j] = w_gps
         vals[j] = dz
         smooth[:, 2] = local_linear_smooth(vals[:, None], sig, w)[:, 0]
-    refined = _rot.continuous(_rot.mul(_exp(smooth), q_g))
+    refined = quat_continuous(quat_multiply(_exp(smooth), q_g))
     out = PoseTrack(g_ns, np.zeros((len(g_ns), 3)), refined)
     at = interpolate(out, np.asarray(stamp_ns, np.int64))
     q_out = np.where(at.valid[:, None], at.quaternion, quaternion)
@@ -173,13 +181,13 @@ def gps_heading(track: PoseTrack, gps: GpsFixes, *, base_p_gps: F64 | None = Non
     ok = at.valid & (span <= max_span_s) & (span > 0)
     q = np.where(ok[:, None], at.quaternion, [0, 0, 0, 1.0])
     w = np.where(ok[:, None], at.angular_velocity, 0.0)
-    v_base = v_ant - _rot.rotate(q, np.cross(w, np.broadcast_to(lever, w.shape)))
+    v_base = v_ant - quat_rotate(q, np.cross(w, np.broadcast_to(lever, w.shape)))
     v_est = np.where(ok[:, None], at.velocity, 0.0)
     speed = np.hypot(v_est[:, 0], v_est[:, 1])
     ok &= (speed >= min_speed) & (np.hypot(v_base[:, 0], v_base[:, 1]) >= min_speed)
     c_gps = np.arctan2(v_base[:, 1], v_base[:, 0])
     c_est = np.arctan2(v_est[:, 1], v_est[:, 0])
-    yaw = _rot.rpy(q)[:, 2] + np.angle(np.exp(1j * (c_gps - c_est)))
+    yaw = rpy_from_quat(q)[:, 2] + np.angle(np.exp(1j * (c_gps - c_est)))
     sig_h = np.hypot(gps.sigma[2 * lag:, 0], gps.sigma[:-2 * lag, 0])
     sigma = sig_h / np.maximum(span, 1e-9) / np.maximum(speed, 1e-9)
     return mid[ok], yaw[ok], sigma[ok]
@@ -201,7 +209,7 @@ def fuse_velocity_gps(
     if use.sum() < 2:
         raise SyncError("fewer than 2 GPS fixes fall within the state estimate's time range")
     g_ns = gps.stamp_ns[use]
-    z = gps.position[use] - _rot.rotate(at.quaternion[use], np.broadcast_to(lever, (int(use.sum()), 3)))
+    z = gps.position[use] - quat_rotate(at.quaternion[use], np.broadcast_to(lever, (int(use.sum()), 3)))
     r = np.maximum(gps.sigma[use], 1e-4) ** 2
     stamps = np.union1d(track.stamp_ns, g_ns)
     vel = interpolate(track, stamps).velocity

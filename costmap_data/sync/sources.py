@@ -9,7 +9,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from costmap_data.errors import SyncError
-from costmap_data.sync import _rot
+from costmap_data.geometry.rotations import quat_continuous, quat_from_rot, quat_multiply, quat_normalize, quat_rotate
 from costmap_data.sync.align import align_odom_to_map, fix_weights, gps_to_map
 from costmap_data.sync.config import PoseSource, SyncConfig
 from costmap_data.sync.filter import GpsFixes, ImuSeries, fuse_gps_imu
@@ -84,9 +84,16 @@ def odom_track(raw: RawRun) -> PoseTrack | None:
     g = raw.series.get("odom")
     if g is None or len(g.get("stamp_ns", [])) < 2:
         return None
-    q = _rot.continuous(_rot.normalize(np.asarray(g["orientation"], np.float64)))
+    raw_q = np.asarray(g["orientation"], np.float64)
+    bad = ~(np.linalg.norm(raw_q, axis=-1) > 1e-12)  # zero (an estimator not yet initialised) or NaN
+    if np.any(bad):
+        raise SyncError(f"run {raw.run}: {int(bad.sum())} of {len(bad)} state-estimate orientations (odom group) "
+                        f"are zero or non-finite quaternions, the first at sample {int(np.argmax(bad))}",
+                        path=raw.raw_dir, hint="trim the log to where the estimator publishes an attitude, or use "
+                        "pose_source 'filter' (GPS + IMU)")
+    q = quat_continuous(quat_normalize(raw_q))
     vel = g.get("linear_velocity")
-    world_vel = None if vel is None else _rot.rotate(q, np.asarray(vel, np.float64))
+    world_vel = None if vel is None else quat_rotate(q, np.asarray(vel, np.float64))
     ang = g.get("angular_velocity")
     return PoseTrack(np.asarray(g["stamp_ns"], np.int64), np.asarray(g["position"], np.float64), q,
                      velocity=world_vel, angular_velocity=None if ang is None else np.asarray(ang, np.float64))
@@ -132,16 +139,16 @@ def _from_odom(odom: PoseTrack, imu: ImuSeries | None, gps: GpsData, survey: Sur
         max_track_distance_m=config.max_track_distance_m, where=where,
     )
     rot = fit.dst_T_src[:3, :3]
-    q_fit = _rot.from_matrix(rot)
+    q_fit = quat_from_rot(rot)
     pos = odom.position @ rot.T + fit.dst_T_src[:3, 3]
-    quat = _rot.continuous(_rot.mul(np.broadcast_to(q_fit, odom.quaternion.shape), odom.quaternion))
+    quat = quat_continuous(quat_multiply(np.broadcast_to(q_fit, odom.quaternion.shape), odom.quaternion))
     vel = None if odom.velocity is None else odom.velocity @ rot.T
     ang = odom.angular_velocity
     details: dict[str, Any] = {"align_mode": fit.mode, "odom_to_map_yaw_deg": float(np.degrees(fit.yaw)),
                                "odom_to_map_rms_xy_m": fit.rms_xy_m, "gps_fixes_used": int(fit.used.sum())}
     if imu is not None and config.attitude_smoothing_s > 0:
-        q_base_imu = _rot.from_matrix(rig.imu_R_base.T)
-        gyro = _rot.rotate(np.broadcast_to(q_base_imu, (len(imu.stamp_ns), 4)), imu.angular_velocity)
+        q_base_imu = quat_from_rot(rig.imu_R_base.T)
+        gyro = quat_rotate(np.broadcast_to(q_base_imu, (len(imu.stamp_ns), 4)), imu.angular_velocity)
         heading = None
         if config.gps_heading and vel is not None:
             heading = gps_heading(PoseTrack(odom.stamp_ns, pos, quat, velocity=vel, angular_velocity=ang),

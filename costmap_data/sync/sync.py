@@ -23,7 +23,7 @@ from typing import Any
 import numpy as np
 
 from costmap_data.errors import CostmapDataError, InputError, StageFailed
-from costmap_data.sync import _rot
+from costmap_data.geometry.rotations import quat_conjugate, quat_rotate, rpy_from_quat
 from costmap_data.sync.config import SyncConfig
 from costmap_data.sync.flags import REASONS, bracket_gap, camera_time_jumps, histogram, nearest_status, reasons
 from costmap_data.sync.inputs import RawRun, RigInfo, SurveyInfo, load_raw_run, load_rig_info, load_survey_info
@@ -105,7 +105,7 @@ def gyro_yaw(raw: RawRun, mt: MapTrack, rig: RigInfo) -> tuple[np.ndarray, np.nd
     if rig.base_R_camera is not None:
         rate = -(omega @ rig.base_R_camera)[:, 1]  # about -y_optical: a left turn is positive, like yaw
     else:
-        rpy = _rot.rpy(at.quaternion[ok])
+        rpy = rpy_from_quat(at.quaternion[ok])
         rate = (omega[:, 1] * np.sin(rpy[:, 0]) + omega[:, 2] * np.cos(rpy[:, 0])) / np.cos(rpy[:, 1])
     t = (ns - ns[0]) * 1e-9
     yaw = np.concatenate([[0.0], np.cumsum(0.5 * (rate[1:] + rate[:-1]) * np.diff(t))])
@@ -118,7 +118,7 @@ def _estimate(raw: RawRun, mt: MapTrack, config: SyncConfig, jumps: np.ndarray, 
     The yaw signal is the gyro's (:func:`gyro_yaw`) when the run has an IMU, else the pose track's.
     """
     track = mt.track
-    yaw = np.unwrap(_rot.rpy(track.quaternion)[:, 2])
+    yaw = np.unwrap(rpy_from_quat(track.quaternion)[:, 2])
     stamps = raw.stamp_ns
     frame_yaw = np.interp((stamps - track.stamp_ns[0]) * 1e-9, (track.stamp_ns - track.stamp_ns[0]) * 1e-9, yaw)
     turn = np.abs(np.diff(frame_yaw, prepend=frame_yaw[:1]))
@@ -144,7 +144,7 @@ def _estimate(raw: RawRun, mt: MapTrack, config: SyncConfig, jumps: np.ndarray, 
     shifts = np.where(keep_pair, shifts, np.nan)
     lateral = lateral_v = None
     if config.offset_lateral and track.velocity is not None:
-        lateral_v = _rot.rotate(_rot.conj(track.quaternion), track.velocity)[:, 1]
+        lateral_v = quat_rotate(quat_conjugate(track.quaternion), track.velocity)[:, 1]
         t = (track.stamp_ns - track.stamp_ns[0]) * 1e-9
         lateral = np.concatenate([[0.0], np.cumsum(0.5 * (lateral_v[1:] + lateral_v[:-1]) * np.diff(t))])
     signal_ns, signal = track.stamp_ns, yaw
@@ -181,9 +181,9 @@ def sync_run(raw_dir: Path, out_dir: Path, config: SyncConfig, survey: SurveyInf
     ang = np.where(jump[:, None], np.nan, at.angular_velocity)
     good = np.isfinite(quat).all(1)
     rpy = np.full((len(stamp), 3), np.nan)
-    rpy[good] = _rot.rpy(quat[good])
+    rpy[good] = rpy_from_quat(quat[good])
     vel_body = np.full((len(stamp), 3), np.nan)
-    vel_body[good] = _rot.rotate(_rot.conj(quat[good]), vel_world[good])
+    vel_body[good] = quat_rotate(quat_conjugate(quat[good]), vel_world[good])
     status = nearest_status(gps.stamp_ns, gps.status, stamp) if gps is not None else np.full(len(stamp), -1, np.int8)
     gps_gap = bracket_gap(gps.stamp_ns[gps.valid] if gps is not None else np.zeros(0, np.int64), stamp)
     reason = reasons(inside=at.inside, jump=jump, gap_ns=at.gap_ns, max_gap_ns=int(config.max_gap_ms * 1e6),

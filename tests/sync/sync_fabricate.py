@@ -10,7 +10,14 @@ from __future__ import annotations
 
 import numpy as np
 
-from costmap_data.sync import _rot
+from costmap_data.geometry.rotations import (
+    quat_conjugate,
+    quat_from_rpy,
+    quat_from_yaw,
+    quat_log_delta,
+    quat_multiply,
+    quat_rotate,
+)
 from costmap_data.sync.filter import GRAVITY, GpsFixes, ImuSeries
 from costmap_data.sync.interp import PoseTrack
 
@@ -28,7 +35,7 @@ def _quat(t: np.ndarray) -> np.ndarray:
     v = _vel(t)
     yaw = np.unwrap(np.arctan2(v[:, 1], v[:, 0])) + 0.03 * np.sin(1.3 * t)
     rpy = np.stack([0.05 * np.sin(0.9 * t), 0.03 * np.sin(1.1 * t + 0.5), yaw], axis=-1)
-    return _rot.from_rpy(rpy)
+    return quat_from_rpy(rpy)
 
 
 def truth(t: np.ndarray) -> dict[str, np.ndarray]:
@@ -37,7 +44,7 @@ def truth(t: np.ndarray) -> dict[str, np.ndarray]:
     h = 1e-3
     acc = (_pos(t + h) - 2 * _pos(t) + _pos(t - h)) / h**2
     hq = 1e-5
-    omega = _rot.log_delta(_quat(t - hq), _quat(t + hq)) / (2 * hq)
+    omega = quat_log_delta(_quat(t - hq), _quat(t + hq)) / (2 * hq)
     return {"position": _pos(t), "velocity": _vel(t), "acceleration": acc, "quaternion": _quat(t),
             "omega_body": omega}
 
@@ -49,8 +56,8 @@ def imu_series(t0: float, t1: float, rate: float = 200.0, *, yaw_ref: float = 0.
     stamp = np.round(np.arange(t0, t1, 1.0 / rate) * 1e9).astype(np.int64)
     tr = truth(stamp * 1e-9)
     q = tr["quaternion"]
-    f = _rot.rotate(_rot.conj(q), tr["acceleration"] + [0.0, 0.0, GRAVITY])
-    w_q = _rot.mul(_rot.from_yaw(np.full(len(stamp), -yaw_ref)), q)
+    f = quat_rotate(quat_conjugate(q), tr["acceleration"] + [0.0, 0.0, GRAVITY])
+    w_q = quat_multiply(quat_from_yaw(np.full(len(stamp), -yaw_ref)), q)
     return ImuSeries(stamp, w_q, tr["omega_body"] + rng.normal(0, gyro_sigma, (len(stamp), 3)),
                      f + rng.normal(0, accel_sigma, (len(stamp), 3)))
 
@@ -62,7 +69,7 @@ def gps_fixes(t0: float, t1: float, rate: float = 10.0, *, lever: np.ndarray | N
     stamp = np.round(np.arange(t0, t1, 1.0 / rate) * 1e9 + 3e6).astype(np.int64)
     tr = truth(stamp * 1e-9)
     arm = np.zeros(3) if lever is None else np.asarray(lever)
-    pos = tr["position"] + _rot.rotate(tr["quaternion"], np.broadcast_to(arm, (len(stamp), 3)))
+    pos = tr["position"] + quat_rotate(tr["quaternion"], np.broadcast_to(arm, (len(stamp), 3)))
     return GpsFixes(stamp, pos + rng.normal(0, sigma, pos.shape), np.full((len(stamp), 3), sigma))
 
 
@@ -71,7 +78,7 @@ def odom_track(t0: float, t1: float, rate: float = 50.0, *, odom_yaw: float = 0.
     """A noise-free state estimate in an ``odom`` frame with ``odom_T_map`` = yaw ``odom_yaw`` + ``odom_t``."""
     stamp = np.round(np.arange(t0, t1, 1.0 / rate) * 1e9).astype(np.int64)
     tr = truth(stamp * 1e-9)
-    qz = _rot.from_yaw(np.full(len(stamp), odom_yaw))
-    pos = _rot.rotate(qz, tr["position"]) + np.asarray(odom_t)
-    return PoseTrack(stamp, pos, _rot.mul(qz, tr["quaternion"]), velocity=_rot.rotate(qz, tr["velocity"]),
+    qz = quat_from_yaw(np.full(len(stamp), odom_yaw))
+    pos = quat_rotate(qz, tr["position"]) + np.asarray(odom_t)
+    return PoseTrack(stamp, pos, quat_multiply(qz, tr["quaternion"]), velocity=quat_rotate(qz, tr["velocity"]),
                      angular_velocity=tr["omega_body"])

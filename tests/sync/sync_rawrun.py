@@ -15,9 +15,16 @@ import numpy as np
 from sync_fabricate import GRAVITY, truth
 
 from costmap_data.geometry.geodesy import Datum, LocalENU
+from costmap_data.geometry.rotations import (
+    quat_conjugate,
+    quat_from_rpy,
+    quat_from_yaw,
+    quat_multiply,
+    quat_rotate,
+    rpy_from_quat,
+)
 from costmap_data.shards.layout import RAW_FRAMES, RAW_SERIES
 from costmap_data.shards.writer import write_file
-from costmap_data.sync import _rot
 
 DATUM = Datum(33.774497, -84.405001, 300.0)
 LEVER = np.array([-0.1, 0.05, 0.45])
@@ -70,7 +77,7 @@ def write_raw_run(
 
     imu_t = np.arange(0.0, seconds, 0.005)
     tr = truth(imu_t)
-    f = _rot.rotate(_rot.conj(tr["quaternion"]), tr["acceleration"] + [0.0, 0.0, GRAVITY])
+    f = quat_rotate(quat_conjugate(tr["quaternion"]), tr["acceleration"] + [0.0, 0.0, GRAVITY])
     groups["imu"] = {
         "stamp_ns": t0 + np.round(imu_t * 1e9).astype(np.int64),
         "orientation": tr["quaternion"],
@@ -87,7 +94,7 @@ def write_raw_run(
     keep = np.ones(len(gps_t), bool) if dropout is None else ~((gps_t >= dropout[0]) & (gps_t < dropout[1]))
     gps_t, status = gps_t[keep], status[keep]
     tg = truth(gps_t)
-    ant = tg["position"] + _rot.rotate(tg["quaternion"], np.broadcast_to(LEVER, (len(gps_t), 3)))
+    ant = tg["position"] + quat_rotate(tg["quaternion"], np.broadcast_to(LEVER, (len(gps_t), 3)))
     ant = ant + rng.normal(0, 0.01, ant.shape) + [gps_far_m, 0.0, 0.0]
     lat, lon, alt = LocalENU(DATUM).to_wgs84(ant[:, 0], ant[:, 1], ant[:, 2])
     cov = np.tile(np.diag([1e-4, 1e-4, 4e-4]).reshape(9), (len(gps_t), 1))
@@ -100,7 +107,7 @@ def write_raw_run(
     if odom:
         od_t = np.arange(0.0, seconds, 0.02)
         to = truth(od_t)
-        qz = _rot.from_yaw(np.full(len(od_t), 0.2))
+        qz = quat_from_yaw(np.full(len(od_t), 0.2))
         # a state estimate's slowly varying errors: 2 cm position, 0.2 deg tilt, 0.3 deg heading (2 s)
         a = np.exp(-0.02 / 2.0)
         white = rng.standard_normal((len(od_t), 6))
@@ -109,12 +116,12 @@ def write_raw_run(
         for k in range(1, len(od_t)):
             err[k] = a * err[k - 1] + np.sqrt(1 - a * a) * white[k]
         err *= [0.02, 0.02, 0.01, np.radians(0.2), np.radians(0.2), np.radians(0.3)]
-        pos = _rot.rotate(qz, to["position"] + err[:, :3]) + [-20.0, 3.0, 0.1]
+        pos = quat_rotate(qz, to["position"] + err[:, :3]) + [-20.0, 3.0, 0.1]
         groups["odom"] = {
             "stamp_ns": t0 + np.round(od_t * 1e9).astype(np.int64),
             "position": pos,
-            "orientation": _rot.mul(qz, _rot.mul(to["quaternion"], _rot.from_rpy(err[:, 3:]))),
-            "linear_velocity": _rot.rotate(_rot.conj(to["quaternion"]), to["velocity"]),
+            "orientation": quat_multiply(qz, quat_multiply(to["quaternion"], quat_from_rpy(err[:, 3:]))),
+            "linear_velocity": quat_rotate(quat_conjugate(to["quaternion"]), to["velocity"]),
             "angular_velocity": to["omega_body"],
             "pose_covariance": np.zeros((len(od_t), 36)), "twist_covariance": np.zeros((len(od_t), 36)),
         }
@@ -132,7 +139,7 @@ def write_raw_run(
     log = capture_ns + 12_000_000 + rng.integers(0, 300_000, len(cap_t))
     order = np.argsort(header, kind="stable")
     pano = _panorama()
-    yaw = _rot.rpy(truth(cap_t)["quaternion"])[:, 2]
+    yaw = rpy_from_quat(truth(cap_t)["quaternion"])[:, 2]
     images = []
     for y in yaw:
         m = np.array([[1.0, 0.0, (-FX * y) % PANO_W], [0.0, 1.0, 0.0]])

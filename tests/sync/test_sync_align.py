@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from costmap_data.sync import _rot
+from costmap_data.geometry.rotations import quat_from_yaw, quat_rotate
 from costmap_data.sync.align import (
     WGS84_A,
     WGS84_F,
@@ -80,7 +80,7 @@ def test_weights_and_outliers_are_honoured() -> None:
     rng = np.random.default_rng(2)
     src = rng.uniform(-20, 20, size=(200, 3))
     src[:, 2] = 0
-    dst = _rot.rotate(_rot.from_yaw(np.full(200, -0.4)), src) + [3.0, 4.0, 0.0]
+    dst = quat_rotate(quat_from_yaw(np.full(200, -0.4)), src) + [3.0, 4.0, 0.0]
     noisy = dst.copy()
     noisy[:20] += rng.normal(0, 3.0, size=(20, 3))  # 20 bad fixes with a large covariance
     cov = np.zeros((200, 9))
@@ -99,7 +99,7 @@ def _odom_track(n: int = 400) -> tuple[PoseTrack, np.ndarray]:
     t = stamp * 1e-9
     yaw = 0.3 * t
     pos = np.stack([5 * np.sin(0.3 * t), 5 * (1 - np.cos(0.3 * t)), np.zeros(n)], axis=1)
-    return PoseTrack(stamp, pos, _rot.from_yaw(yaw)), stamp
+    return PoseTrack(stamp, pos, quat_from_yaw(yaw)), stamp
 
 
 def test_odom_to_map_fit_with_lever_arm_recovers_transform() -> None:
@@ -109,7 +109,7 @@ def test_odom_to_map_fit_with_lever_arm_recovers_transform() -> None:
     from costmap_data.sync.interp import interpolate
 
     at = interpolate(odom, gps_ns)
-    ant_odom = at.position + _rot.rotate(at.quaternion, np.tile(lever, (len(gps_ns), 1)))
+    ant_odom = at.position + quat_rotate(at.quaternion, np.tile(lever, (len(gps_ns), 1)))
     map_R = Rotation.from_euler("z", 1.1)
     gps_map = map_R.apply(ant_odom) + [100.0, -50.0, 2.0]
     ok = at.valid

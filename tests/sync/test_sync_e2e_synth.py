@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from costmap_data.sync import _rot
+from costmap_data.geometry.rotations import quat_conjugate, quat_multiply, rpy_from_quat
 
 pytestmark = pytest.mark.slow
 
@@ -51,8 +51,8 @@ def test_poses_match_truth_at_the_camera_stamps(e2e: dict) -> None:
     ok = p["usable"]
     assert ok.sum() > 0.5 * len(ok)
     pos = np.sqrt(np.mean(np.sum((p["position"][ok] - cam["position"][ok]) ** 2, axis=1)))
-    err = np.degrees(np.sqrt(np.mean(_rot.rpy(_rot.mul(_rot.conj(cam["quaternion"][ok]), p["quaternion"][ok])) ** 2,
-                                     axis=0)))
+    rel = quat_multiply(quat_conjugate(cam["quaternion"][ok]), p["quaternion"][ok])
+    err = np.degrees(np.sqrt(np.mean(rpy_from_quat(rel) ** 2, axis=0)))
     assert pos <= 0.03, pos
     assert err[2] <= 0.3 and err[0] <= 0.3 and err[1] <= 0.3, err
     vel = np.sqrt(np.mean((p["velocity_body"][ok] - cam["velocity_body"][ok, :2]) ** 2))

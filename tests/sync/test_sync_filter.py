@@ -7,7 +7,7 @@ import pytest
 from sync_fabricate import gps_fixes, imu_series, truth
 
 from costmap_data.errors import SyncError
-from costmap_data.sync import _rot
+from costmap_data.geometry.rotations import quat_log_delta
 from costmap_data.sync.filter import GpsFixes, estimate_yaw_offset, fuse_gps_imu
 from costmap_data.sync.interp import interpolate
 
@@ -25,7 +25,7 @@ def test_filter_tracks_a_fabricated_drive_with_lever_arm_and_yaw_reference() -> 
     assert np.sqrt(np.mean(err**2)) < 0.015  # GPS noise is 2 cm per axis, the smoother beats it
     verr = np.linalg.norm(at.velocity - tr["velocity"], axis=1)
     assert np.sqrt(np.mean(verr**2)) < 0.05
-    ang = np.linalg.norm(_rot.log_delta(at.quaternion, tr["quaternion"]), axis=1)
+    ang = np.linalg.norm(quat_log_delta(at.quaternion, tr["quaternion"]), axis=1)
     assert np.degrees(ang).max() < 0.6
     assert np.all(fused.position_sigma[len(fused.position_sigma) // 2] < 0.02)
 

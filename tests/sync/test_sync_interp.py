@@ -7,7 +7,7 @@ import pytest
 from scipy.spatial.transform import Rotation, Slerp
 
 from costmap_data.errors import SyncError
-from costmap_data.sync import _rot
+from costmap_data.geometry.rotations import quat_from_rpy, quat_multiply, quat_rotate, rot_from_quat, rpy_from_quat
 from costmap_data.sync.interp import PoseTrack, finite_difference, interpolate, segments
 
 
@@ -72,13 +72,13 @@ def test_rotation_helpers_match_scipy() -> None:
     rng = np.random.default_rng(2)
     r = Rotation.random(50, random_state=3)
     q = r.as_quat()
-    np.testing.assert_allclose(_rot.to_matrix(q), r.as_matrix(), atol=1e-12)
-    np.testing.assert_allclose(_rot.rpy(q)[:, ::-1], r.as_euler("ZYX"), atol=1e-9)
-    np.testing.assert_allclose(np.abs(np.sum(_rot.from_rpy(_rot.rpy(q)) * q, axis=1)), 1.0, atol=1e-12)
+    np.testing.assert_allclose(rot_from_quat(q), r.as_matrix(), atol=1e-12)
+    np.testing.assert_allclose(rpy_from_quat(q)[:, ::-1], r.as_euler("ZYX"), atol=1e-9)
+    np.testing.assert_allclose(np.abs(np.sum(quat_from_rpy(rpy_from_quat(q)) * q, axis=1)), 1.0, atol=1e-12)
     v = rng.normal(size=(50, 3))
-    np.testing.assert_allclose(_rot.rotate(q, v), r.apply(v), atol=1e-12)
+    np.testing.assert_allclose(quat_rotate(q, v), r.apply(v), atol=1e-12)
     q2 = Rotation.random(50, random_state=4).as_quat()
-    prod = Rotation.from_quat(_rot.mul(q, q2))
+    prod = Rotation.from_quat(quat_multiply(q, q2))
     assert ((prod * (r * Rotation.from_quat(q2)).inv()).magnitude() < 1e-9).all()
 
 

@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from costmap_data.sync import _rot
+from costmap_data.geometry.rotations import quat_continuous, quat_log_delta, quat_normalize, quat_rotate
 from costmap_data.sync.interp import PoseTrack, interpolate
 
 REAL = Path(__file__).resolve().parents[2].parent / "shared" / "real"
@@ -43,14 +43,14 @@ def bag_data(tmp_path_factory: pytest.TempPathFactory) -> dict[str, np.ndarray]:
     order = np.argsort(o[:, 0], kind="stable")
     o = o[order]
     return {"stamp_ns": np.array([int(x) for x in np.array(odom)[order, 0]], dtype=np.int64),
-            "position": o[:, 1:4], "quaternion": _rot.continuous(_rot.normalize(o[:, 4:8])),
+            "position": o[:, 1:4], "quaternion": quat_continuous(quat_normalize(o[:, 4:8])),
             "twist": o[:, 8:11], "omega": o[:, 11:14], "imu_ns": np.sort(np.array(imu, dtype=np.int64))}
 
 
 def _track(d: dict[str, np.ndarray], index: slice | np.ndarray = slice(None)) -> PoseTrack:
     q = d["quaternion"][index]
     return PoseTrack(d["stamp_ns"][index], d["position"][index], q,
-                     velocity=_rot.rotate(q, d["twist"][index]), angular_velocity=d["omega"][index])
+                     velocity=quat_rotate(q, d["twist"][index]), angular_velocity=d["omega"][index])
 
 
 def test_poses_at_imu_stamps_are_continuous(bag_data: dict[str, np.ndarray]) -> None:
@@ -64,7 +64,7 @@ def test_poses_at_imu_stamps_are_continuous(bag_data: dict[str, np.ndarray]) -> 
     pos, quat = at.position[inside], at.quaternion[inside]
     speed = np.linalg.norm(np.diff(pos, axis=0), axis=1) / np.diff(t)
     assert speed.max() < 1.2 * np.linalg.norm(d["twist"], axis=1).max() + 0.05  # no jumps in position
-    turn = np.linalg.norm(_rot.log_delta(quat[:-1], quat[1:]), axis=1) / np.diff(t)
+    turn = np.linalg.norm(quat_log_delta(quat[:-1], quat[1:]), axis=1) / np.diff(t)
     assert turn.max() < 1.2 * np.abs(d["omega"][:, 2]).max() + 0.05  # nor in attitude
     assert (at.gap_ns[inside] <= 40_000_000).all() and (at.nearest_ns[inside] <= 20_000_000).all()
 
@@ -77,7 +77,7 @@ def test_interpolation_reproduces_held_out_odometry_samples(bag_data: dict[str, 
     at = interpolate(_track(d, keep), d["stamp_ns"][held])
     assert at.valid.all()
     err = np.linalg.norm(at.position - d["position"][held], axis=1)
-    ang = np.degrees(np.linalg.norm(_rot.log_delta(at.quaternion, d["quaternion"][held]), axis=1))
+    ang = np.degrees(np.linalg.norm(quat_log_delta(at.quaternion, d["quaternion"][held]), axis=1))
     # a plain linear interpolation of the positions over the same 40 ms brackets, for comparison
     t = d["stamp_ns"] * 1e-9
     lin = np.stack([np.interp(t[held], t[keep], d["position"][keep, k]) for k in range(3)], axis=1)

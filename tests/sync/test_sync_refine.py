@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 from sync_fabricate import gps_fixes, truth
 
-from costmap_data.sync import _rot
+from costmap_data.geometry.rotations import quat_from_rpy, quat_log_delta, quat_multiply
 from costmap_data.sync.interp import PoseTrack
 from costmap_data.sync.refine import fuse_velocity_gps, gyro_smoothed_attitude, local_linear_smooth
 
@@ -34,19 +34,19 @@ def test_gyro_aided_attitude_reduces_a_correlated_attitude_error() -> None:
     odom_ns = np.arange(0, 40_000_000_000, 20_000_000, dtype=np.int64)
     q_true = truth(odom_ns * 1e-9)["quaternion"]
     err = _gauss_markov(rng, len(odom_ns), 3, np.radians(0.3), 2.0, 0.02)
-    q_odom = _rot.mul(q_true, _rot.from_rpy(err))
+    q_odom = quat_multiply(q_true, quat_from_rpy(err))
     imu_ns = np.arange(0, 40_000_000_000, 5_000_000, dtype=np.int64)
     omega = truth(imu_ns * 1e-9)["omega_body"] + [1e-3, -2e-3, 1.5e-3] + rng.normal(0, 1e-3 * np.sqrt(200),
                                                                                    (len(imu_ns), 3))
     q, rates, bias = gyro_smoothed_attitude(odom_ns, q_odom, imu_ns, omega, sigma_s=5.0)
     np.testing.assert_allclose(bias, [1e-3, -2e-3, 1.5e-3], atol=5e-4)
-    raw = np.degrees(np.linalg.norm(_rot.log_delta(q_true, q_odom), axis=1))
-    new = np.degrees(np.linalg.norm(_rot.log_delta(q_true, q), axis=1))
+    raw = np.degrees(np.linalg.norm(quat_log_delta(q_true, q_odom), axis=1))
+    new = np.degrees(np.linalg.norm(quat_log_delta(q_true, q), axis=1))
     assert np.sqrt(np.mean(new**2)) < 0.75 * np.sqrt(np.mean(raw**2))
     # what is left is the slow part of the estimate's own error (its mean over seconds), not sample noise
-    step = np.degrees(np.linalg.norm(_rot.log_delta(q[:-1], q[1:]) - _rot.log_delta(q_true[:-1], q_true[1:]), axis=1))
-    raw_step = np.degrees(np.linalg.norm(_rot.log_delta(q_odom[:-1], q_odom[1:])
-                                         - _rot.log_delta(q_true[:-1], q_true[1:]), axis=1))
+    step = np.degrees(np.linalg.norm(quat_log_delta(q[:-1], q[1:]) - quat_log_delta(q_true[:-1], q_true[1:]), axis=1))
+    raw_step = np.degrees(np.linalg.norm(quat_log_delta(q_odom[:-1], q_odom[1:])
+                                         - quat_log_delta(q_true[:-1], q_true[1:]), axis=1))
     assert np.sqrt(np.mean(step**2)) < min(0.02, 0.3 * np.sqrt(np.mean(raw_step**2)))  # gyro noise only
     want = truth(odom_ns * 1e-9)["omega_body"]
     assert np.sqrt(np.mean((rates - want) ** 2)) < 0.02

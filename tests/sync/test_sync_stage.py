@@ -11,8 +11,8 @@ from sync_fabricate import truth
 from sync_rawrun import write_extrinsics, write_raw_run, write_survey
 
 from costmap_data.errors import SyncError
+from costmap_data.geometry.rotations import quat_conjugate, quat_multiply, rpy_from_quat
 from costmap_data.shards.reader import open_shard
-from costmap_data.sync import _rot
 from costmap_data.sync.config import SyncConfig
 from costmap_data.sync.flags import CODE
 from costmap_data.sync.sync import sync
@@ -22,7 +22,7 @@ def _errors(poses: dict[str, np.ndarray], capture_ns: np.ndarray, t0: int) -> di
     ok = poses["usable"]
     tr = truth((capture_ns[ok] - t0) * 1e-9)
     d = poses["position"][ok] - tr["position"]
-    e = _rot.rpy(_rot.mul(_rot.conj(tr["quaternion"]), poses["quaternion"][ok]))
+    e = rpy_from_quat(quat_multiply(quat_conjugate(tr["quaternion"]), poses["quaternion"][ok]))
     return {"pos": float(np.sqrt(np.mean(np.sum(d**2, 1)))),
             **{k: float(np.degrees(np.sqrt(np.mean(e[:, i] ** 2)))) for i, k in enumerate(["roll", "pitch", "yaw"])}}
 
