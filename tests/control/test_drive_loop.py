@@ -5,7 +5,6 @@ import json
 from pathlib import Path
 
 import numpy as np
-import pytest
 from typer.testing import CliRunner
 
 from costmap_data.cli.main import app
@@ -45,29 +44,8 @@ def test_truth_map_drives_forward_on_the_track() -> None:
     assert np.hypot(*(traj[-1, :2] - traj[0, :2])) > 6.0
 
 
-def test_learned_map_path_runs(tmp_path: Path) -> None:
-    pytest.importorskip("torch")
-    from costmap_data.geometry.camera import save_camera_info_yaml
-    from costmap_data.geometry.rig import default_rig, save_extrinsics
-    from costmap_data.label.config import LabelConfig
-    from costmap_data.label.label import LabelInputs, label
-    from costmap_data.train.config import TrainConfig
-    from costmap_data.train.loop import train
-    from tests.label.fixtures import write_run
-    from tests.label.test_label_stage import centreline_poses
-
-    rig = default_rig()
-    cam = rig.camera.scaled(320, 256)
-    save_camera_info_yaml(cam, tmp_path / "c.yaml")
-    save_extrinsics(rig, tmp_path / "e.yaml")
-    data = tmp_path / "DATA"
-    for k in range(2):
-        write_run(data, f"r{k}", centreline_poses(4, offset=100 * k), cam)
-    label(LabelInputs(data, None, tmp_path / "c.yaml", tmp_path / "e.yaml"), LabelConfig(workers=1, norm_max_frames=8))
-    for target in ("topdown", "imageplane"):
-        run = tmp_path / target
-        train(data, run, TrainConfig(target=target, preset="tiny", iterations=2, batch_size=2, workers=0, warmup=0,
-                                     val_every=2, tensorboard=False))
+def test_learned_map_path_runs(tiny_runs: dict[str, Path]) -> None:
+    for target, run in tiny_runs.items():
         cfg = DriveConfig(costmap="model", laps=1, target_speed=4.0, max_lap_time_s=0.3, mppi=SMALL_MPPI,
                           device="cpu")
         result = drive(cfg, run)

@@ -4,55 +4,22 @@ import json
 from pathlib import Path
 
 import numpy as np
-import pytest
 from typer.testing import CliRunner
 
 from costmap_data.cli.main import app
 from costmap_data.evaluate.compare import compare_table
 from costmap_data.evaluate.evaluate import EvaluateConfig, evaluate
 from costmap_data.evaluate.reproject import Reprojector
-from costmap_data.geometry.camera import save_camera_info_yaml
-from costmap_data.geometry.rig import default_rig, save_extrinsics
+from costmap_data.geometry.rig import default_rig
 from costmap_data.geometry.topdown import TopdownGrid
 from costmap_data.label.config import LabelConfig
-from costmap_data.label.label import LabelInputs, label
 from costmap_data.label.targets import TargetBuilder
 from costmap_data.track import load_survey
-from costmap_data.train.config import TrainConfig
-from costmap_data.train.loop import train
-from tests.label.fixtures import write_run
 from tests.label.test_label_stage import centreline_poses
 
-SMALL = (320, 256)
 
-
-@pytest.fixture(scope="module")
-def labelled(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    root = tmp_path_factory.mktemp("eval")
-    rig = default_rig()
-    cam = rig.camera.scaled(*SMALL)
-    save_camera_info_yaml(cam, root / "camera.yaml")
-    save_extrinsics(rig, root / "extrinsics.yaml")
-    data = root / "DATA"
-    for k in range(3):
-        write_run(data, f"run-{k}", centreline_poses(8, offset=250 * k), cam)
-    label(LabelInputs(data, None, root / "camera.yaml", root / "extrinsics.yaml"),
-          LabelConfig(workers=1, norm_max_frames=20))
-    return data
-
-
-@pytest.fixture(scope="module")
-def runs(labelled: Path, tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
-    out = {}
-    for target in ("topdown", "imageplane"):
-        run = tmp_path_factory.mktemp(f"run-{target}")
-        train(labelled, run, TrainConfig(target=target, preset="tiny", iterations=6, batch_size=4, workers=0,
-                                         warmup=0, val_every=3, tensorboard=False))
-        out[target] = run
-    return out
-
-
-def test_evaluate_writes_scores_report_and_figures(labelled: Path, runs: dict[str, Path]) -> None:
+def test_evaluate_writes_scores_report_and_figures(tiny_labelled: Path, tiny_runs: dict[str, Path]) -> None:
+    labelled, runs = tiny_labelled, tiny_runs
     result = evaluate(runs["topdown"], labelled, EvaluateConfig(ablation=True, boxes=[16, 32],
                                                                 ablation_frames=1, device="cpu"))
     s = json.loads((result.out_dir / "scores.json").read_text())
@@ -69,7 +36,8 @@ def test_evaluate_writes_scores_report_and_figures(labelled: Path, runs: dict[st
     assert "data:image/png;base64," in html and "<table>" in html
 
 
-def test_compare_table_and_cli(labelled: Path, runs: dict[str, Path]) -> None:
+def test_compare_table_and_cli(tiny_labelled: Path, tiny_runs: dict[str, Path]) -> None:
+    labelled, runs = tiny_labelled, tiny_runs
     runner = CliRunner()
     for target, run in runs.items():
         res = runner.invoke(app, ["evaluate", str(run), "--data", str(labelled), "--device", "cpu"])
