@@ -158,6 +158,8 @@ def test_imageplane_track_pixels_are_track_coloured_in_the_render(scene: Scene) 
     for name, a in rows:
         print(f"  {name:>18}: {a.track_coloured:.4f}  edge on pipe {a.edge_on_pipe:.3f}  edge {a.edge_px:.2f} px"
               f"  off-centre {a.centring_px:.2f} px")
+    # measured: track-coloured 0.985 mean, 0.962 min (a pose 0.4 m off the centreline, near the pipe); every
+    # resolved edge pixel on the pipe
     assert tcs.min() >= 0.95, rows[int(tcs.argmin())]
     assert on_pipe.mean() >= 0.9, on_pipe
 
@@ -212,6 +214,7 @@ def test_20ms_pose_time_error_on_the_driven_trajectory_is_measured(scene: Scene)
     e1 = np.mean([a.centred for r in rows for a in r[4]])
     print(f"  mean off-centre {c0:.3f} -> {c1:.3f} px, edge centred {e0:.3f} -> {e1:.3f}, relabelled "
           f"{relabelled.mean():.3%} (max {relabelled.max():.3%})")
+    # measured: off-centre 0.38 -> 0.44 px, edge centred 0.77 -> 0.71, 0.15 % of pixels relabelled (max 0.27 %)
     assert speed[200:].max() > 6.0 and np.abs(yaw_rate).max() > 0.8  # a real corner at speed was driven
     assert relabelled.min() > 0  # the error is there ...
     assert c1 >= c0 - 0.02 and c1 - c0 < 0.5 and relabelled.max() < 0.01  # ... and sub-pixel at 320x256
@@ -247,6 +250,7 @@ def test_20ms_pose_time_error_at_corner_yaw_rate_degrades_the_labels(scene: Scen
     e0 = np.array([a0.centred for _, a0, _ in rows])
     e1 = np.array([np.mean([a.centred for a in off]) for _, _, off in rows])
     print(f"  edge centred on the pipe (<= 0.5 px) {e0.mean():.3f} -> {e1.mean():.3f}")
+    # measured: edge centred 0.81 -> 0.25, off-centre 0.33 -> 1.00 px; track-coloured unchanged (0.988)
     assert f0.min() >= 0.98 and t0.min() >= 0.95
     assert e1.mean() <= e0.mean() - 0.15  # the label edge moves off the rendered boundary's middle ...
     assert c1.mean() >= 2.0 * c0.mean() and c1.mean() >= c0.mean() + 0.4  # ... by a measured fraction of a pixel
