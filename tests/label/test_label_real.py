@@ -85,8 +85,9 @@ def test_topdown_labels_from_the_survey_reproduce_track_data_txt(marietta: tuple
           f"{avg('precision'):.4f}, IoU {avg('iou'):.4f}, all-pixel agreement {avg('agree'):.4f} (min "
           f"{worst('agree'):.4f}); on-track mean |difference| {avg('mae'):.4f} (max {worst('mae', max):.4f}), "
           f"mean signed difference {avg('bias'):+.4f}")
-    # measured: recall 0.989 (min 0.982), precision 0.968 (the label's track is ~1.5 cm wider per side than
-    # AutoRally's), IoU 0.957, all-pixel 0.992, mean |difference| 0.058 (max 0.068), signed -0.005
+    # measured: recall 0.989 (min 0.982), precision 0.968 (the label's track covers ~2 % more pixels than
+    # AutoRally's, ~2-3 cm per side of a 2.5 m track), IoU 0.957, all-pixel 0.992, mean |difference| 0.058
+    # (max 0.068), signed -0.005
     assert avg("recall") >= 0.98 and worst("recall") >= 0.97, rows
     assert avg("agree") >= 0.98 and worst("agree") >= 0.98, rows
     assert avg("iou") >= 0.9, rows
