@@ -14,6 +14,7 @@ REPRO_RUNS ?= 6
 REPRO_SECONDS ?= 40
 SYNTH_ARGS ?= --camera-hz 40 --image-size 640x512 --format ros1 --seed 0 --workers 2
 DRIVE_ARGS ?= --rollouts 768 --horizon 60
+TRAIN_ARGS ?=
 
 .PHONY: install test lint demo reproduce table1 bench clean
 
@@ -42,7 +43,7 @@ demo: install
 	$(CLI) label $(DEMO_OUT)/data --homography --survey $(DEMO_OUT)/world/survey/track.geojson \
 		--camera $(DEMO_OUT)/world/rig/camera.yaml --extrinsics $(DEMO_OUT)/world/rig/extrinsics.yaml
 	$(CLI) show $(DEMO_OUT)/data --out $(DEMO_OUT)/sheets --frames 2
-	$(CLI) train $(DEMO_OUT)/data --target topdown --preset demo --out $(DEMO_OUT)/runs/topdown
+	$(CLI) train $(DEMO_OUT)/data --target topdown --preset demo --out $(DEMO_OUT)/runs/topdown $(TRAIN_ARGS)
 	$(CLI) evaluate $(DEMO_OUT)/runs/topdown --data $(DEMO_OUT)/data
 	$(CLI) drive $(DEMO_OUT)/runs/topdown --costmap model --speed 5 --laps 2 $(DRIVE_ARGS) \
 		--out $(DEMO_OUT)/drive/topdown
@@ -56,8 +57,8 @@ reproduce: install
 		--extrinsics $(REPRO_OUT)/world/rig/extrinsics.yaml
 	$(CLI) label $(REPRO_OUT)/data --homography --survey $(REPRO_OUT)/world/survey/track.geojson \
 		--camera $(REPRO_OUT)/world/rig/camera.yaml --extrinsics $(REPRO_OUT)/world/rig/extrinsics.yaml
-	$(CLI) train $(REPRO_OUT)/data --target topdown --preset demo --out $(REPRO_OUT)/runs/topdown
-	$(CLI) train $(REPRO_OUT)/data --target imageplane --preset demo --out $(REPRO_OUT)/runs/imageplane
+	$(CLI) train $(REPRO_OUT)/data --target topdown --preset demo --out $(REPRO_OUT)/runs/topdown $(TRAIN_ARGS)
+	$(CLI) train $(REPRO_OUT)/data --target imageplane --preset demo --out $(REPRO_OUT)/runs/imageplane $(TRAIN_ARGS)
 	$(CLI) evaluate $(REPRO_OUT)/runs/topdown --data $(REPRO_OUT)/data
 	$(CLI) evaluate $(REPRO_OUT)/runs/imageplane --data $(REPRO_OUT)/data
 	$(CLI) compare $(REPRO_OUT)/runs/topdown $(REPRO_OUT)/runs/imageplane --out $(REPRO_OUT)/compare.md
