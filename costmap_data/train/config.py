@@ -48,7 +48,8 @@ class TrainConfig(StageConfig):
     device: Device = Field(Device.auto, description="auto, cpu or cuda")
     workers: int = Field(2, ge=0, description="DataLoader worker processes per training process (0: in-process)")
     cache_mb: float = Field(1024.0, ge=0, description="decoded-frame cache per loading process in MB (0: off)")
-    threads: int | None = Field(None, ge=1, description="torch CPU threads (None: torch's default)")
+    threads: int | None = Field(None, ge=1, description="torch CPU threads per process (None: on a CPU the "
+                                "cores per process minus the loading workers, at least 1; on a GPU torch's default)")
     val_every: int | None = Field(None, ge=1, description="steps between validations (None: the preset's)")
     val_frames: int | None = Field(None, ge=0, description="test frames per validation, evenly spaced (0: all; "
                                    "None: the preset's)")

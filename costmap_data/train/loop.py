@@ -164,6 +164,20 @@ def dist_from_env() -> DistInfo:
     return DistInfo()
 
 
+def cpu_threads(workers: int) -> int:
+    """Torch threads per training process on a CPU: the cores this process may use, shared among the processes
+    of this machine (torchrun's ``LOCAL_WORLD_SIZE``), minus one per loading worker, at least 1.
+
+    Oversubscribing hurts badly: measured on a busy 2-core machine, 2 threads took 40 s where 1 took 17 s.
+    """
+    try:
+        cores = len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        cores = os.cpu_count() or 1
+    local = max(1, int(os.environ.get("LOCAL_WORLD_SIZE", "1")))
+    return max(1, cores // local - workers)
+
+
 def _device(cfg: TrainConfig, dist: DistInfo) -> torch.device:
     if cfg.device is Device.cuda and not torch.cuda.is_available():
         raise ConfigError("--device cuda but no CUDA device is available", hint="use --device cpu or auto")
@@ -293,8 +307,9 @@ def train(data_dir: Path, run_dir: Path, config: TrainConfig, *, resume: bool = 
     run_dir = Path(run_dir)
     dist = dist_from_env()
     device = _device(cfg, dist)
-    if cfg.threads:
-        torch.set_num_threads(cfg.threads)
+    threads = cfg.threads or (cpu_threads(cfg.workers) if device.type == "cpu" else None)
+    if threads:
+        torch.set_num_threads(threads)
     if dist.world_size > 1 and not torch.distributed.is_initialized():
         if device.type == "cuda":
             torch.cuda.set_device(device)

@@ -176,3 +176,14 @@ def test_preset_defaults_are_resolved_and_explicit_values_win() -> None:
     assert (paper.iterations, paper.val_every, paper.val_frames, paper.checkpoint_every) == (100_000, 2000, 7, 99)
     with pytest.raises(ValueError, match="target"):
         TrainConfig.model_validate({"target": "sideways"})
+
+
+def test_default_cpu_threads_leave_cores_to_the_loaders(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(loop.os, "sched_getaffinity", lambda _pid: set(range(8)), raising=False)
+    monkeypatch.delenv("LOCAL_WORLD_SIZE", raising=False)
+    assert loop.cpu_threads(2) == 6 and loop.cpu_threads(0) == 8
+    monkeypatch.setenv("LOCAL_WORLD_SIZE", "4")  # 4 torchrun processes on this machine
+    assert loop.cpu_threads(1) == 1 and loop.cpu_threads(3) == 1
+    monkeypatch.setattr(loop.os, "sched_getaffinity", lambda _pid: {0, 1}, raising=False)
+    monkeypatch.delenv("LOCAL_WORLD_SIZE")
+    assert loop.cpu_threads(2) == 1  # a 2-core machine with 2 workers: 1 compute thread
