@@ -54,16 +54,16 @@ class EvaluateResult:
     figures: list[Path] = field(default_factory=list)
 
 
-def _frame_refs(data_dir: Path, manifest: dict[str, Any], split: str) -> list[tuple[str, Path, int]]:
+def _frame_refs(data_dir: Path, manifest: Any, split: str) -> list[tuple[str, Path, int]]:
     from costmap_data.shards.reader import open_shard
 
-    runs = manifest.get("splits", {}).get(split)
+    runs = manifest.splits.get(split)
     if not runs:
         raise EvaluateError(f"the manifest has no {split!r} runs", path=data_dir / "manifest.json",
                             hint="label more than one run, or pass --split train")
     refs: list[tuple[str, Path, int]] = []
     for run in runs:
-        for rel in manifest["runs"][run]["shards"]:
+        for rel in manifest.runs[run]["shards"]:
             path = data_dir / rel
             if not path.is_file():
                 raise InputError("shard listed in the manifest is missing", path=path,

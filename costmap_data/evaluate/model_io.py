@@ -52,7 +52,7 @@ class Predictor:
 
     def decode(self, encoded: Sequence[np.ndarray]) -> list[np.ndarray]:
         """BGR uint8 images at the network input size (reduced JPEG decode where exact)."""
-        from costmap_data.train.data import decode_image
+        from costmap_data.imaging import decode_image
 
         return [decode_image(np.asarray(e, np.uint8).tobytes(), self.input_size) for e in encoded]
 

@@ -264,7 +264,7 @@ def _label_run_into_place(plan: RunPlan, inputs: LabelInputs, config: LabelConfi
 
 def _training_images(data_dir: Path, runs: Sequence[str], config: LabelConfig) -> list[np.ndarray]:
     """Evenly spaced train-split images decoded at the input size, at most ``norm_max_frames`` of them."""
-    from costmap_data.imaging import decode_at_size
+    from costmap_data.imaging import decode_image
     from costmap_data.shards import layout
     from costmap_data.shards.reader import list_shards, open_shard
 
@@ -282,10 +282,8 @@ def _training_images(data_dir: Path, runs: Sequence[str], config: LabelConfig) -
         by_file.setdefault(refs[k][0], []).append(refs[k][1])
     for path, idx in by_file.items():
         with open_shard(path, "costmap-data/labeled") as shard:
-            src = tuple(shard.attrs.get("camera_size", (0, 0)))
             for i in idx:
-                data = np.asarray(shard["image"][i], np.uint8)
-                images.append(decode_at_size(data, tuple(config.input_size), src))  # type: ignore[arg-type]
+                images.append(decode_image(shard.read("image", i), config.input_size))
     return images
 
 

@@ -48,16 +48,14 @@ def render_sheet(shard: object, index: int, track: object | None) -> np.ndarray:
     from costmap_data.geometry.homography import project_ground
     from costmap_data.geometry.rotations import invert_se3, rot_from_quat
     from costmap_data.geometry.topdown import TopdownGrid
-    from costmap_data.imaging import decode_at_size
+    from costmap_data.imaging import decode_image
 
     attrs = shard.attrs  # type: ignore[attr-defined]
     in_w, in_h = (int(v) for v in attrs["input_size"])
     camera = CameraModel(width=in_w, height=in_h, K=np.asarray(attrs["camera_K"], np.float64),
                          D=np.asarray(attrs["camera_D"], np.float64))
     base_T_camera = np.asarray(attrs["base_T_camera"], np.float64)
-    src_w, src_h = (int(v) for v in attrs["camera_size"])
-    image = decode_at_size(np.asarray(shard["image"][index], np.uint8), (in_w, in_h),  # type: ignore[index]
-                           (src_w, src_h))
+    image = decode_image(shard.read("image", index), (in_w, in_h))  # type: ignore[attr-defined]
     map_T_base = np.eye(4)
     map_T_base[:3, :3] = rot_from_quat(np.asarray(shard["quaternion"][index], np.float64))  # type: ignore[index]
     map_T_base[:3, 3] = shard["position"][index]  # type: ignore[index]

@@ -149,7 +149,7 @@ class TargetBuilder:
         # exactly when w > o_z / sqrt(R^2 + o_z^2) (and nothing is seen from at or below the ground plane).
         r = self.config.max_ground_range
         w_min = float(max(o[2] / np.hypot(r, o[2]), 1e-9)) if o[2] > 0 else 1e30
-        seen = cv2.compare(cv2.extractChannel(hom, 2), w_min, cv2.CMP_GT)  # 255 / 0; NaN rays are not seen
+        seen = cv2.compare(cv2.extractChannel(hom, 2), w_min, cv2.CMP_GT)  # type: ignore[call-overload]  # 255/0
         unseen = cv2.bitwise_not(seen)
         coords = cv2.convertPointsFromHomogeneous(hom.reshape(-1, 1, 3)).reshape(oh, ow, 2)
         cv2.copyTo(self._far, unseen, coords)  # in place: unseen pixels sample nothing

@@ -23,12 +23,8 @@ from ``numpy.random.default_rng(seed)``, so augmentation does not depend on whic
 
 from __future__ import annotations
 
-import json
 import os
 import random
-import struct
-from dataclasses import dataclass
-from enum import Enum
 from pathlib import Path
 from typing import Any
 
@@ -37,146 +33,13 @@ import torch
 from torch.utils.data import Dataset
 
 from costmap_data.errors import InputError
+from costmap_data.imaging import decode_image
+from costmap_data.label.manifest import Normalization, Split, read_manifest
 from costmap_data.train.models import Target
 
-MANIFEST = "manifest.json"
-MANIFEST_SCHEMA = "costmap-data/manifest"
 LABELED_SCHEMA = "costmap-data/labeled"
 TARGET_SIZE = (160, 128)
 """(width, height) of every target and mask."""
-
-
-class Split(str, Enum):
-    """Which runs of the manifest to read."""
-
-    train = "train"
-    test = "test"
-
-
-@dataclass(frozen=True)
-class Normalization:
-    """Per-channel BGR mean and std on the 0-255 scale: ``x = (pixel - mean) / std``."""
-
-    mean: tuple[float, float, float]
-    std: tuple[float, float, float]
-
-    def to_dict(self) -> dict[str, Any]:
-        return {"mean": list(self.mean), "std": list(self.std), "channel_order": "bgr", "scale": "0-255"}
-
-    @classmethod
-    def from_dict(cls, d: dict[str, Any], path: Path | None = None) -> Normalization:
-        try:
-            mean = tuple(float(v) for v in d["mean"])
-            std = tuple(float(v) for v in d["std"])
-        except (KeyError, TypeError, ValueError) as err:
-            raise InputError(f"normalization needs 3 'mean' and 3 'std' values: {err}", path=path) from err
-        if len(mean) != 3 or len(std) != 3 or min(std) <= 0:
-            raise InputError(f"normalization mean {mean} / std {std} must be 3 values each, std > 0", path=path)
-        if str(d.get("channel_order", "bgr")).lower() != "bgr":
-            raise InputError(f"normalization channel_order {d.get('channel_order')!r} is not 'bgr'", path=path)
-        return cls((mean[0], mean[1], mean[2]), (std[0], std[1], std[2]))
-
-    def apply(self, images_bgr: np.ndarray) -> np.ndarray:
-        """(N, H, W, 3) or (H, W, 3) BGR 0-255 (any dtype) -> (N, 3, H, W) / (3, H, W) float32 normalised."""
-        x = np.asarray(images_bgr, dtype=np.float32)
-        y = (x - np.asarray(self.mean, np.float32)) / np.asarray(self.std, np.float32)
-        return np.ascontiguousarray(np.moveaxis(y, -1, -3), dtype=np.float32)
-
-
-@dataclass(frozen=True)
-class Manifest:
-    """The parts of ``DATA/manifest.json`` training reads."""
-
-    path: Path
-    runs: dict[str, dict[str, Any]]
-    splits: dict[str, list[str]]
-    normalization: Normalization
-
-    def shards(self, split: Split | str) -> list[Path]:
-        """Absolute shard paths of the runs in ``split``, in manifest order."""
-        out: list[Path] = []
-        for run in self.splits.get(Split(split).value, []):
-            entry = self.runs.get(run)
-            if entry is None:
-                raise InputError(f"split lists run {run!r} that is not in 'runs'", path=self.path,
-                                 hint="re-run costmap-data label")
-            out += [self.path.parent / s for s in entry.get("shards", [])]
-        return out
-
-
-def read_manifest(data_dir: Path | str) -> Manifest:
-    """Read and check ``DATA/manifest.json`` (raises :class:`InputError` naming the file and the fix)."""
-    data_dir = Path(data_dir)
-    if not data_dir.is_dir():
-        raise InputError("data folder not found", path=data_dir, hint="pass the DATA folder written by label")
-    path = data_dir / MANIFEST
-    if not path.is_file():
-        raise InputError("no manifest.json in the data folder", path=data_dir,
-                         hint="run `costmap-data label` first; it writes DATA/manifest.json")
-    try:
-        doc = json.loads(path.read_text(encoding="utf-8"))
-    except (json.JSONDecodeError, UnicodeDecodeError) as err:
-        raise InputError(f"manifest is not valid JSON: {err}", path=path) from err
-    if not isinstance(doc, dict) or doc.get("schema") != MANIFEST_SCHEMA:
-        found = doc.get("schema") if isinstance(doc, dict) else type(doc).__name__
-        raise InputError(f"not a costmap-data manifest (schema {found!r})",
-                         path=path, hint="re-run costmap-data label")
-    major = str(doc.get("schema_version", "")).split(".")[0]
-    if major != "1":
-        raise InputError(f"manifest schema_version {doc.get('schema_version')!r} is not supported (expected 1.x)",
-                         path=path, hint="upgrade costmap-data or re-run label with this version")
-    for key in ("runs", "splits", "normalization"):
-        if not isinstance(doc.get(key), dict):
-            raise InputError(f"manifest has no {key!r} mapping", path=path, hint="re-run costmap-data label")
-    splits = {k: [str(r) for r in v] for k, v in doc["splits"].items()}
-    return Manifest(path, doc["runs"], splits, Normalization.from_dict(doc["normalization"], path))
-
-
-def image_size(data: bytes) -> tuple[int, int] | None:
-    """(width, height) from a JPEG's SOF or a PNG's IHDR header without decoding; None when not found."""
-    if data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) >= 24:
-        w, h = struct.unpack(">II", data[16:24])
-        return int(w), int(h)
-    if data[:2] != b"\xff\xd8":
-        return None
-    i = 2
-    while i + 9 < len(data):
-        if data[i] != 0xFF:
-            return None
-        marker = data[i + 1]
-        if marker in (0xD8, 0x01) or 0xD0 <= marker <= 0xD7:
-            i += 2
-            continue
-        (length,) = struct.unpack(">H", data[i + 2 : i + 4])
-        if 0xC0 <= marker <= 0xCF and marker not in (0xC4, 0xC8, 0xCC):
-            h, w = struct.unpack(">HH", data[i + 5 : i + 9])
-            return int(w), int(h)
-        i += 2 + length
-    return None
-
-
-def decode_image(data: bytes, size: tuple[int, int]) -> np.ndarray:
-    """Decode JPEG/PNG bytes to uint8 BGR ``(h, w, 3)`` at ``size = (w, h)``.
-
-    Uses ``IMREAD_REDUCED_COLOR_{2,4,8}`` when the source is exactly that multiple of ``size`` (checked on the
-    decoded shape), else decodes in full and resizes with ``INTER_AREA``. Raises ``ValueError`` on bad bytes.
-    """
-    import cv2
-
-    w, h = size
-    flag = cv2.IMREAD_COLOR
-    src = image_size(data)
-    if src is not None:
-        for factor, reduced in ((2, cv2.IMREAD_REDUCED_COLOR_2), (4, cv2.IMREAD_REDUCED_COLOR_4),
-                                (8, cv2.IMREAD_REDUCED_COLOR_8)):
-            if src == (w * factor, h * factor):
-                flag = reduced
-    img = cv2.imdecode(np.frombuffer(data, np.uint8), flag)
-    if img is None:
-        raise ValueError("image bytes could not be decoded")
-    if img.shape[:2] != (h, w):
-        img = cv2.resize(img, (w, h), interpolation=cv2.INTER_AREA)
-    return img
 
 
 def white_balance_gains(rng: np.random.Generator, sigma: float, clip: float) -> np.ndarray:

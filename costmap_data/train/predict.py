@@ -17,8 +17,9 @@ import numpy as np
 import torch
 
 from costmap_data.errors import InputError, TrainError
+from costmap_data.imaging import decode_image
+from costmap_data.label.manifest import MANIFEST, Normalization, read_manifest
 from costmap_data.train.checkpoint import BEST, CHECKPOINTS, LAST, load_checkpoint
-from costmap_data.train.data import MANIFEST, Normalization, decode_image, read_manifest
 from costmap_data.train.models import CostmapNet, NetConfig, build_model
 
 IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png")

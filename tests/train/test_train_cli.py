@@ -11,7 +11,8 @@ import pytest
 from typer.testing import CliRunner
 
 from costmap_data.cli.main import app
-from costmap_data.train.data import LabeledDataset, decode_image
+from costmap_data.imaging import decode_image
+from costmap_data.train.data import LabeledDataset
 from costmap_data.train.predict import load_model, predict_images
 
 runner = CliRunner()

@@ -16,13 +16,9 @@ import torch
 from torch.utils.data import DataLoader, Dataset
 
 from costmap_data.errors import InputError
-from costmap_data.train.data import (
-    LabeledDataset,
-    decode_image,
-    image_size,
-    read_manifest,
-    white_balance_gains,
-)
+from costmap_data.imaging import decode_image, image_size
+from costmap_data.label.manifest import read_manifest
+from costmap_data.train.data import LabeledDataset, white_balance_gains
 
 
 def _open_hdf5() -> int:
