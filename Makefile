@@ -16,7 +16,7 @@ SYNTH_ARGS ?= --camera-hz 40 --image-size 640x512 --format ros1 --seed 0 --worke
 DRIVE_ARGS ?= --rollouts 768 --horizon 60
 TRAIN_ARGS ?=
 
-.PHONY: install test lint demo reproduce table1 bench clean
+.PHONY: install test lint demo reproduce table1 clean
 
 $(BIN)/costmap-data: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -57,11 +57,14 @@ reproduce: install
 		--extrinsics $(REPRO_OUT)/world/rig/extrinsics.yaml
 	$(CLI) label $(REPRO_OUT)/data --homography --survey $(REPRO_OUT)/world/survey/track.geojson \
 		--camera $(REPRO_OUT)/world/rig/camera.yaml --extrinsics $(REPRO_OUT)/world/rig/extrinsics.yaml
-	$(CLI) train $(REPRO_OUT)/data --target topdown --preset demo --out $(REPRO_OUT)/runs/topdown $(TRAIN_ARGS)
-	$(CLI) train $(REPRO_OUT)/data --target imageplane --preset demo --out $(REPRO_OUT)/runs/imageplane $(TRAIN_ARGS)
+	$(MAKE) --no-print-directory -j2 reproduce-train-topdown reproduce-train-imageplane
 	$(CLI) evaluate $(REPRO_OUT)/runs/topdown --data $(REPRO_OUT)/data
 	$(CLI) evaluate $(REPRO_OUT)/runs/imageplane --data $(REPRO_OUT)/data
 	$(CLI) compare $(REPRO_OUT)/runs/topdown $(REPRO_OUT)/runs/imageplane --out $(REPRO_OUT)/compare.md
+
+# The two networks train side by side, one torch thread each (a train run uses cores minus its loader workers).
+reproduce-train-%: install
+	$(CLI) train $(REPRO_OUT)/data --target $* --preset demo --out $(REPRO_OUT)/runs/$* $(TRAIN_ARGS)
 
 # The paper's Table 1 on the reproduce networks: ground truth, top-down and image-plane maps, both directions.
 TABLE_SPEEDS ?= 5,6,7,8
