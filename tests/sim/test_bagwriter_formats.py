@@ -81,7 +81,8 @@ def test_every_message_kind_round_trips_through_anyreader(tmp_path: Path, fmt: B
     assert odom.pose.pose.position.z == pytest.approx(-0.45) and odom.twist.twist.linear.x == 5.0
     assert odom.pose.covariance.shape == (36,)
     ch = got["/chassisState"][0][1]
-    assert (ch.steering, ch.throttle, ch.frontBrake, ch.steeringCommander) == (-0.25, 0.5, 0.0, "RC")
+    # written with steering=-0.25 (simulator: + = left); the message carries AutoRally's sign (+ = right)
+    assert (ch.steering, ch.throttle, ch.frontBrake, ch.steeringCommander) == (0.25, 0.5, 0.0, "RC")
     assert ch.runstopMotionEnabled is True and ch.autonomousEnabled is False
     img = got["/left_camera/image_color/compressed"][2][1]
     assert img.format == "jpeg" and bytes(img.data) == bytes([255, 216, 2, 255, 217])
