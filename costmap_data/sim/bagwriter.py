@@ -27,6 +27,7 @@ from typing import Any, Self
 import numpy as np
 from pydantic import Field
 
+from costmap_data.bags.reader import CHASSIS_STATE_MSG
 from costmap_data.config import StageConfig
 from costmap_data.errors import InputError
 from costmap_data.sim.sensors import SensorLog
@@ -34,18 +35,8 @@ from costmap_data.sim.sensors import SensorLog
 CHASSIS_STATE_MSGTYPE = "autorally_msgs/msg/chassisState"
 """The chassis state message type (AutoRally), as registered on the typestores."""
 
-CHASSIS_STATE_DEFINITION = """\
-std_msgs/Header header
-float64 steering
-float64 throttle
-float64 frontBrake
-string steeringCommander
-string throttleCommander
-string frontBrakeCommander
-bool autonomousEnabled
-bool runstopMotionEnabled
-"""
-"""The real ``autorally_msgs/chassisState.msg`` definition."""
+CHASSIS_STATE_DEFINITION = CHASSIS_STATE_MSG
+"""The real ``autorally_msgs/chassisState.msg`` definition (one copy, shared with the bag reader)."""
 
 DEFAULT_CALLERID = "/costmap_data_synth"
 """The ROS1 ``callerid`` recorded on every connection."""
