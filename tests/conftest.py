@@ -47,3 +47,14 @@ def tiny_runs(tiny_labelled: Path, tmp_path_factory: pytest.TempPathFactory) -> 
                                               warmup=0, val_every=3, tensorboard=False))
         out[target] = run
     return out
+
+
+@pytest.fixture()
+def one_torch_thread():
+    """Tiny tensors: one intra-op torch thread (OpenMP workers stall on a shared 2-core machine); restored after."""
+    import torch
+
+    previous = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(previous)

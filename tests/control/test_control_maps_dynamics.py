@@ -21,13 +21,7 @@ REAL = Path(__file__).resolve().parents[2].parent / "shared" / "real"
 NNET = REAL / "autorally" / "models" / "autorally_nnet_09_12_2018.npz"
 
 
-@pytest.fixture(autouse=True)
-def _one_torch_thread():
-    """Tiny tensors: one intra-op thread (OpenMP workers stall on this shared 2-core machine); restored after."""
-    previous = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(previous)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 def _linear(x, y):

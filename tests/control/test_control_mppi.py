@@ -17,13 +17,7 @@ from costmap_data.sim.vehicle import step
 HALF_WIDTH = 1.25
 
 
-@pytest.fixture(autouse=True)
-def _one_torch_thread():
-    """Tiny tensors: one intra-op thread (OpenMP workers stall on this shared 2-core machine); restored after."""
-    previous = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(previous)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 def corridor(ppm: float = 10.0) -> MapCostSampler:

@@ -36,13 +36,19 @@ def centreline_poses(n: int, offset: int = 0, shift: tuple[float, float] = (0.0,
     return out
 
 
-@pytest.fixture()
-def world(tmp_path: Path):
+def rig_files(folder: Path):
+    """(camera model at SMALL, camera YAML, extrinsics YAML) of the default rig, written into ``folder``."""
     rig = default_rig()
     cam = rig.camera.scaled(*SMALL)
-    cam_yaml, ext_yaml = tmp_path / "camera.yaml", tmp_path / "extrinsics.yaml"
+    cam_yaml, ext_yaml = folder / "camera.yaml", folder / "extrinsics.yaml"
     save_camera_info_yaml(cam, cam_yaml)
     save_extrinsics(rig, ext_yaml)
+    return cam, cam_yaml, ext_yaml
+
+
+@pytest.fixture()
+def world(tmp_path: Path):
+    cam, cam_yaml, ext_yaml = rig_files(tmp_path)
     data = tmp_path / "DATA"
     for k in range(3):
         usable = [i != 2 for i in range(6)]  # one frame per run marked unusable by sync
@@ -97,11 +103,7 @@ def test_repeated_label_is_a_no_op_and_resumes(world) -> None:
 
 
 def test_survey_far_from_poses_is_refused_before_any_work(tmp_path: Path) -> None:
-    rig = default_rig()
-    cam = rig.camera.scaled(*SMALL)
-    cam_yaml, ext_yaml = tmp_path / "camera.yaml", tmp_path / "extrinsics.yaml"
-    save_camera_info_yaml(cam, cam_yaml)
-    save_extrinsics(rig, ext_yaml)
+    cam, cam_yaml, ext_yaml = rig_files(tmp_path)
     data = tmp_path / "DATA"
     write_run(data, "elsewhere", centreline_poses(4, shift=(500.0, -300.0)), cam)
     with pytest.raises(LabelError, match="lie on the surveyed track"):

@@ -21,13 +21,7 @@ from costmap_data.sim.vehicle import (
 P = VehicleParams()
 
 
-@pytest.fixture(autouse=True)
-def _one_torch_thread():
-    """Tiny tensors: one intra-op thread (OpenMP workers stall on this shared 2-core machine); restored after."""
-    previous = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(previous)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 def _circle_run(speed: float, radius: float = 4.5, dt: float = 0.005, seconds: float = 12.0) -> np.ndarray:
