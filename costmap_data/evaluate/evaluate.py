@@ -73,13 +73,11 @@ def _frame_refs(data_dir: Path, manifest: Any, split: str) -> list[tuple[str, Pa
     return refs
 
 
-def _pose(shard: Any, i: int) -> np.ndarray:
-    from costmap_data.geometry.rotations import rot_from_quat
+def frame_pose(shard: Any, i: int) -> np.ndarray:
+    """``map_T_base`` (4, 4) of frame ``i`` of a labelled shard."""
+    from costmap_data.geometry.rotations import pose_matrix
 
-    t = np.eye(4)
-    t[:3, :3] = rot_from_quat(np.asarray(shard["quaternion"][i], np.float64))
-    t[:3, 3] = shard["position"][i]
-    return t
+    return pose_matrix(shard["position"][i], shard["quaternion"][i])
 
 
 def evaluate(run_dir: Path, data_dir: Path, config: EvaluateConfig, out_dir: Path | None = None,
@@ -148,11 +146,11 @@ def evaluate(run_dir: Path, data_dir: Path, config: EvaluateConfig, out_dir: Pat
                     frames.append(FrameRef(path, i, run, 1.0 - s / n if n else float("nan")))
                     # Compare on the same top-down map in front of the car, inside and beyond the FOV.
                     if target == "imageplane":
-                        td_pred, covered = reprojector.project(pred[k], shard["img_H_map"][i], _pose(shard, i))
+                        td_pred, covered = reprojector.project(pred[k], shard["img_H_map"][i], frame_pose(shard, i))
                     else:
                         td_pred = pred[k]
                         _, covered = reprojector.project(np.ones_like(pred[k]), shard["img_H_map"][i],
-                                                         _pose(shard, i))
+                                                         frame_pose(shard, i))
                     err = np.abs(np.clip(td_pred, 0, 1) - td_truth[k])
                     m = td_mask[k]
                     acc.add("topdown_frame:all", float(err[m].sum()), int(m.sum()))

@@ -29,7 +29,7 @@ ROW_HEIGHT = 256
 
 
 def _frame(ref: Any) -> dict[str, Any]:
-    from costmap_data.evaluate.evaluate import _pose
+    from costmap_data.evaluate.evaluate import frame_pose
     from costmap_data.shards.reader import open_shard
 
     with open_shard(ref.path, "costmap-data/labeled") as shard:
@@ -37,7 +37,7 @@ def _frame(ref: Any) -> dict[str, Any]:
         keys = ("topdown", "topdown_score_mask", "imageplane", "imageplane_score_mask", "img_H_map")
         d: dict[str, Any] = {k: np.asarray(shard[k][i]) for k in keys}
         d["image"] = np.asarray(shard["image"][i], np.uint8)
-        d["pose"] = _pose(shard, i)
+        d["pose"] = frame_pose(shard, i)
     return d
 
 

@@ -70,16 +70,6 @@ def _load_rig_and_survey(inputs: LabelInputs) -> tuple[Any, Any]:
     return rig, survey
 
 
-def _pose_matrices(position: np.ndarray, quaternion: np.ndarray) -> np.ndarray:
-    """(N, 4, 4) map_T_base from positions (N, 3) and quaternions (N, 4) xyzw."""
-    from costmap_data.geometry.rotations import rot_from_quat
-
-    out = np.tile(np.eye(4), (len(position), 1, 1))
-    out[:, :3, :3] = rot_from_quat(np.asarray(quaternion, np.float64))
-    out[:, :3, 3] = position
-    return out
-
-
 def plan_runs(inputs: LabelInputs, config: LabelConfig, rig: Any, survey: Any) -> list[RunPlan]:
     """Find the synced runs and check each against the camera and the survey; raise before any work."""
     from costmap_data.shards import layout
@@ -178,6 +168,7 @@ def label_run(plan: RunPlan, inputs: LabelInputs, config: LabelConfig, out_dir: 
               progress: Progress | None = None, batch: int = 64, rig: Any = None,
               survey: Any = None) -> tuple[int, int]:
     """Label one run into ``out_dir`` (a fresh folder). Returns (frames labelled, frames skipped as unusable)."""
+    from costmap_data.geometry.rotations import pose_matrix
     from costmap_data.label.masks import loss_mask, score_mask
     from costmap_data.label.targets import TargetBuilder
     from costmap_data.shards import layout
@@ -191,7 +182,7 @@ def label_run(plan: RunPlan, inputs: LabelInputs, config: LabelConfig, out_dir: 
         cols = {k: shard[k][:] for k in ("stamp_ns", "frame_index", "position", "quaternion", "rpy",
                                           "velocity_body", "yaw_rate", "gap_ns", "gps_status", "usable")}
     keep = np.flatnonzero(cols["usable"].astype(bool))
-    poses = _pose_matrices(cols["position"][keep], cols["quaternion"][keep])
+    poses = pose_matrix(cols["position"][keep], cols["quaternion"][keep])  # (N, 4, 4) map_T_base
     raw = _RawFrames(plan.raw_dir)
     records = [InputRecord.of(plan.poses)] + [InputRecord.of(s.path) for s in raw.shards]
     survey_record = [InputRecord.of(inputs.survey)] if inputs.survey is not None else []

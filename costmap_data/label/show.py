@@ -46,7 +46,7 @@ def render_sheet(shard: object, index: int, track: object | None) -> np.ndarray:
     """One sheet (BGR uint8) for frame ``index`` of an open labelled shard."""
     from costmap_data.geometry.camera import CameraModel
     from costmap_data.geometry.homography import project_ground
-    from costmap_data.geometry.rotations import invert_se3, rot_from_quat
+    from costmap_data.geometry.rotations import invert_se3, pose_matrix
     from costmap_data.geometry.topdown import TopdownGrid
     from costmap_data.imaging import decode_image
 
@@ -56,9 +56,7 @@ def render_sheet(shard: object, index: int, track: object | None) -> np.ndarray:
                          D=np.asarray(attrs["camera_D"], np.float64))
     base_T_camera = np.asarray(attrs["base_T_camera"], np.float64)
     image = decode_image(shard.read("image", index), (in_w, in_h))  # type: ignore[attr-defined]
-    map_T_base = np.eye(4)
-    map_T_base[:3, :3] = rot_from_quat(np.asarray(shard["quaternion"][index], np.float64))  # type: ignore[index]
-    map_T_base[:3, 3] = shard["position"][index]  # type: ignore[index]
+    map_T_base = pose_matrix(shard["position"][index], shard["quaternion"][index])  # type: ignore[index]
     camera_T_map = invert_se3(map_T_base @ base_T_camera)
     if track is not None:
         for line, colour in ((track.inner, (0, 0, 255)), (track.outer, (0, 0, 255)),  # type: ignore[attr-defined]
