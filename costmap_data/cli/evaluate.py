@@ -36,6 +36,9 @@ def evaluate_command(
         raise ConfigError("run folder not found", path=run, hint="pass the folder given to train --out")
     result = evaluate(run, data, cfg, out_dir)
     s = result.scores
+    if result.skipped:
+        console.print(f"evaluate: nothing to do, {result.out_dir} is up to date (score {s['score']:.3f})")
+        return
     console.print(f"evaluate: {s['target']} score {s['score']:.3f} on {s['frames']} {s['split']} frames; "
                   f"report {result.out_dir / 'report.md'}")
 

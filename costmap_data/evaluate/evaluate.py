@@ -52,6 +52,8 @@ class EvaluateResult:
     out_dir: Path
     scores: dict[str, Any]
     figures: list[Path] = field(default_factory=list)
+    skipped: bool = False
+    """True when the same checkpoint, data and config were already evaluated into ``out_dir`` (a no-op)."""
 
 
 def _frame_refs(data_dir: Path, manifest: Any, split: str) -> list[tuple[str, Path, int]]:
@@ -107,6 +109,14 @@ def evaluate(run_dir: Path, data_dir: Path, config: EvaluateConfig, out_dir: Pat
         refs = [refs[k] for k in pick]
     out = Path(out_dir) if out_dir is not None else Path(run_dir) / "eval"
     out.mkdir(parents=True, exist_ok=True)
+    from costmap_data.stage import StageRun
+
+    checkpoints = sorted((Path(run_dir) / "checkpoints").glob("*.pt"))
+    shards = sorted({path for _, path, _ in refs})
+    record = StageRun(out, "evaluate", config, [*checkpoints, Path(data_dir) / "manifest.json", *shards])
+    if record.up_to_date and (out / "scores.json").is_file():
+        return EvaluateResult(out, load_scores(out / "scores.json"), sorted(out.glob("*.png")), skipped=True)
+    record.begin()
 
     acc = ScoreAccumulator()
     frames: list[FrameRef] = []
@@ -218,6 +228,7 @@ def evaluate(run_dir: Path, data_dir: Path, config: EvaluateConfig, out_dir: Pat
     atomic_write_json(out / "scores.json", scores)
     config.save(out / "eval_config.json")
     write_report(out, scores, figures)
+    record.complete({"score": scores["score"], "frames": scores["frames"]})
     return EvaluateResult(out_dir=out, scores=scores, figures=figures)
 
 

@@ -43,6 +43,8 @@ def test_compare_table_and_cli(tiny_labelled: Path, tiny_runs: dict[str, Path]) 
         res = runner.invoke(app, ["evaluate", str(run), "--data", str(labelled), "--device", "cpu"])
         assert res.exit_code == 0, res.output
         assert f"{target} score" in res.output
+    res = runner.invoke(app, ["evaluate", str(runs["topdown"]), "--data", str(labelled), "--device", "cpu"])
+    assert res.exit_code == 0 and "nothing to do" in res.output  # same checkpoint, data and config: a no-op
     table, verdict = compare_table([runs["topdown"], runs["imageplane"]])
     assert "| topdown |" in table and "| imageplane |" in table
     assert isinstance(verdict["paper_finding_holds"], bool)
