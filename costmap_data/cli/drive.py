@@ -39,8 +39,8 @@ def drive_command(
     from rich.progress import BarColumn, Progress, TaskID, TextColumn
 
     from costmap_data.config import build_config, read_config_file
-    from costmap_data.control.drive import DriveConfig, drive
-    from costmap_data.control.table import write_outputs, write_sweep_summary, write_table
+    from costmap_data.control.drive import DriveConfig, run_drive
+    from costmap_data.control.table import write_sweep_summary, write_table
 
     base = read_config_file(config) if config is not None else {}
     mppi = dict(base.get("mppi", {}))
@@ -66,9 +66,9 @@ def drive_command(
                 def progress(done: int, total: int, t: float, task: TaskID = task) -> None:
                     bar.update(task, completed=done, sim=f"{t:.0f} s simulated")
 
-                result = drive(one, run, progress)
-            write_outputs(result, folder, _track_of(one), one)
-            s = result.summary
+                result, s = run_drive(one, run, folder, progress)
+            if result is None:
+                console.print(f"drive {name}: nothing to do, {folder} is up to date")
             avg = f"{s['avg_lap_s']:.2f} s" if s["avg_lap_s"] else "–"
             console.print(f"drive {name}: {s['laps_completed']}/{s['laps_attempted']} laps, {s['failures']} "
                           f"failure(s), avg lap {avg}, top speed {s['top_speed_mps']:.2f} m/s -> {folder}")
@@ -77,12 +77,6 @@ def drive_command(
         write_sweep_summary(root / "sweep.json", summaries)
         write_table(root / "table1.md", summaries)
         console.print(f"drive: table {root / 'table1.md'}")
-
-
-def _track_of(cfg: object) -> object:
-    from costmap_data.sim.synth import SynthConfig, build_world
-
-    return build_world(SynthConfig(seed=cfg.world_seed, track=cfg.track)).track  # type: ignore[attr-defined]
 
 
 @command

@@ -278,3 +278,28 @@ def drive(config: DriveConfig, run_dir: Path | None = None, progress: Progress |
         "mppi": {"rollouts": mppi_cfg.rollouts, "horizon": mppi_cfg.horizon, "dt": mppi_cfg.dt},
     }
     return result
+
+
+def run_drive(config: DriveConfig, run_dir: Path | None, out_dir: Path,
+              progress: Progress | None = None) -> tuple[DriveResult | None, dict[str, Any]]:
+    """The drive stage: drive, then write laps.csv, summary.json, drive_config.json and trajectory.png.
+
+    Returns ``(result, summary)``; ``result`` is None when ``out_dir`` already holds this experiment (same config,
+    same checkpoints): a no-op, whose summary is read back from ``summary.json``.
+    """
+    import json
+
+    from costmap_data.control.table import write_outputs
+    from costmap_data.sim.synth import SynthConfig, build_world
+    from costmap_data.stage import StageRun
+
+    checkpoints = sorted((Path(run_dir) / "checkpoints").glob("*.pt")) if run_dir is not None else []
+    record = StageRun(out_dir, "drive", config, checkpoints)
+    if record.up_to_date and (Path(out_dir) / "summary.json").is_file():
+        return None, json.loads((Path(out_dir) / "summary.json").read_text(encoding="utf-8"))
+    record.begin()
+    result = drive(config, run_dir, progress)
+    track = build_world(SynthConfig(seed=config.world_seed, track=config.track)).track
+    write_outputs(result, out_dir, track, config)
+    record.complete({"laps_completed": result.summary["laps_completed"], "failures": result.summary["failures"]})
+    return result, result.summary

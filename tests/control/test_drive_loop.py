@@ -77,3 +77,17 @@ def test_drive_cli_errors() -> None:
     assert res.exit_code == 2 and "costmap" in res.output
     res = runner.invoke(app, ["table1", "/nonexistent-folder"])
     assert res.exit_code == 3 and "no summary.json" in res.output
+
+
+def test_drive_cli_writes_outputs_and_a_repeat_is_a_no_op(tmp_path: Path) -> None:
+    cfg = tmp_path / "drive.yaml"
+    cfg.write_text("laps: 1\nmax_lap_time_s: 0.3\ndevice: cpu\nmppi:\n  rollouts: 32\n  horizon: 10\n")
+    runner = CliRunner()
+    args = ["drive", "--costmap", "truth", "--speed", "4", "--config", str(cfg), "--out", str(tmp_path / "out")]
+    res = runner.invoke(app, args)
+    assert res.exit_code == 0, res.output
+    assert "0/1 laps, 1 failure(s)" in res.output
+    assert {p.name for p in (tmp_path / "out").iterdir()} >= {"laps.csv", "summary.json", "trajectory.png",
+                                                              "drive_config.json", "stage.json"}
+    res = runner.invoke(app, args)
+    assert res.exit_code == 0 and "nothing to do" in res.output
