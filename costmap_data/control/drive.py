@@ -293,6 +293,11 @@ def run_drive(config: DriveConfig, run_dir: Path | None, out_dir: Path,
     from costmap_data.sim.synth import SynthConfig, build_world
     from costmap_data.stage import StageRun
 
+    if config.costmap is CostmapSource.model and run_dir is None:  # checked before anything is written
+        raise ControlError("--costmap model needs a training RUN folder", hint="costmap-data drive RUN --costmap model")
+    if run_dir is not None and not (Path(run_dir) / "checkpoints").is_dir():
+        raise ControlError("no checkpoints/ in the run folder: not a training run", path=run_dir,
+                           hint="pass the --out folder of `costmap-data train`")
     checkpoints = sorted((Path(run_dir) / "checkpoints").glob("*.pt")) if run_dir is not None else []
     record = StageRun(out_dir, "drive", config, checkpoints)
     if record.up_to_date and (Path(out_dir) / "summary.json").is_file():

@@ -5,6 +5,7 @@ import json
 from pathlib import Path
 
 import numpy as np
+import pytest
 from typer.testing import CliRunner
 
 from costmap_data.cli.main import app
@@ -67,10 +68,14 @@ def test_table1_markdown() -> None:
     assert "TD 6 m/s ccw: +17 %" in md and "IP 6 m/s ccw: +30 %" in md
 
 
-def test_drive_cli_errors() -> None:
+def test_drive_cli_errors(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.chdir(tmp_path)  # the default output folder is ./drive
     runner = CliRunner()
     res = runner.invoke(app, ["drive", "--costmap", "model"])
     assert res.exit_code == 8 and "needs a training RUN folder" in res.output
+    res = runner.invoke(app, ["drive", str(tmp_path), "--costmap", "model"])
+    assert res.exit_code == 8 and "not a training run" in res.output
+    assert list(tmp_path.iterdir()) == []  # a refused command writes nothing
     res = runner.invoke(app, ["drive", "--sweep", "5,x"])
     assert res.exit_code == 2 and "comma-separated numbers" in res.output
     res = runner.invoke(app, ["drive", "--costmap", "nope"])
