@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Any
 
 import typer
 
@@ -20,3 +20,22 @@ GpsTopic = Annotated[str | None, typer.Option("--gps-topic", help=ROLE_HELP.form
 OdomTopic = Annotated[str | None, typer.Option("--odom-topic", help=ROLE_HELP.format(role="state estimate"))]
 ChassisTopic = Annotated[str | None, typer.Option("--chassis-topic", help=ROLE_HELP.format(role="chassis"))]
 TopicMap = Annotated[Path | None, typer.Option("--topic-map", help="YAML file {role: topic} of overrides.")]
+
+
+def topic_roles(config_topics: Any, topic_map: Path | None, **flags: str | None) -> Any:
+    """The resolved ``TopicRoles``: a config file's ``topics:`` < ``--topic-map FILE`` < the ``--<role>-topic`` flags.
+
+    A ``topics:`` entry that is not a ``{role: topic}`` mapping, or names an unknown role, is a ``ConfigError``.
+    """
+    from costmap_data.bags.config import TopicRoles, read_topic_map
+    from costmap_data.bags.detect import merge_overrides
+    from costmap_data.config import build_config
+    from costmap_data.errors import ConfigError
+
+    if config_topics is None:
+        config_topics = {}
+    if not isinstance(config_topics, dict):
+        raise ConfigError(f"'topics' must map roles to topic names, got {type(config_topics).__name__}",
+                          hint="e.g. topics: {camera: /left_camera/image_color/compressed, imu: /imu/imu}")
+    base = build_config(TopicRoles, None, **config_topics)
+    return merge_overrides(base, read_topic_map(topic_map) if topic_map else {}, flags)

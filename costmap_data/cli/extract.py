@@ -15,6 +15,7 @@ from costmap_data.cli._topics import (
     OdomTopic,
     OptionalTypestore,
     TopicMap,
+    topic_roles,
 )
 from costmap_data.cli.common import command
 
@@ -53,8 +54,7 @@ def register(app: typer.Typer) -> None:
         from rich.markup import escape
         from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
-        from costmap_data.bags.config import ExtractConfig, TopicRoles, default_workers, read_topic_map
-        from costmap_data.bags.detect import merge_overrides
+        from costmap_data.bags.config import ExtractConfig, default_workers
         from costmap_data.bags.discover import discover
         from costmap_data.bags.errors import BagsFailed
         from costmap_data.bags.extract import extract as run_extract
@@ -63,13 +63,8 @@ def register(app: typer.Typer) -> None:
         from costmap_data.errors import ConfigError
 
         base = read_config_file(config_file) if config_file else {}
-        roles = merge_overrides(
-            TopicRoles.model_validate(base.get("topics", {})) if isinstance(base.get("topics", {}), dict)
-            else TopicRoles(),
-            read_topic_map(topic_map) if topic_map else {},
-            {"camera": camera_topic, "camera_info": camera_info_topic, "imu": imu_topic, "gps": gps_topic,
-             "odom": odom_topic, "chassis": chassis_topic},
-        )
+        roles = topic_roles(base.get("topics"), topic_map, camera=camera_topic, camera_info=camera_info_topic,
+                            imu=imu_topic, gps=gps_topic, odom=odom_topic, chassis=chassis_topic)
         config = build_config(ExtractConfig, config_file, typestore=typestore, use_log_time=use_log_time,
                               image_check=image_check, topics=roles.model_dump())
         n_workers = default_workers() if workers is None else workers

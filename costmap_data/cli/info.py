@@ -16,6 +16,7 @@ from costmap_data.cli._topics import (
     OdomTopic,
     TopicMap,
     Typestore,
+    topic_roles,
 )
 from costmap_data.cli.common import command
 
@@ -52,8 +53,7 @@ def register(app: typer.Typer) -> None:
         from rich.markup import escape
         from rich.progress import BarColumn, MofNCompleteColumn, Progress, TaskID, TextColumn
 
-        from costmap_data.bags.config import InfoConfig, TopicRoles, read_topic_map
-        from costmap_data.bags.detect import merge_overrides
+        from costmap_data.bags.config import InfoConfig
         from costmap_data.bags.discover import discover
         from costmap_data.bags.errors import BagsFailed
         from costmap_data.bags.info import bag_info
@@ -61,11 +61,8 @@ def register(app: typer.Typer) -> None:
         from costmap_data.config import build_config
         from costmap_data.errors import BagError
 
-        roles = merge_overrides(
-            TopicRoles(), read_topic_map(topic_map) if topic_map else {},
-            {"camera": camera_topic, "camera_info": camera_info_topic, "imu": imu_topic, "gps": gps_topic,
-             "odom": odom_topic, "chassis": chassis_topic},
-        )
+        roles = topic_roles(None, topic_map, camera=camera_topic, camera_info=camera_info_topic,
+                            imu=imu_topic, gps=gps_topic, odom=odom_topic, chassis=chassis_topic)
         config = build_config(InfoConfig, None, typestore=typestore, gap_factor=gap_factor,
                               topics=roles.model_dump())
         sources = discover(bags)

@@ -83,3 +83,8 @@ def test_extract_config_file_and_topic_override(tmp_path: Path) -> None:
     cfg.write_text("no_such_field: 1\n")
     res = runner.invoke(app, ["extract", str(syn.path), "--out", str(tmp_path / "DATA"), "--config", str(cfg)])
     assert res.exit_code == 2 and "no_such_field" in res.output
+    for bad, text in (("topics: /imu/imu\n", "'topics' must map roles"), ("topics:\n  lidar: /x\n", "lidar")):
+        cfg.write_text(bad)
+        res = runner.invoke(app, ["extract", str(syn.path), "--out", str(tmp_path / "D2"), "--config", str(cfg)])
+        assert res.exit_code == 2 and text in res.output, res.output
+        assert not (tmp_path / "D2").exists()
