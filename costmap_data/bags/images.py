@@ -2,7 +2,9 @@
 
 - :func:`inspect_compressed` reads the format and size from the bytes themselves (JPEG SOF marker, PNG IHDR
   chunk) without decoding, checks the structure (start/end markers, a scan after the frame header) and, with
-  ``decode=True``, decodes once with OpenCV (JPEG at 1/8 scale: the entropy-coded data is still read in full).
+  ``decode=True``, decodes once (:func:`check_decodes`): JPEG strictly with libjpeg-turbo (simplejpeg) at 1/8
+  scale, so any libjpeg warning ("Corrupt JPEG data: …", which OpenCV prints and then returns an image anyway)
+  rejects the frame; the entropy-coded data is still read in full. PNG with OpenCV (libpng's CRC checks).
 - :func:`raw_to_png` converts a ``sensor_msgs/Image`` buffer (row stride ``step``, either byte order) to PNG:
   rgb8/bgr8/rgba8/bgra8/mono8/mono16 (and their ``8UC*``/``16UC1`` aliases) and the four ``bayer_*8`` mosaics
   (debayered to BGR). PNG is lossless; mono16 stays 16-bit.
@@ -114,29 +116,47 @@ def png_size(data: bytes | memoryview) -> tuple[int, int]:
 def inspect_compressed(data: bytes | memoryview, *, decode: bool = True) -> FrameInfo:
     """Format and size of CompressedImage bytes (JPEG or PNG, recognised by their magic, not the format field).
 
-    With ``decode`` the bytes are also decoded once by OpenCV and the decoded size must match the header.
+    With ``decode`` the bytes are also decoded once, strictly (:func:`check_decodes`).
     """
     head = bytes(data[:8])
     if head[:2] == b"\xff\xd8":
         width, height = jpeg_size(data)
         info = FrameInfo("jpeg", width, height)
-        flag, scale = cv2.IMREAD_REDUCED_GRAYSCALE_8, 8
     elif head == PNG_SIGNATURE:
         width, height = png_size(data)
         info = FrameInfo("png", width, height)
-        flag, scale = cv2.IMREAD_UNCHANGED, 1
     else:
         raise FrameError("unsupported_format", "bytes are neither JPEG nor PNG (e.g. compressedDepth or raw)")
     if decode:
-        img = cv2.imdecode(np.frombuffer(data, np.uint8), flag)
+        check_decodes(data, info)
+    return info
+
+
+def check_decodes(data: bytes | memoryview, info: FrameInfo) -> None:
+    """Decode ``data`` once and raise ``FrameError("corrupt_image")`` on any decoder error *or warning*.
+
+    JPEG: libjpeg-turbo via simplejpeg with ``strict=True`` (a recoverable error such as "Corrupt JPEG data:
+    premature end of data segment" raises instead of yielding a half-grey image), to grey at 1/8 scale (Huffman
+    decoding of every MCU, no full IDCT: cheaper than OpenCV's reduced decode). PNG: OpenCV (libpng rejects a
+    bad CRC). The decoded size must match the header's.
+    """
+    if info.image_format == "jpeg":
+        import simplejpeg
+
+        try:
+            img = simplejpeg.decode_jpeg(data, "GRAY", min_height=1, min_width=1, min_factor=8, strict=True)
+        except ValueError as err:
+            raise FrameError("corrupt_image", f"JPEG does not decode cleanly ({str(err).strip()})") from err
+        scale = 8
+    else:
+        img = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED)
         if img is None:
             raise FrameError("corrupt_image", f"{info.image_format.upper()} does not decode")
-        expect = (-(-height // scale), -(-width // scale))
-        if img.shape[:2] != expect:
-            raise FrameError(
-                "corrupt_image", f"decoded size {img.shape[1]}x{img.shape[0]} does not match the header"
-            )
-    return info
+        scale = 1
+    expect = (-(-info.height // scale), -(-info.width // scale))
+    if img.shape[:2] != expect:
+        got, want = f"{img.shape[1]}x{img.shape[0]}", f"{expect[1]}x{expect[0]}"
+        raise FrameError("corrupt_image", f"decoded size {got} does not match the header ({want} at 1/{scale})")
 
 
 def raw_to_array(

@@ -130,3 +130,40 @@ def test_jpeg_padding_after_eoi_tolerated_progressive_ok() -> None:
     assert inspect_compressed(jpg + b"\x00\x00\xff").width == 53
     prog = cv2.imencode(".jpg", _img(), [cv2.IMWRITE_JPEG_PROGRESSIVE, 1])[1].tobytes()
     assert (inspect_compressed(prog).width, inspect_compressed(prog).height) == (53, 37)
+
+
+def _smooth_jpeg(h: int = 96, w: int = 128) -> bytes:
+    rng = np.random.default_rng(3)
+    small = cv2.GaussianBlur(rng.integers(0, 256, (h // 8, w // 8, 3), dtype=np.uint8), (3, 3), 0)
+    return cv2.imencode(".jpg", cv2.resize(small, (w, h)), [cv2.IMWRITE_JPEG_QUALITY, 90])[1].tobytes()
+
+
+def test_corrupt_jpeg_warning_rejected_although_opencv_returns_an_image() -> None:
+    """libjpeg's recoverable "Corrupt JPEG data" (OpenCV prints it and still returns an image) drops the frame."""
+    jpg = _smooth_jpeg()
+    sos = jpg.index(b"\xff\xda")
+    bad = jpg[: sos + 40] + jpg[sos + 40 + 200:]  # 200 bytes of the scan gone, EOI intact
+    assert cv2.imdecode(np.frombuffer(bad, np.uint8), cv2.IMREAD_REDUCED_GRAYSCALE_8) is not None
+    assert inspect_compressed(bad, decode=False).width == 128
+    with pytest.raises(FrameError, match="Corrupt JPEG data") as err:
+        inspect_compressed(bad)
+    assert err.value.reason == "corrupt_image"
+    assert inspect_compressed(jpg).width == 128  # the intact image passes
+
+
+def test_random_bytes_in_scan_mostly_caught() -> None:
+    """64 B - 1 KiB of random bytes inside the scan: the strict decode rejects 95 of 100 (those it
+    keeps decode without any libjpeg complaint: the Huffman code resynchronised)."""
+    jpg = _smooth_jpeg(240, 320)
+    sos = jpg.index(b"\xff\xda") + 20
+    caught = 0
+    for seed in range(100):
+        rng = np.random.default_rng(seed)
+        n = int(rng.integers(64, 1024))
+        off = int(rng.integers(sos, len(jpg) - n - 8))
+        bad = jpg[:off] + rng.integers(0, 256, n, dtype=np.uint8).tobytes() + jpg[off + n:]
+        try:
+            inspect_compressed(bad)
+        except FrameError:
+            caught += 1
+    assert caught >= 90
