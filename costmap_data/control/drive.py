@@ -108,7 +108,7 @@ class _MapSource:
         self.local = np.zeros(3)  # pose relative to the newest map's frame: x, y, yaw
         self.frames = 0
         if predictor is not None:
-            from costmap_data.evaluate.reproject import Reprojector
+            from costmap_data.geometry.reproject import Reprojector
             from costmap_data.geometry.topdown import TopdownGrid
             from costmap_data.sim.render import Renderer
 
@@ -173,7 +173,7 @@ def drive(config: DriveConfig, run_dir: Path | None = None, progress: Progress |
 
     from costmap_data.control.dynamics import BicycleDynamics
     from costmap_data.control.mppi import MPPI
-    from costmap_data.evaluate.model_io import Predictor, resolve_device
+    from costmap_data.inference import Predictor, resolve_device
     from costmap_data.sim.render import Appearance
     from costmap_data.sim.synth import SynthConfig, build_world
     from costmap_data.sim.vehicle import VehicleParams, step

@@ -86,9 +86,7 @@ def evaluate(run_dir: Path, data_dir: Path, config: EvaluateConfig, out_dir: Pat
              progress: Progress | None = None) -> EvaluateResult:
     """Score the run in ``run_dir`` on ``data_dir``'s split; see the module docstring."""
     from costmap_data.evaluate.ablation import occlusion_sensitivity
-    from costmap_data.evaluate.model_io import Predictor
     from costmap_data.evaluate.report import write_report
-    from costmap_data.evaluate.reproject import Reprojector
     from costmap_data.evaluate.score import (
         ScoreAccumulator,
         curvature_bin,
@@ -96,10 +94,15 @@ def evaluate(run_dir: Path, data_dir: Path, config: EvaluateConfig, out_dir: Pat
         frame_errors,
         speed_bin,
     )
+    from costmap_data.geometry.reproject import Reprojector
     from costmap_data.geometry.topdown import TopdownGrid
+    from costmap_data.inference import Predictor
     from costmap_data.label.manifest import read_manifest
     from costmap_data.shards.reader import open_shard
 
+    if not (Path(run_dir) / "config.json").is_file():
+        raise EvaluateError("no config.json: not a training run", path=run_dir,
+                            hint="pass the --out folder of `costmap-data train`")
     predictor = Predictor.load(run_dir, config.device)
     target = predictor.target
     manifest = read_manifest(data_dir)

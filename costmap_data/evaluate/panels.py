@@ -1,4 +1,4 @@
-"""The evaluation's figures, built from labelled frames and a :class:`~costmap_data.evaluate.model_io.Predictor`.
+"""The evaluation's figures, built from labelled frames and a :class:`~costmap_data.inference.Predictor`.
 
 - ``frames.png``: one row each for the best, median and worst frame: input | truth | prediction | error.
 - ``reprojection.png``: the paper's comparison: input | image-plane map (prediction, or truth for a top-down

@@ -9,7 +9,7 @@ from typer.testing import CliRunner
 from costmap_data.cli.main import app
 from costmap_data.evaluate.compare import compare_table
 from costmap_data.evaluate.evaluate import EvaluateConfig, evaluate
-from costmap_data.evaluate.reproject import Reprojector
+from costmap_data.geometry.reproject import Reprojector
 from costmap_data.geometry.rig import default_rig
 from costmap_data.geometry.topdown import TopdownGrid
 from costmap_data.label.config import LabelConfig

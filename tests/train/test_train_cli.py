@@ -12,8 +12,8 @@ from typer.testing import CliRunner
 
 from costmap_data.cli.main import app
 from costmap_data.imaging import decode_image
+from costmap_data.inference import Predictor
 from costmap_data.train.data import LabeledDataset
-from costmap_data.train.predict import load_model, predict_images
 
 runner = CliRunner()
 
@@ -76,10 +76,11 @@ def test_predict_writes_png_and_npy_for_images_and_shards(trained_run: Path, lab
     assert cost.shape == (128, 160) and cost.dtype == np.float32 and 0 <= cost.min() and cost.max() <= 1
     assert png.shape == (128, 160) and np.abs(png.astype(float) - cost * 255).max() <= 0.5 + 1e-6
 
-    model, norm = load_model(trained_run)
-    direct = predict_images(model, norm, [decode_image(raw[1], model.cfg.input_size)])
+    predictor = Predictor.load(trained_run, device="cpu")
+    assert predictor.target == "topdown" and predictor.output_size == (160, 128)
+    direct = predictor.predict([decode_image(raw[1], predictor.input_size)])
     assert np.allclose(direct[0], cost, atol=1e-6)
-    big = predict_images(model, norm, np.stack([cv2.imdecode(np.frombuffer(r, np.uint8), 1) for r in raw]))
+    big = predictor.predict(np.stack([cv2.imdecode(np.frombuffer(r, np.uint8), 1) for r in raw]))
     assert big.shape == (3, 128, 160)  # 320x256 inputs are resized (INTER_AREA) to the network's 80x64
 
     res = runner.invoke(app, ["predict", str(trained_run), str(shard_path), "--out", str(tmp_path / "p2")])

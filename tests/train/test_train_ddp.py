@@ -11,9 +11,9 @@ from pathlib import Path
 
 import torch
 
+from costmap_data.inference import Predictor
 from costmap_data.train.checkpoint import load_checkpoint
 from costmap_data.train.loop import param_digest
-from costmap_data.train.predict import load_model
 
 
 def test_torchrun_two_processes_on_cpu(labeled_data: Path, tmp_path: Path) -> None:
@@ -34,7 +34,7 @@ def test_torchrun_two_processes_on_cpu(labeled_data: Path, tmp_path: Path) -> No
     assert summary["world_size"] == 2 and summary["steps"] == 6
     digests = summary["param_digests"]
     assert len(digests) == 2 and digests[0] == digests[1]  # each rank hashed its own final weights
-    model, _norm = load_model(run, which="last")
+    model = Predictor.load(run, device="cpu", which="last").model
     assert param_digest(model) == digests[0]  # rank 0 wrote exactly those weights
     rows = list(csv.DictReader(open(run / "metrics.csv")))
     assert [int(r["step"]) for r in rows if r["phase"] == "val"] == [3, 6]  # one writer: no duplicated rows
