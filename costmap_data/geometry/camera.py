@@ -17,8 +17,7 @@ import yaml
 from numpy.typing import ArrayLike, NDArray
 
 from costmap_data.geometry.errors import CameraFileError, GeometryError
-
-F64 = NDArray[np.float64]
+from costmap_data.types import F64
 
 PLUMB_BOB = "plumb_bob"
 SUPPORTED_MODELS = (PLUMB_BOB,)

@@ -15,8 +15,7 @@ from numpy.typing import ArrayLike, NDArray
 from costmap_data.geometry.camera import CameraModel
 from costmap_data.geometry.errors import GeometryError
 from costmap_data.geometry.rotations import invert_se3
-
-F64 = NDArray[np.float64]
+from costmap_data.types import F64
 
 
 def _T(a: ArrayLike, name: str) -> F64:

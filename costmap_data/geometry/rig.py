@@ -18,13 +18,11 @@ from typing import Any
 
 import numpy as np
 import yaml
-from numpy.typing import NDArray
 
 from costmap_data.geometry.camera import CameraModel, FLEA3_1280x1024, load_camera_info_yaml
 from costmap_data.geometry.errors import RigError
 from costmap_data.geometry.rotations import rot_from_quat, rot_from_rpy, rpy_from_rot, se3
-
-F64 = NDArray[np.float64]
+from costmap_data.types import F64
 
 EXTRINSIC_KEYS = ("T_base_camera", "T_base_imu", "T_base_gps")
 

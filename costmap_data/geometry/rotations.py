@@ -8,11 +8,10 @@ in radians, intrinsic Z-Y-X as ROS ``tf``: ``R = Rz(yaw) @ Ry(pitch) @ Rx(roll)`
 from __future__ import annotations
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
 from costmap_data.geometry.errors import GeometryError
-
-F64 = NDArray[np.float64]
+from costmap_data.types import F64
 
 
 def _last(a: ArrayLike, n: int, name: str) -> F64:

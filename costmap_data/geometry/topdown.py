@@ -10,11 +10,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
 from costmap_data.geometry.errors import GeometryError
-
-F64 = NDArray[np.float64]
+from costmap_data.types import F64
 
 
 @dataclass(frozen=True)

@@ -17,8 +17,9 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from costmap_data.types import F64
+
 F32 = NDArray[np.float32]
-F64 = NDArray[np.float64]
 
 GRAIN_TILE = 1024
 """Grain tile size (texels); at :data:`GRAIN_RESOLUTION` it repeats every 5.12 m."""

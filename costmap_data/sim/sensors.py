@@ -38,12 +38,11 @@ from costmap_data.geometry.rotations import (
     se3,
     transform_points,
 )
+from costmap_data.types import F64, I64
 
 if TYPE_CHECKING:
     from costmap_data.geometry.geodesy import Datum
 
-F64 = NDArray[np.float64]
-I64 = NDArray[np.int64]
 
 GRAVITY = 9.80665
 """Standard gravity (m/s²); the map frame's z axis points up, gravity is ``(0, 0, -GRAVITY)``."""

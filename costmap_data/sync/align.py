@@ -28,8 +28,7 @@ from numpy.typing import NDArray
 from costmap_data.errors import SyncError
 from costmap_data.geometry.rotations import quat_rotate
 from costmap_data.sync.interp import PoseTrack, interpolate
-
-F64 = NDArray[np.float64]
+from costmap_data.types import F64
 
 WGS84_A = 6378137.0
 WGS84_F = 1.0 / 298.257223563

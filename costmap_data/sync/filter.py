@@ -26,7 +26,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from numpy.typing import NDArray
 
 from costmap_data.errors import SyncError
 from costmap_data.geometry.rotations import (
@@ -39,9 +38,7 @@ from costmap_data.geometry.rotations import (
     quat_rotate,
 )
 from costmap_data.sync.interp import PoseTrack
-
-F64 = NDArray[np.float64]
-I64 = NDArray[np.int64]
+from costmap_data.types import F64, I64
 
 GRAVITY = 9.80665
 """Standard gravity, m/s² (the specific force of an IMU at rest is +g along the world z axis)."""

@@ -18,8 +18,8 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-I64 = NDArray[np.int64]
-B = NDArray[np.bool_]
+from costmap_data.types import I64
+from costmap_data.types import Bool as B
 
 REASONS: dict[int, str] = {
     0: "ok",

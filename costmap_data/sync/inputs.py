@@ -7,12 +7,9 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
 
 from costmap_data.errors import InputError, SyncError
-
-F64 = NDArray[np.float64]
-I64 = NDArray[np.int64]
+from costmap_data.types import F64, I64
 
 
 @dataclass

@@ -25,9 +25,7 @@ from numpy.typing import NDArray
 
 from costmap_data.errors import SyncError
 from costmap_data.geometry.rotations import quat_log_delta, quat_slerp
-
-F64 = NDArray[np.float64]
-I64 = NDArray[np.int64]
+from costmap_data.types import F64, I64
 
 
 @dataclass(frozen=True)

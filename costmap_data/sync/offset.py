@@ -34,9 +34,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from costmap_data.errors import SyncError
-
-F64 = NDArray[np.float64]
-I64 = NDArray[np.int64]
+from costmap_data.types import F64, I64
 
 
 class OffsetError(SyncError):

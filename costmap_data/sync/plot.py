@@ -9,8 +9,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from costmap_data.sync.flags import REASONS
-
-F64 = NDArray[np.float64]
+from costmap_data.types import F64
 
 
 def plot_run(

@@ -22,7 +22,6 @@ When the vehicle moves, the yaw level comes instead from the GPS course correcte
 from __future__ import annotations
 
 import numpy as np
-from numpy.typing import NDArray
 
 from costmap_data.errors import SyncError
 from costmap_data.geometry.rotations import (
@@ -36,9 +35,7 @@ from costmap_data.geometry.rotations import (
 )
 from costmap_data.sync.filter import GpsFixes
 from costmap_data.sync.interp import PoseTrack, interpolate
-
-F64 = NDArray[np.float64]
-I64 = NDArray[np.int64]
+from costmap_data.types import F64, I64
 
 
 def _exp(rotvec: F64) -> F64:

@@ -16,9 +16,7 @@ from costmap_data.sync.filter import GpsFixes, ImuSeries, fuse_gps_imu
 from costmap_data.sync.inputs import RawRun, RigInfo, SurveyInfo
 from costmap_data.sync.interp import PoseTrack
 from costmap_data.sync.refine import fuse_velocity_gps, gps_heading, gyro_smoothed_attitude
-
-F64 = NDArray[np.float64]
-I64 = NDArray[np.int64]
+from costmap_data.types import F64, I64
 
 
 @dataclass
