@@ -41,6 +41,15 @@ class InputError(CostmapDataError):
     exit_code = 3
 
 
+class InputFileError(InputError):
+    """A geometry, track, camera calibration or rig extrinsics file is missing, malformed or impossible.
+
+    The neutral base of the lower layers' file errors (``geometry`` and ``track`` raise its subclasses, not a
+    stage's error). Exit codes: 3 like every input error, except the camera and rig files, which keep the 5 they
+    always had (``CameraFileError`` and ``RigError`` set ``exit_code = 5``).
+    """
+
+
 class ShardError(InputError):
     """A shard file is unreadable, truncated or fails validation."""
 

@@ -2,10 +2,10 @@
 
 from __future__ import annotations
 
-from costmap_data.errors import InputError
+from costmap_data.errors import InputFileError
 
 
-class TrackError(InputError):
+class TrackError(InputFileError):
     """A track survey or cost map cannot be used (base class of the track package's errors)."""
 
 

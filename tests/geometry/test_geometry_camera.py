@@ -7,7 +7,7 @@ import cv2
 import numpy as np
 import pytest
 
-from costmap_data.errors import LabelError
+from costmap_data.errors import InputFileError, LabelError
 from costmap_data.geometry.camera import (
     CameraModel,
     FLEA3_1280x1024,
@@ -148,7 +148,8 @@ def test_bad_camera_files_give_clear_errors(tmp_path: Path, edit, match: str) ->
     path = _write_variant(tmp_path, edit)
     with pytest.raises(CameraFileError, match=match) as info:
         load_camera_info_yaml(path)
-    assert isinstance(info.value, LabelError)
+    assert isinstance(info.value, InputFileError) and not isinstance(info.value, LabelError)
+    assert info.value.exit_code == 5  # unchanged by the neutral base
     assert str(path) in str(info.value)
 
 

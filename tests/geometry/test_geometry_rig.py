@@ -5,7 +5,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from costmap_data.errors import LabelError
+from costmap_data.errors import InputFileError, LabelError
 from costmap_data.geometry.camera import FLEA3_1280x1024, save_camera_info_yaml
 from costmap_data.geometry.errors import RigError
 from costmap_data.geometry.rig import (
@@ -84,7 +84,8 @@ def test_bad_extrinsics(tmp_path: Path, text: str, match: str) -> None:
     path.write_text(text)
     with pytest.raises(RigError, match=match) as info:
         load_extrinsics(path)
-    assert isinstance(info.value, LabelError) and str(path) in str(info.value)
+    assert isinstance(info.value, InputFileError) and not isinstance(info.value, LabelError)
+    assert info.value.exit_code == 5 and str(path) in str(info.value)
 
 
 def test_camera_under_ground_or_looking_up_is_rejected(tmp_path: Path) -> None:
