@@ -22,6 +22,7 @@ def label_command(
     td_resolution: float | None = typer.Option(None, help="Top-down target resolution, metres per pixel."),
     split_by: str | None = typer.Option(None, help="Split unit: run or day."),
     test_fraction: float | None = typer.Option(None, help="Fraction of runs (or days) held out for test."),
+    val_fraction: float | None = typer.Option(None, help="Fraction of runs (or days) that choose the checkpoint."),
     workers: int | None = typer.Option(None, help="Parallel processes across runs (default: cores)."),
     config: Path | None = typer.Option(None, help="YAML/TOML file with label settings."),
 ) -> None:
@@ -36,6 +37,7 @@ def label_command(
     w, h = parse_size(input_size, "--input-size")
     cfg = build_config(LabelConfig, config, input_size=(w, h), output_size=(w // 4, h // 4),
                        td_resolution=td_resolution, split_by=split_by, test_fraction=test_fraction,
+                       val_fraction=val_fraction,
                        workers=workers)
     for path, what in ((camera, "--camera"), (extrinsics, "--extrinsics")):
         if not path.is_file():

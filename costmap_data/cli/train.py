@@ -98,7 +98,7 @@ def train_command(
                       "nothing to do (pass --resume --iterations N to train further)")
     elif dist.main:
         best = f"best val score {result.best_score:.4f} at step {result.best_step}" if result.best_score is not None \
-            else "no test split: no validation"
+            else "empty val split: best.pt is the last checkpoint"
         console.print(f"trained {result.steps} steps (from {result.start_step}), last loss {result.last_loss:.4f}; "
                       f"{best}; checkpoints in {run / 'checkpoints'}")
 

@@ -17,7 +17,7 @@ class LabelMethod(str, Enum):
 
 
 class SplitBy(str, Enum):
-    """Unit of the train/test split: never one unit on both sides."""
+    """Unit of the train/val/test split: never one unit in two splits."""
 
     run = "run"
     day = "day"
@@ -37,6 +37,7 @@ class LabelConfig(StageConfig):
     max_ground_range: float = Field(60.0, gt=0, description="ground points farther than this (m) count as unseen")
     split_by: SplitBy = Field(SplitBy.run, description="split unit: whole runs, or whole days of runs")
     test_fraction: float = Field(0.2, ge=0, lt=1, description="fraction of split units held out for test")
+    val_fraction: float = Field(0.2, ge=0, lt=1, description="fraction of split units that choose the checkpoint")
     seed: int = Field(0, description="seed of the split assignment")
     min_overlap: float = Field(
         0.5, ge=0, le=1, description="refuse a run when fewer usable poses than this lie on the survey's map"
@@ -53,4 +54,6 @@ class LabelConfig(StageConfig):
         ow, oh = self.output_size
         if min(w, h, ow, oh) <= 0 or ow > w or oh > h:
             raise ValueError(f"output_size {self.output_size} must be positive and no larger than {self.input_size}")
+        if self.val_fraction + self.test_fraction >= 1:
+            raise ValueError(f"val_fraction {self.val_fraction} + test_fraction {self.test_fraction} must be below 1")
         return self

@@ -1,4 +1,4 @@
-"""``DATA/manifest.json``: runs, shards, the split (by run or by day, never one unit on both sides) and the
+"""``DATA/manifest.json``: runs, shards, the train / val / test split (by run or by day, never one unit in two) and the
 per-channel normalisation statistics of the training images at the network input size (train split only)."""
 
 from __future__ import annotations
@@ -19,7 +19,8 @@ from costmap_data.label.config import LabelConfig, SplitBy
 
 MANIFEST = "manifest.json"
 SCHEMA = "costmap-data/manifest"
-SCHEMA_VERSION = "1.0"
+SCHEMA_VERSION = "1.1"
+"""1.1: a ``val`` split beside train and test (1.0 manifests have none: training refuses them)."""
 
 
 def run_date(stamp_ns: int | None) -> str | None:
@@ -29,12 +30,31 @@ def run_date(stamp_ns: int | None) -> str | None:
     return dt.datetime.fromtimestamp(stamp_ns / 1e9, tz=dt.UTC).date().isoformat()
 
 
+SPLITS = ("train", "val", "test")
+"""The manifest's splits: ``train`` fits the network, ``val`` chooses its checkpoint, ``test`` is only scored."""
+
+
+def split_counts(units: int, val_fraction: float, test_fraction: float) -> tuple[int, int, int]:
+    """(train, val, test) unit counts: ``round(fraction * units)``, at least one unit in every split whose fraction
+    is positive as long as the train split keeps one (test is served before val); 4 units give 2/1/1, 6 give 4/1/1.
+    """
+    n_test = int(round(test_fraction * units))
+    n_val = int(round(val_fraction * units))
+    if test_fraction > 0 and units >= 2:
+        n_test = max(n_test, 1)
+    if val_fraction > 0 and units >= 3:
+        n_val = max(n_val, 1)
+    n_test = min(n_test, max(units - 1, 0))
+    n_val = min(n_val, max(units - 1 - n_test, 0))
+    return units - n_val - n_test, n_val, n_test
+
+
 def assign_split(runs: Mapping[str, str | None], config: LabelConfig) -> dict[str, str]:
-    """Assign every run to "train" or "test" by whole units (runs, or days of runs).
+    """Assign every run to "train", "val" or "test" by whole units (runs, or days of runs).
 
     ``runs`` maps run id -> date (or None). With ``split_by=day`` runs without a date form their own unit each.
-    The assignment is deterministic for a seed; at least one unit is held out when there are two or more and
-    ``test_fraction`` > 0.
+    The units are shuffled with the seed; the first ``n_test`` are test, the next ``n_val`` val (counts from
+    :func:`split_counts`), so adding a val split leaves the test units of the same seed unchanged.
     """
     units: dict[str, list[str]] = {}
     for run, date in sorted(runs.items()):
@@ -43,11 +63,9 @@ def assign_split(runs: Mapping[str, str | None], config: LabelConfig) -> dict[st
     keys = sorted(units)
     rng = np.random.default_rng(config.seed)
     order = [keys[i] for i in rng.permutation(len(keys))]
-    n_test = int(round(config.test_fraction * len(keys)))
-    if config.test_fraction > 0 and len(keys) >= 2:
-        n_test = min(max(n_test, 1), len(keys) - 1)
-    test = set(order[:n_test])
-    return {run: ("test" if key in test else "train") for key in keys for run in units[key]}
+    _, n_val, n_test = split_counts(len(keys), config.val_fraction, config.test_fraction)
+    which = {key: "test" for key in order[:n_test]} | {key: "val" for key in order[n_test:n_test + n_val]}
+    return {run: which.get(key, "train") for key in keys for run in units[key]}
 
 
 def write_manifest(
@@ -62,10 +80,7 @@ def write_manifest(
         "schema": SCHEMA,
         "schema_version": SCHEMA_VERSION,
         "runs": {run: {**dict(info), "split": split[run]} for run, info in sorted(runs.items())},
-        "splits": {
-            "train": sorted(r for r, s in split.items() if s == "train"),
-            "test": sorted(r for r, s in split.items() if s == "test"),
-        },
+        "splits": {name: sorted(r for r, s in split.items() if s == name) for name in SPLITS},
         "normalization": dict(normalization),
         "label_config": config.model_dump(mode="json"),
     }
@@ -78,6 +93,7 @@ class Split(str, Enum):
     """Which runs of the manifest to read."""
 
     train = "train"
+    val = "val"
     test = "test"
 
 
@@ -119,6 +135,15 @@ class Manifest:
     runs: dict[str, dict[str, Any]]
     splits: dict[str, list[str]]
     normalization: Normalization
+
+    def require_val(self) -> None:
+        """Raise :class:`InputError` when the manifest predates the val split (schema 1.0): choosing a checkpoint
+        would then fall on the test split, which must only be scored."""
+        if "val" not in self.splits:
+            raise InputError("the manifest has no 'val' split (written by an older costmap-data, schema 1.0): "
+                             "the checkpoint would be chosen on the test split", path=self.path,
+                             hint="re-run `costmap-data label DATA ...` with the same arguments (add "
+                                  "--val-fraction F to choose its size) to write train/val/test splits")
 
     def shards(self, split: Split | str) -> list[Path]:
         """Absolute shard paths of the runs in ``split``, in manifest order."""

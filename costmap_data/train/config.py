@@ -51,7 +51,7 @@ class TrainConfig(StageConfig):
     threads: int | None = Field(None, ge=1, description="torch CPU threads per process (None: on a CPU the "
                                 "cores per process minus the loading workers, at least 1; on a GPU torch's default)")
     val_every: int | None = Field(None, ge=1, description="steps between validations (None: the preset's)")
-    val_frames: int | None = Field(None, ge=0, description="test frames per validation, evenly spaced (0: all; "
+    val_frames: int | None = Field(None, ge=0, description="val frames per validation, evenly spaced (0: all; "
                                    "None: the preset's)")
     checkpoint_every: int | None = Field(None, ge=1, description="steps between last.pt saves (None: val_every)")
     log_every: int = Field(10, ge=1, description="steps between metrics.csv / TensorBoard rows")

@@ -2,8 +2,10 @@
 
 Loss: L1 over the loss mask, **normalised by the number of masked pixels in the batch** (the mean absolute error
 on loss-mask pixels; the paper sums, which only rescales the gradient, and Adam is nearly scale invariant). Adam.
-Validation on the test split: score = 1 - (sum over score-mask pixels of |clip(pred, 0, 1) - truth|) / (number of
-score-mask pixels), pooled over all validated frames.
+Validation on the **val** split (never test: test is only scored by evaluate, compare and drive); ``best.pt`` is
+the checkpoint of the best val score = 1 - (sum over score-mask pixels of |clip(pred, 0, 1) - truth|) / (number
+of score-mask pixels), pooled over all validated frames. An empty val split makes best.pt the last checkpoint
+(warned); a manifest without one (schema 1.0) is refused.
 
 Data order is a pure function of (seed, step): epoch ``e`` is the order of a ``DistributedSampler`` (seed, epoch
 ``e``; one replica on a single process) cut into batches, each frame paired with an augmentation seed. A resumed
@@ -21,6 +23,7 @@ import hashlib
 import math
 import os
 import time
+import warnings
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -236,7 +239,7 @@ class _Metrics:
 
 def _validate(model: torch.nn.Module, ds: LabeledDataset, cfg: TrainConfig, dist: DistInfo,
               device: torch.device) -> tuple[float, float]:
-    """(score, masked L1 loss) on the test split, pooled over frames (and processes)."""
+    """(score, masked L1 loss) on the val split, pooled over frames (and processes)."""
     n = len(ds)
     frames = np.arange(n) if not cfg.val_frames or cfg.val_frames >= n else np.unique(
         np.linspace(0, n - 1, cfg.val_frames).round().astype(int))
@@ -324,7 +327,9 @@ def train(data_dir: Path, run_dir: Path, config: TrainConfig, *, resume: bool = 
 def _train(data_dir: Path, run_dir: Path, cfg: TrainConfig, resume: bool, progress: Progress | None,
            net: NetConfig | None, dist: DistInfo, device: torch.device) -> TrainResult:
     assert cfg.iterations is not None and cfg.val_every is not None and cfg.checkpoint_every is not None
-    data_sha = sha256_file(read_manifest(data_dir).path)
+    manifest = read_manifest(data_dir)
+    manifest.require_val()
+    data_sha = sha256_file(manifest.path)
     ckpt, done = _check_resume(run_dir, cfg, resume, data_sha)
     if done and ckpt is not None:
         return TrainResult(run_dir, int(ckpt["step"]), int(ckpt["step"]), float("nan"), ckpt.get("best_score"),
@@ -335,7 +340,11 @@ def _train(data_dir: Path, run_dir: Path, cfg: TrainConfig, resume: bool, progre
     if len(train_ds) == 0:
         raise TrainError("the manifest's train split has no frames", path=Path(data_dir) / "manifest.json",
                          hint="label runs into the train split")
-    test_ds = LabeledDataset(data_dir, Split.test, cfg.target, netcfg.input_size, normalization=train_ds.norm)
+    val_ds = LabeledDataset(data_dir, Split.val, cfg.target, netcfg.input_size, normalization=train_ds.norm)
+    if len(val_ds) == 0 and dist.main:
+        warnings.warn(f"{manifest.path}: the val split is empty, so best.pt is the last checkpoint (nothing to "
+                      "choose on); label with --val-fraction > 0 and at least 3 runs to choose on val",
+                      stacklevel=2)
 
     torch.manual_seed(cfg.seed)
     model = build_model(netcfg).to(device)
@@ -416,9 +425,9 @@ def _train(data_dir: Path, run_dir: Path, cfg: TrainConfig, resume: bool, progre
                 window_t, window_n = now, 0
             if progress is not None and dist.main:
                 progress(ProgressEvent("train", step, cfg.iterations, loss_v, lr, ips))
-            validate = len(test_ds) > 0 and (step % cfg.val_every == 0 or step == cfg.iterations)
+            validate = len(val_ds) > 0 and (step % cfg.val_every == 0 or step == cfg.iterations)
             if validate:
-                last_score, val_loss = _validate(model, test_ds, cfg, dist, device)
+                last_score, val_loss = _validate(model, val_ds, cfg, dist, device)
                 if best_score is None or last_score > best_score:
                     best_score, best_step = last_score, step
                     if dist.main:
@@ -434,7 +443,7 @@ def _train(data_dir: Path, run_dir: Path, cfg: TrainConfig, resume: bool, progre
             if dist.main and (step % cfg.checkpoint_every == 0 or step == cfg.iterations):
                 save_checkpoint(ckpt_dir / LAST, payload(step))
                 saved_step = step
-                if len(test_ds) == 0:
+                if len(val_ds) == 0:
                     save_checkpoint(ckpt_dir / BEST, payload(step))
     finally:
         if metrics is not None:
@@ -442,7 +451,7 @@ def _train(data_dir: Path, run_dir: Path, cfg: TrainConfig, resume: bool, progre
         if tb is not None:
             tb.close()
         train_ds.close()
-        test_ds.close()
+        val_ds.close()
     digests = [param_digest(model)]
     if dist.world_size > 1:
         gathered: list[Any] = [None] * dist.world_size
@@ -453,7 +462,8 @@ def _train(data_dir: Path, run_dir: Path, cfg: TrainConfig, resume: bool, progre
     if dist.main:
         atomic_write_json(run_dir / RESULT, {
             "steps": result.steps, "start_step": start_step, "last_loss": loss_v, "best_score": best_score,
-            "best_step": best_step, "last_score": last_score, "world_size": dist.world_size,
+            "best_step": best_step, "best_chosen_on": "val" if len(val_ds) else "last (empty val split)",
+            "val_runs": manifest.splits.get("val", []), "last_score": last_score, "world_size": dist.world_size,
             "param_digests": digests, "elapsed_s": round(time.perf_counter() - t0, 3),
             "model_config": netcfg.model_dump(mode="json")})
     return result

@@ -16,8 +16,8 @@ from costmap_data.evaluate.evaluate import EvaluateConfig, evaluate
 
 PIN_DIR = os.environ.get("COSTMAP_PIN_DIR", "")
 PINNED = {
-    "topdown": "599beffd0d177000cb1b95ec00ae153474c76016df7eb278b179dff1ead68d1f",
-    "imageplane": "1defc2d3241601bf17576922178bd3e10d800104ccf972708fa2d1967598a380",
+    "topdown": "b92ccc5dbc0eec48fc789e6190bbb62542ff75168b680314af331f842d2ca38b",
+    "imageplane": "6f40ff1bfd16d2d3c7fc468dbb77bfe2665a788a992a96be0e54c9ab355bca23",
 }
 
 

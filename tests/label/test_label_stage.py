@@ -67,11 +67,14 @@ def test_label_writes_shards_and_manifest(world) -> None:
     assert result.skipped_frames == {"run-0": 1, "run-1": 1, "run-2": 1}
     manifest = json.loads((data / "manifest.json").read_text())
     assert set(manifest["runs"]) == {"run-0", "run-1", "run-2"}
-    train, test = set(manifest["splits"]["train"]), set(manifest["splits"]["test"])
-    assert train and test and not train & test and train | test == set(manifest["runs"])
+    assert manifest["schema_version"] == "1.1"
+    train, val, test = (set(manifest["splits"][k]) for k in ("train", "val", "test"))
+    # Three runs, default fractions: one run in each split, no run in two.
+    assert len(train) == len(val) == len(test) == 1 and train | val | test == set(manifest["runs"])
+    assert all(manifest["runs"][r]["split"] == k for k in ("train", "val", "test") for r in manifest["splits"][k])
     norm = manifest["normalization"]
     assert norm["channel_order"] == "bgr" and len(norm["mean"]) == 3 and all(s > 1 for s in norm["std"])
-    assert norm["frames"] == 10  # train split only: two runs of 5 frames
+    assert norm["frames"] == 5  # train split only: one run of 5 frames
     shards = list_shards(data / "labeled" / "run-0", layout.SHARD)
     with open_shard(shards[0], "costmap-data/labeled") as shard:
         assert shard.frames == 5

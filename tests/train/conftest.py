@@ -60,7 +60,7 @@ def make_labeled_data(
     max_shard_frames: int | None = None,
 ) -> Path:
     """Write ``root/labeled/<run>/shard-*.h5`` and ``root/manifest.json``; ``runs``: {run: (split, frames)}."""
-    runs = runs or {"run_a": ("train", 24), "run_b": ("train", 16), "run_c": ("test", 12)}
+    runs = runs or {"run_a": ("train", 24), "run_b": ("train", 16), "run_v": ("val", 6), "run_c": ("test", 12)}
     rng = np.random.default_rng(seed)
     entries: dict[str, dict] = {}
     pixels = []
@@ -80,9 +80,8 @@ def make_labeled_data(
                         "split": split, "date": None}
     stack = np.stack(pixels).reshape(-1, 3).astype(np.float64)
     manifest = {
-        "schema": "costmap-data/manifest", "schema_version": "1.0", "runs": entries,
-        "splits": {"train": [r for r, (s, _) in runs.items() if s == "train"],
-                   "test": [r for r, (s, _) in runs.items() if s == "test"]},
+        "schema": "costmap-data/manifest", "schema_version": "1.1", "runs": entries,
+        "splits": {name: [r for r, (s, _) in runs.items() if s == name] for name in ("train", "val", "test")},
         "normalization": {"mean": stack.mean(0).tolist(), "std": stack.std(0).tolist(), "channel_order": "bgr",
                           "input_size": [640, 512], "scale": "0-255"},
         "label_config": {},
@@ -93,5 +92,5 @@ def make_labeled_data(
 
 @pytest.fixture(scope="session")
 def labeled_data(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """A shared, read-only tiny DATA folder (52 frames: 40 train in 2 runs, 12 test)."""
+    """A shared, read-only tiny DATA folder (58 frames: 40 train in 2 runs, 6 val, 12 test)."""
     return make_labeled_data(tmp_path_factory.mktemp("data"), max_shard_frames=10)

@@ -37,7 +37,8 @@ def _denorm(ds: LabeledDataset, image: torch.Tensor) -> np.ndarray:
 def test_items_have_the_contract_shapes(labeled_data: Path, target: str) -> None:
     ds = LabeledDataset(labeled_data, "train", target, (160, 128))
     test = LabeledDataset(labeled_data, "test", target, (160, 128))
-    assert (len(ds), len(test)) == (40, 12)
+    val = LabeledDataset(labeled_data, "val", target, (160, 128))
+    assert (len(ds), len(val), len(test)) == (40, 6, 12)
     item = ds[17]
     assert item["image"].shape == (3, 128, 160) and item["image"].dtype == torch.float32
     for key in ("target", "loss_mask", "score_mask"):

@@ -187,3 +187,48 @@ def test_default_cpu_threads_leave_cores_to_the_loaders(monkeypatch: pytest.Monk
     monkeypatch.setattr(loop.os, "sched_getaffinity", lambda _pid: {0, 1}, raising=False)
     monkeypatch.delenv("LOCAL_WORLD_SIZE")
     assert loop.cpu_threads(2) == 1  # a 2-core machine with 2 workers: 1 compute thread
+
+
+def test_best_checkpoint_is_chosen_on_val_not_test(labeled_data: Path, tmp_path: Path) -> None:
+    from torch.utils.data import DataLoader
+
+    from costmap_data.train.data import LabeledDataset
+
+    run = tmp_path / "run"
+    res = train(labeled_data, run, _cfg(iterations=4, val_every=2, val_frames=0))
+    summary = json.loads((run / "train_result.json").read_text())
+    assert summary["best_chosen_on"] == "val" and summary["val_runs"] == ["run_v"]
+    rows = [r for r in csv.DictReader(open(run / "metrics.csv")) if r["phase"] == "val"]
+    best = load_checkpoint(run / "checkpoints" / "best.pt")
+    assert best["step"] == res.best_step == int(max(rows, key=lambda r: float(r["score"]))["step"])
+    # The logged val score is the best checkpoint's score on the val run (run_v), not on the test run.
+    model = loop.build_model(loop.NetConfig.model_validate(best["model_config"]))
+    model.load_state_dict(best["model"])
+    model.eval()
+
+    def score_on(split: str) -> float:
+        ds = LabeledDataset(labeled_data, split, "topdown", (80, 64))
+        err = cnt = 0.0
+        with torch.no_grad():
+            for b in DataLoader(ds, batch_size=8):
+                e, c = score_sums(model(b["image"]), b["target"], b["score_mask"])
+                err, cnt = err + e, cnt + c
+        return 1.0 - err / cnt
+
+    assert score_on("val") == pytest.approx(res.best_score, abs=1e-5)
+    assert score_on("test") != pytest.approx(res.best_score, abs=1e-5)
+
+
+def test_a_manifest_without_val_is_refused_with_the_relabel_command(labeled_data: Path, tmp_path: Path) -> None:
+    from costmap_data.errors import InputError
+
+    old = tmp_path / "old"
+    shutil.copytree(labeled_data, old)
+    doc = json.loads((old / "manifest.json").read_text())
+    doc["schema_version"] = "1.0"
+    del doc["splits"]["val"]
+    (old / "manifest.json").write_text(json.dumps(doc))
+    with pytest.raises(InputError, match="no 'val' split") as err:
+        train(old, tmp_path / "run", _cfg(iterations=2))
+    assert "costmap-data label" in str(err.value.hint)
+    assert not (tmp_path / "run" / "checkpoints").exists()
