@@ -6,10 +6,14 @@ A dataset is one of three kinds:
 * ``bytes``: variable-length bytes per frame (``h5py.vlen_dtype(np.uint8)``), e.g. encoded JPEG images;
 * ``str``: variable-length UTF-8 text per frame.
 
-The digest of a dataset is sha256 over its logical content in frame order: for ``fixed`` the little-endian C-order
-bytes of the array in the dataset's dtype (bool as one byte 0/1); for ``bytes`` and ``str`` each element as its
-length (8-byte little-endian) followed by its bytes (UTF-8 for ``str``). It does not depend on chunking or
+The digest of a dataset is a hash over its logical content in frame order: for ``fixed`` the little-endian
+C-order bytes of the array in the dataset's dtype (bool as one byte 0/1); for ``bytes`` and ``str`` each element
+as its length (8-byte little-endian) followed by its bytes (UTF-8 for ``str``). It does not depend on chunking or
 compression, so it is computed while writing and re-computed by ``validate`` from what reads back.
+
+The hash is BLAKE3 (schema minor version 1.1 and later; ~5-10x faster than sha256 on one core) or sha256 (1.0
+files, or when the ``blake3`` package is missing). The dataset attribute's *name* records the algorithm: a
+dataset carries ``blake3`` or ``sha256`` (64 hex digits) and readers accept either (:func:`stored_digest`).
 """
 
 from __future__ import annotations
@@ -19,6 +23,11 @@ from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
+
+BLAKE3 = "blake3"
+SHA256 = "sha256"
+ALGORITHMS = (BLAKE3, SHA256)
+"""Dataset digest algorithms, as the names of the dataset attribute that holds the hex digest."""
 
 FIXED = "fixed"
 BYTES = "bytes"
@@ -76,9 +85,41 @@ def as_bytes(v: Any, kind: str) -> bytes:
     return np.asarray(v, dtype=np.uint8).tobytes()
 
 
-def digest_of(kind: str, values: Any) -> str:
-    """Hex sha256 of one block holding a whole dataset."""
-    h = hashlib.sha256()
+def default_algorithm() -> str:
+    """The algorithm writers use: BLAKE3 when the ``blake3`` package is importable, else sha256."""
+    try:
+        import blake3  # noqa: F401
+    except ImportError:
+        return SHA256
+    return BLAKE3
+
+
+def new_hash(algorithm: str | None = None) -> Any:
+    """A fresh hash object (``update``/``hexdigest``) of ``algorithm`` (default: :func:`default_algorithm`)."""
+    algorithm = algorithm or default_algorithm()
+    if algorithm == BLAKE3:
+        import blake3
+
+        return blake3.blake3(max_threads=1)  # one core: the SIMD kernel alone is ~5x sha256 here
+    if algorithm == SHA256:
+        return hashlib.sha256()
+    raise ValueError(f"unknown digest algorithm {algorithm!r} (known: {', '.join(ALGORITHMS)})")
+
+
+def stored_digest(attrs: Any) -> tuple[str, str] | None:
+    """``(algorithm, hex digest)`` recorded in a dataset's attributes (BLAKE3 preferred), or None when neither."""
+    for name in ALGORITHMS:
+        value = attrs.get(name)
+        if isinstance(value, bytes):
+            value = value.decode("ascii", "replace")
+        if isinstance(value, str):
+            return name, value
+    return None
+
+
+def digest_of(kind: str, values: Any, algorithm: str | None = None) -> str:
+    """Hex digest of one block holding a whole dataset."""
+    h = new_hash(algorithm)
     update_digest(h, kind, values)
     return h.hexdigest()
 

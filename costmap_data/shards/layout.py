@@ -15,8 +15,9 @@ File names are path templates (``SHARD.format(index=3) == "shard-00003.h5"``). A
 
 Numbered shard sets (:class:`~costmap_data.shards.writer.ShardSetWriter`) add ``shard_index``, ``shard_count``,
 ``frame_offset`` (index of this shard's first frame within the set), ``set_frames`` and ``set_id`` (one random id
-per set, so shards of two different writes are never mixed). Every dataset carries ``sha256`` (the digest of its
-logical content, see :func:`costmap_data.shards.digest.update_digest`) and ``nbytes`` (its uncompressed payload).
+per set, so shards of two different writes are never mixed). Every dataset carries ``blake3`` (schema 1.1; 1.0
+files: ``sha256``), the digest of its logical content (see :mod:`costmap_data.shards.digest`), and ``nbytes``
+(its uncompressed payload).
 Groups (``series.h5``, truth) carry ``frames`` too: the common first-axis length of their datasets.
 """
 
@@ -45,13 +46,14 @@ LABELED = "costmap-data/labeled"
 TRUTH_SCHEMA = "costmap-data/truth"
 
 SCHEMAS: dict[str, tuple[int, int]] = {
-    RAW_FRAMES: (1, 0),
-    RAW_SERIES: (1, 0),
-    SYNCED: (1, 0),
-    LABELED: (1, 0),
-    TRUTH_SCHEMA: (1, 0),
+    RAW_FRAMES: (1, 1),
+    RAW_SERIES: (1, 1),
+    SYNCED: (1, 1),
+    LABELED: (1, 1),
+    TRUTH_SCHEMA: (1, 1),
 }
-"""Schema name -> (major, minor) this version of the package writes and reads."""
+"""Schema name -> (major, minor) this version of the package writes and reads. Minor 1: dataset digests are
+BLAKE3 (attribute ``blake3``) instead of sha256 (``sha256``, 1.0); readers and ``validate`` accept both."""
 
 SCHEMA_FILES: dict[str, str] = {name: name.split("/", 1)[1] + ".schema.json" for name in SCHEMAS}
 """Schema name -> JSON Schema file name inside the ``costmap_data/schemas`` package folder."""

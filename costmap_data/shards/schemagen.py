@@ -258,8 +258,10 @@ def _document(
         "$defs": {
             "dataset_attrs": {
                 "type": "object",
-                "required": ["sha256", "nbytes"],
+                "required": ["nbytes"],
+                "anyOf": [{"required": ["blake3"]}, {"required": ["sha256"]}],
                 "properties": {
+                    "blake3": {"type": "string", "pattern": "^[0-9a-f]{64}$"},
                     "sha256": {"type": "string", "pattern": "^[0-9a-f]{64}$"},
                     "nbytes": {"type": "integer", "minimum": 0},
                 },

@@ -7,7 +7,6 @@ a file or a whole folder tree (what ``costmap-data shards validate`` runs).
 
 from __future__ import annotations
 
-import hashlib
 import json
 from collections.abc import Iterable
 from functools import cache
@@ -120,8 +119,8 @@ def _walk(group: Any, prefix: str = "") -> Iterable[tuple[str, Any]]:
             yield from _walk(obj, f"{prefix}{name}/")
 
 
-def dataset_digest(ds: Any) -> str:
-    """Recompute a dataset's content sha256 from what reads back (block by block)."""
+def dataset_digest(ds: Any, algorithm: str = dg.SHA256) -> str:
+    """Recompute a dataset's content digest (``blake3`` or ``sha256``) from what reads back (block by block)."""
     kind = dg.kind_of_dtype(ds.dtype)
     n = ds.shape[0] if ds.shape else 0
     if kind == dg.FIXED:
@@ -129,28 +128,29 @@ def dataset_digest(ds: Any) -> str:
         block = max(1, BLOCK_BYTES // max(1, row))
     else:
         block = 4096
-    h = hashlib.sha256()
+    h = dg.new_hash(algorithm)
     for a in range(0, n, block):
         dg.update_digest(h, kind, ds[a : a + block])
     return h.hexdigest()
 
 
 def checksum_problems(path: Path, h5: Any) -> list[str]:
-    """Datasets whose recorded ``sha256`` is missing or differs from their content."""
+    """Datasets whose recorded digest (``blake3`` or ``sha256``) is missing or differs from their content."""
     out = []
     for name, ds in _walk(h5):
-        stored = py_value(ds.attrs.get("sha256"))
-        if not isinstance(stored, str):
-            out.append(f"{path}: {name}: no recorded sha256: cannot check its content; {RERUN}")
+        recorded = dg.stored_digest({k: py_value(ds.attrs.get(k)) for k in dg.ALGORITHMS})
+        if recorded is None:
+            out.append(f"{path}: {name}: no recorded blake3 or sha256: cannot check its content; {RERUN}")
             continue
+        algorithm, stored = recorded
         try:
-            found = dataset_digest(ds)
+            found = dataset_digest(ds, algorithm)
         except OSError as err:
             out.append(f"{path}: {name}: unreadable content ({_short(str(err))}): {RERUN}")
             continue
         if found != stored:
             out.append(
-                f"{path}: {name}: content sha256 {found[:12]}… differs from the recorded {stored[:12]}…: "
+                f"{path}: {name}: content {algorithm} {found[:12]}… differs from the recorded {stored[:12]}…: "
                 f"the file is corrupted; {RERUN}"
             )
     return out

@@ -16,7 +16,6 @@ variable-length UTF-8.
 
 from __future__ import annotations
 
-import hashlib
 import os
 import tempfile
 import uuid
@@ -64,7 +63,7 @@ def _finish_datasets(
     group: Any, cols: Mapping[str, Column], digests: Mapping[str, Any], nbytes: Mapping[str, int]
 ) -> None:
     for name in cols:
-        group[name].attrs["sha256"] = digests[name].hexdigest()
+        group[name].attrs[digests[name].name] = digests[name].hexdigest()
         group[name].attrs["nbytes"] = int(nbytes[name])
 
 
@@ -124,6 +123,7 @@ class ShardSetWriter:
         self.max_shard_frames = int(max_shard_frames) if max_shard_frames else None
         self.policy = policy
         self.buffer_bytes = int(buffer_bytes)
+        self.digest_algorithm = dg.default_algorithm()
         self._attrs = base_attrs(schema, config, inputs, attrs, created_ns)
         self._attrs["set_id"] = uuid.uuid4().hex
         self._dataset_attrs = {k: dict(v) for k, v in (dataset_attrs or {}).items()}
@@ -323,7 +323,7 @@ class ShardSetWriter:
             cur.h5.attrs["frame_offset"] = cur.frame_offset
             for col in cols.values():
                 create_dataset(cur.h5, col, self.policy, 0)
-            cur.digests = {name: hashlib.sha256() for name in cols}
+            cur.digests = {name: dg.new_hash(self.digest_algorithm) for name in cols}
             cur.nbytes = dict.fromkeys(cols, 0)
         assert cur.digests is not None and cur.nbytes is not None
         n = sum(k for _, k in self._pending)
@@ -398,7 +398,8 @@ def _write_group(group: Any, data: Mapping[str, Any], policy: StoragePolicy, fra
     for name, col in cols.items():
         ds = create_dataset(group, col, policy, lengths[name])
         write_rows(ds, 0, col, norm[name])
-        ds.attrs["sha256"] = dg.digest_of(col.kind, norm[name])
+        algorithm = dg.default_algorithm()
+        ds.attrs[algorithm] = dg.digest_of(col.kind, norm[name], algorithm)
         ds.attrs["nbytes"] = dg.payload_bytes(col.kind, norm[name])
     return found.pop() if found else (frames or 0)
 

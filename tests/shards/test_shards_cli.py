@@ -28,7 +28,7 @@ def test_inspect_shows_schema_frames_datasets_and_provenance(tmp_path: Path) -> 
     assert res.exit_code == 0, res.output
     text = res.stdout
     assert f"{out / 'shard-00000.h5'}" in text and f"{out / 'shard-00001.h5'}" in text
-    assert "costmap-data/labeled 1.0   frames 2   (shard 0 of 2: frames 0..1 of 3)" in text
+    assert "costmap-data/labeled 1.1   frames 2   (shard 0 of 2: frames 0..1 of 3)" in text
     assert "frames 1   (shard 1 of 2: frames 2..2 of 3)" in text
     assert f"{bag}  sha256 " in text and '{"td": 0.1}' in text
     row = next(line for line in text.splitlines() if line.startswith("topdown"))
@@ -70,7 +70,7 @@ def test_validate_ok_and_problems(tmp_path: Path) -> None:
     fails = [line for line in res.stdout.splitlines() if line.startswith("FAIL")]
     assert fails == [
         f"FAIL {paths[1]}: attrs: 'run' is a required property (JSON Schema labeled.schema.json)",
-        f"FAIL {paths[1]}: topdown: content sha256 " + fails[1].split("content sha256 ", 1)[1],
+        f"FAIL {paths[1]}: topdown: content blake3 " + fails[1].split("content blake3 ", 1)[1],
     ]
     assert "differs from the recorded" in fails[1]
     assert "ERROR: 2 problem(s) in 1 of 2 checked file(s)/set(s)" in res.stderr

@@ -48,9 +48,31 @@ def test_corrupted_content_is_detected_by_checksum(tmp_path: Path) -> None:
         h5["topdown"][1, 5, 7] = np.float16(0.123)
     problems = validate_shard(path)
     assert len(problems) == 1
-    assert problems[0].startswith(f"{path}: topdown: content sha256")
+    assert problems[0].startswith(f"{path}: topdown: content blake3")
     assert "the file is corrupted; re-run the stage that wrote it" in problems[0]
     assert validate_shard(path, checksums=False) == []
+
+
+def test_schema_1_0_sha256_digests_still_validate(tmp_path: Path) -> None:
+    """A 1.0 shard records sha256 digests; validate recomputes sha256 for it and still catches corruption."""
+    import hashlib
+
+    from costmap_data.shards import digest as dg
+
+    (path,) = fx.labeled(tmp_path, n=2)
+    with h5py.File(path, "r+") as h5:
+        h5.attrs["schema_version"] = "1.0"
+        for ds in h5.values():
+            assert len(ds.attrs["blake3"]) == 64
+            h = hashlib.sha256()
+            dg.update_digest(h, dg.kind_of_dtype(ds.dtype), ds[...])
+            del ds.attrs["blake3"]
+            ds.attrs["sha256"] = h.hexdigest()
+    assert validate_shard(path) == []
+    with h5py.File(path, "r+") as h5:
+        h5["topdown"][0, 0, 0] = np.float16(0.5)
+    (problem,) = validate_shard(path)
+    assert problem.startswith(f"{path}: topdown: content sha256")
 
 
 def test_flipped_bytes_on_disk_are_reported(tmp_path: Path) -> None:
@@ -71,7 +93,7 @@ def test_schema_violations_name_the_place(tmp_path: Path) -> None:
         data = h5["yaw_rate"][...]
         del h5["yaw_rate"]
         h5["yaw_rate"] = data.astype(np.int16)
-        h5["yaw_rate"].attrs["sha256"] = "0" * 64
+        h5["yaw_rate"].attrs["blake3"] = "0" * 64
         h5["yaw_rate"].attrs["nbytes"] = 4
         h5.attrs["run"] = 5
     problems = validate_shard(path, checksums=False)
