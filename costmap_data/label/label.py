@@ -22,6 +22,7 @@ import numpy as np
 
 from costmap_data.errors import InputError, LabelError, StageFailed
 from costmap_data.label.config import LabelConfig
+from costmap_data.track.runsurvey import run_survey_path, survey_of
 
 STAGE = "label"
 Progress = Callable[[str, int, int], None]
@@ -63,10 +64,10 @@ class LabelResult:
 
 def _load_rig_and_survey(inputs: LabelInputs) -> tuple[Any, Any]:
     from costmap_data.geometry.rig import load_rig
-    from costmap_data.track import load_survey
+    from costmap_data.track.runsurvey import RunSurveys
 
     rig = load_rig(inputs.camera, inputs.extrinsics)
-    survey = load_survey(inputs.survey)
+    survey = RunSurveys(inputs.survey)  # one survey, or a folder of per-run surveys (synth --tracks random)
     return rig, survey
 
 
@@ -101,14 +102,15 @@ def plan_runs(inputs: LabelInputs, config: LabelConfig, rig: Any, survey: Any) -
             position = shard["position"][:]
             first = int(shard["stamp_ns"][0]) if shard.frames else None
         frames = int(len(usable))
+        run_survey = survey_of(survey, run)
         if usable.any():
-            cost = survey.costmap.sample(position[usable, 0], position[usable, 1])
+            cost = run_survey.costmap.sample(position[usable, 0], position[usable, 1])
             on_map = float(np.mean(cost < 1.5))
         else:
             on_map = 0.0
         if usable.any() and on_map < config.min_overlap:
             centre = position[usable, :2].mean(0)
-            xb, yb = survey.costmap.x_bounds, survey.costmap.y_bounds
+            xb, yb = run_survey.costmap.x_bounds, run_survey.costmap.y_bounds
             raise LabelError(
                 f"only {on_map:.0%} of run {run!r}'s usable poses lie on the surveyed track (poses centred at "
                 f"x={centre[0]:.1f}, y={centre[1]:.1f} m; survey covers x {xb[0]:.0f}..{xb[1]:.0f}, "
@@ -177,6 +179,8 @@ def label_run(plan: RunPlan, inputs: LabelInputs, config: LabelConfig, out_dir: 
 
     if rig is None or survey is None:
         rig, survey = _load_rig_and_survey(inputs)
+    survey = survey_of(survey, plan.run)
+    survey_path = run_survey_path(inputs.survey, plan.run)
     builder = TargetBuilder(rig, survey.costmap, config)
     with open_shard(plan.poses, "costmap-data/synced") as shard:
         cols = {k: shard[k][:] for k in ("stamp_ns", "frame_index", "position", "quaternion", "rpy",
@@ -185,13 +189,13 @@ def label_run(plan: RunPlan, inputs: LabelInputs, config: LabelConfig, out_dir: 
     poses = pose_matrix(cols["position"][keep], cols["quaternion"][keep])  # (N, 4, 4) map_T_base
     raw = _RawFrames(plan.raw_dir)
     records = [InputRecord.of(plan.poses)] + [InputRecord.of(s.path) for s in raw.shards]
-    survey_record = [InputRecord.of(inputs.survey)] if inputs.survey is not None else []
+    survey_record = [InputRecord.of(survey_path)] if survey_path is not None else []
     attrs = {
         "run": plan.run, "input_size": list(config.input_size), "output_size": list(config.output_size),
         "td_size": list(config.td_size), "td_resolution": config.td_resolution,
         "camera_K": np.asarray(builder.input_camera.K), "camera_D": np.asarray(rig.camera.D, np.float64),
         "camera_size": [rig.camera.width, rig.camera.height], "base_T_camera": np.asarray(rig.base_T_camera),
-        "survey": str(inputs.survey) if inputs.survey is not None else "builtin",
+        "survey": str(survey_path) if survey_path is not None else "builtin",
     }
     try:
         with ShardSetWriter(out_dir, layout.SHARD, "costmap-data/labeled", config=config,

@@ -5,6 +5,7 @@
     OUT/bags/<run>.bag | OUT/bags/<run>/     one log per run (ros1: LZ4 chunks; ros2: sqlite3; mcap)
     OUT/survey/track.geojson                 the surveyed boundaries, WGS84, datum in the properties
     OUT/survey/costmap.npz                   AutoRally channel0 cost map of the track (float32)
+    OUT/survey/<run>/{track.geojson,costmap.npz}   instead, with ``tracks: random``: each run's own track
     OUT/rig/camera.yaml, OUT/rig/extrinsics.yaml
     OUT/truth/<run>.h5                       true pose/velocities/controls at every camera frame and at 200 Hz
     OUT/stage.json                           fingerprint + finished runs (skip / resume)
@@ -17,7 +18,9 @@ the renderer draws every camera frame from the true pose at the frame's capture 
 Determinism: all randomness of run ``i`` comes from ``SeedSequence([seed, i, stream])``; bag stamps start at the
 fixed ``start_time_ns`` plus one hour per run index; nothing reads the wall clock. Same config, same bytes in every
 bag; adding runs does not change earlier ones. The world (landmarks) depends on ``seed`` only: every run drives the
-same place.
+same place. With ``tracks: random`` every run drives its own procedural track
+(:mod:`costmap_data.track.procedural`, seeded by ``(seed, i)``) in its own scenery, and its survey is written
+beside the others in ``OUT/survey/<run>/``: ``sync``/``label`` take that folder and pick each run's survey.
 """
 
 from __future__ import annotations
@@ -73,6 +76,15 @@ class Direction(str, Enum):
     RANDOM = "random"
 
 
+class TrackSource(str, Enum):
+    """Where the runs' tracks come from."""
+
+    BUILTIN = "builtin"
+    """One track for all runs: ``track`` (a survey file) or the built-in oval."""
+    RANDOM = "random"
+    """Each run draws its own procedural track and scenery (seeded by ``(seed, run)``)."""
+
+
 class SynthConfig(StageConfig):
     """How ``synth`` builds its world and logs."""
 
@@ -84,6 +96,13 @@ class SynthConfig(StageConfig):
     track: Path | None = Field(
         default=None, description="Survey to drive on (npz/GeoJSON/cost map); None: built-in track."
     )
+    tracks: TrackSource = Field(
+        default=TrackSource.BUILTIN, description="builtin: one track (track or the built-in); random: one "
+        "procedural track per run, surveys in OUT/survey/<run>/.")
+    track_lap_range: tuple[float, float] = Field(
+        default=(50.0, 300.0), description="Random tracks: centreline lap range (m).")
+    track_width_range: tuple[float, float] = Field(
+        default=(2.0, 6.0), description="Random tracks: width range along the lap (m).")
     image_size: tuple[int, int] = Field(
         default=(1280, 1024), description="Camera image size (width, height) in pixels."
     )
@@ -121,6 +140,17 @@ class SynthConfig(StageConfig):
         if v[0] < 16 or v[1] < 16 or v[0] > 8192 or v[1] > 8192:
             raise ValueError(f"image size {v[0]}x{v[1]} must be between 16x16 and 8192x8192")
         return v
+
+    @field_validator("track_lap_range", "track_width_range")
+    @classmethod
+    def _check_ranges(cls, v: tuple[float, float]) -> tuple[float, float]:
+        if not (0.5 <= v[0] <= v[1] <= 2000.0):
+            raise ValueError(f"range {v} must satisfy 0.5 <= low <= high <= 2000 m")
+        return v
+
+    @property
+    def random_tracks(self) -> bool:
+        return self.tracks == TrackSource.RANDOM
 
     @field_validator("speed_range")
     @classmethod
@@ -163,6 +193,8 @@ class RunSummary:
     bag: str
     truth: str
     skipped: bool = False
+    survey: str | None = None
+    """``survey/<run>`` (relative to OUT) when the run has its own track."""
 
 
 @dataclass
@@ -239,22 +271,48 @@ def _cached(cache: dict[tuple[Any, ...], Any], key: tuple[Any, ...], make: Calla
     return cache[key]
 
 
-def build_world(config: SynthConfig) -> World:
-    """The world of ``config``, built once per process and then reused (it is never modified)."""
-    key = (*_survey_key(config), config.seed, config.image_size)
-    world: World = _cached(_WORLDS, key, lambda: _build_world(config))
+def build_world(config: SynthConfig, index: int | None = None) -> World:
+    """The world of ``config`` (of run ``index`` with random tracks), built once per process and then reused
+    (it is never modified)."""
+    if config.random_tracks and index is None:
+        raise ConfigError("with tracks: random every run has its own world: pass the run index")
+    run_key = (index, config.track_lap_range, config.track_width_range) if config.random_tracks else ()
+    key = (*_survey_key(config), config.seed, config.image_size, *run_key)
+    world: World = _cached(_WORLDS, key, lambda: _build_world(config, index))
     return world
 
 
-def _build_world(config: SynthConfig) -> World:
+def _random_survey(config: SynthConfig, index: int) -> Any:
+    from costmap_data.geometry.geodesy import MARIETTA_DATUM
+    from costmap_data.track import Survey, rasterize_track
+    from costmap_data.track.procedural import TrackSpec, track_for_run
+
+    spec = TrackSpec(lap_range=config.track_lap_range, width_range=config.track_width_range)
+    track = track_for_run(config.seed, index, spec).track
+    costmap = rasterize_track(track, config.costmap_pixels_per_meter, config.costmap_margin_m)
+    return Survey(track, costmap, MARIETTA_DATUM, f"procedural:{track.name}")
+
+
+def scene_seed(seed: int, index: int | None) -> int:
+    """The scenery seed: ``seed`` itself for one shared world, a per-run seed with random tracks."""
+    if index is None:
+        return int(seed)
+    return int(np.random.SeedSequence([int(seed), int(index), 0x5CE9E]).generate_state(1)[0])
+
+
+def _build_world(config: SynthConfig, index: int | None = None) -> World:
     """Load (or build) the survey (track + cost map), set up the rig and the renderer's scenery."""
     from costmap_data.geometry.geodesy import MARIETTA_DATUM
     from costmap_data.geometry.rig import default_rig
     from costmap_data.sim.render import World as Scene
     from costmap_data.track import load_survey
 
-    survey = _cached(_SURVEYS, _survey_key(config), lambda: load_survey(
-        config.track, pixels_per_meter=config.costmap_pixels_per_meter, margin=config.costmap_margin_m))
+    if config.random_tracks:
+        assert index is not None
+        survey = _random_survey(config, index)
+    else:
+        survey = _cached(_SURVEYS, _survey_key(config), lambda: load_survey(
+            config.track, pixels_per_meter=config.costmap_pixels_per_meter, margin=config.costmap_margin_m))
     if survey.track is None:
         raise ConfigError(
             "this survey is a cost map without boundaries: synth needs the track's boundaries to drive on",
@@ -265,23 +323,30 @@ def _build_world(config: SynthConfig) -> World:
     w, h = config.image_size
     if (rig.camera.width, rig.camera.height) != (w, h):
         rig = rig.scaled(w, h)
-    scene = Scene.generate(survey.track, config.seed)
+    scene = Scene.generate(survey.track, scene_seed(config.seed, index if config.random_tracks else None))
     return World(track=survey.track, costmap=survey.costmap, rig=rig, scene=scene, datum=datum, survey=survey)
 
 
-def write_survey_and_rig(out: Path, world: World) -> list[Path]:
-    """``survey/track.geojson``, ``survey/costmap.npz``, ``rig/camera.yaml``, ``rig/extrinsics.yaml``."""
-    from dataclasses import replace
-
+def write_survey_and_rig(out: Path, world: World, survey: bool = True) -> list[Path]:
+    """``survey/track.geojson``, ``survey/costmap.npz`` (unless not ``survey``), ``rig/camera.yaml``,
+    ``rig/extrinsics.yaml``."""
     from costmap_data.geometry.camera import save_camera_info_yaml
     from costmap_data.geometry.rig import save_extrinsics
-    from costmap_data.track import write_survey
 
-    written = write_survey(replace(world.survey, datum=world.datum), out / "survey")
+    written = write_run_survey(out / "survey", world) if survey else []
     rig = [out / "rig" / "camera.yaml", out / "rig" / "extrinsics.yaml"]
     save_camera_info_yaml(world.rig.camera, rig[0])
     save_extrinsics(world.rig, rig[1])
-    return [*written.values(), *rig]
+    return [*written, *rig]
+
+
+def write_run_survey(folder: Path, world: World) -> list[Path]:
+    """The world's survey (``track.geojson`` + ``costmap.npz``) into ``folder``."""
+    from dataclasses import replace
+
+    from costmap_data.track import write_survey
+
+    return list(write_survey(replace(world.survey, datum=world.datum), folder).values())
 
 
 # ------------------------------------------------------------------------------------------- one run: motion
@@ -319,7 +384,7 @@ def measure(world: World, config: SynthConfig, index: int, traj: Trajectory) -> 
 
 
 # --------------------------------------------------------------------------------------------- one run: logging
-def synth_run(out: Path, world: World, config: SynthConfig, index: int, renderer: Any,
+def synth_run(out: Path, world: World | None, config: SynthConfig, index: int, renderer: Any,
               progress: ProgressFn | None = None) -> RunSummary:
     """Simulate, measure, render and write run ``index``: its bag and its truth file."""
     from costmap_data.geometry.rotations import pose_matrix
@@ -327,6 +392,15 @@ def synth_run(out: Path, world: World, config: SynthConfig, index: int, renderer
     from costmap_data.sim.truth import write_truth
 
     name, direction, speed = run_plan(config, index)
+    if config.random_tracks:  # this run's own world (cached per process) and its survey beside the others
+        world = build_world(config, index)
+        renderer = world.renderer()
+        survey_dir: Path | None = out / "survey" / name
+        write_run_survey(out / "survey" / name, world)
+    else:
+        survey_dir = None
+    if world is None:
+        raise ConfigError("synth_run needs the world of a run on the shared track")
     report = progress or (lambda _p: None)
     n_frames_est = int(config.duration_s * config.camera_hz)
     report(SynthProgress(name, index, 0, n_frames_est, "simulate"))
@@ -381,6 +455,7 @@ def synth_run(out: Path, world: World, config: SynthConfig, index: int, renderer
             "gps_dropouts": json.dumps([d.model_dump() for d in config.gps_dropouts]),
             "datum": json.dumps(world.datum.to_dict()), "image_size": list(config.image_size),
             "bag": str(path.relative_to(out)), "start_ns": int(traj.t_ns[0]),
+            "survey": "survey" if survey_dir is None else str(survey_dir.relative_to(out)),
         },
     )
     v = np.linalg.norm(traj.velocity_map[:, :2], axis=1)
@@ -390,6 +465,7 @@ def synth_run(out: Path, world: World, config: SynthConfig, index: int, renderer
         mean_speed=float(v.mean()), max_speed=float(v.max()),
         distance_m=float(np.sum(np.linalg.norm(np.diff(traj.position[:, :2], axis=0), axis=1))),
         bag=str(path.relative_to(out)), truth=str(truth_path.relative_to(out)),
+        survey=None if survey_dir is None else str(survey_dir.relative_to(out)),
     )
 
 
@@ -397,12 +473,13 @@ def synth_run(out: Path, world: World, config: SynthConfig, index: int, renderer
 _WORKER: dict[str, Any] = {}
 
 
-def _worker_init(out: str, config_json: str, world: World, events: Any) -> None:
+def _worker_init(out: str, config_json: str, world: World | None, events: Any) -> None:
     import cv2
 
     cv2.setNumThreads(1)  # one process per core; OpenCV's own threads would oversubscribe
     config = SynthConfig.model_validate_json(config_json)
-    _WORKER.update(out=Path(out), config=config, world=world, renderer=world.renderer(), events=events)
+    renderer = world.renderer() if world is not None else None  # random tracks: each run builds its own
+    _WORKER.update(out=Path(out), config=config, world=world, renderer=renderer, events=events)
 
 
 def _worker_run(index: int) -> RunSummary:
@@ -430,9 +507,9 @@ def synth(out: Path, config: SynthConfig, progress: ProgressFn | None = None) ->
                            runs=[_skipped_summary(out, config, i, p) for i, p in enumerate(plans)])
     _remove_stale_runs(out, record.previous, {p[0] for p in plans})
     record.begin()
-    world = build_world(config)
+    world = build_world(config, 0 if config.random_tracks else None)
     if not record.item_done("survey"):
-        record.mark_item("survey", write_survey_and_rig(out, world))
+        record.mark_item("survey", write_survey_and_rig(out, world, survey=not config.random_tracks))
     report = progress or (lambda _p: None)
     todo = []
     summaries: dict[int, RunSummary] = {}
@@ -446,16 +523,19 @@ def synth(out: Path, config: SynthConfig, progress: ProgressFn | None = None) ->
 
     def finished(summary: RunSummary) -> None:
         summaries[summary.index] = summary
-        record.mark_item(summary.name, [out / summary.bag, out / summary.truth])
+        survey = [] if summary.survey is None else [out / summary.survey]
+        record.mark_item(summary.name, [out / summary.bag, out / summary.truth, *survey])
 
     workers = min(config.workers or _cores(), len(todo))
     if workers <= 1:
-        renderer = world.renderer() if todo else None
+        renderer = world.renderer() if todo and not config.random_tracks else None
         for i in todo:
             try:
                 finished(synth_run(out, world, config, i, renderer, report))
             except CostmapDataError as err:
                 failed[plans[i][0]] = err.message
+    elif config.random_tracks:  # each worker builds the world of each of its runs
+        _run_pool(out, config, None, workers, todo, plans, report, finished, failed)
     else:
         world.renderer()  # built once here and shipped to the workers with the world (tens of MB, no rebuild)
         _run_pool(out, config, world, workers, todo, plans, report, finished, failed)
@@ -466,7 +546,7 @@ def synth(out: Path, config: SynthConfig, progress: ProgressFn | None = None) ->
     return SynthResult(out=out, runs=runs, message=f"synth: {len(runs)} run(s) in {out}")
 
 
-def _run_pool(out: Path, config: SynthConfig, world: World, workers: int, todo: list[int],
+def _run_pool(out: Path, config: SynthConfig, world: World | None, workers: int, todo: list[int],
               plans: list[tuple[str, str, float]],
               report: ProgressFn, finished: Callable[[RunSummary], None], failed: dict[str, str]) -> None:
     ctx = mp.get_context("spawn")  # no fork of a process that may hold threads (progress display)

@@ -85,6 +85,8 @@ class SurveyInfo:
 
     datum: Any
     rings: list[F64]
+    source: Path | None = None
+    """The survey file or folder it was read from."""
 
     @property
     def bounds(self) -> F64 | None:
@@ -95,12 +97,14 @@ class SurveyInfo:
         return np.array([pts.min(0), pts.max(0)])
 
 
-def load_survey_info(path: Path) -> SurveyInfo:
+def load_survey_info(path: Path | None) -> SurveyInfo:
     """Load the survey with :func:`costmap_data.track.load_survey`; refuse one without a datum."""
     try:
         from costmap_data.track import load_survey
     except ImportError as err:
         raise SyncError("the track package (costmap_data.track.load_survey) is not available", path=path) from err
+    if path is None:
+        raise SyncError("sync needs a survey with a GPS datum", hint="pass --survey")
     survey = load_survey(Path(path))
     datum = getattr(survey, "datum", None)
     if datum is None:
@@ -108,7 +112,7 @@ def load_survey_info(path: Path) -> SurveyInfo:
                         hint="use a survey with a datum (lat0, lon0, h0), e.g. the GeoJSON written by synth")
     track = survey.track
     rings = [] if track is None else [np.asarray(r, dtype=np.float64)[:, :2] for r in (track.inner, track.outer)]
-    return SurveyInfo(datum, rings)
+    return SurveyInfo(datum, rings, Path(path))
 
 
 @dataclass(frozen=True)

@@ -231,7 +231,7 @@ def _run_one(args: tuple[Path, Path, SyncConfig, SurveyInfo, RigInfo], raise_err
     from costmap_data.stage import StageRun
 
     raw_dir, out_dir, config, survey, rig = args
-    inputs = [raw_dir, config.survey] + ([config.extrinsics] if config.extrinsics is not None else [])
+    inputs = [raw_dir, survey.source or config.survey] + ([config.extrinsics] if config.extrinsics is not None else [])
     record = StageRun(out_dir, STAGE, _fingerprint_config(config), inputs)
     if record.up_to_date:
         return RunReport(run=raw_dir.name, status="skipped")
@@ -270,10 +270,15 @@ def sync(data_dir: Path, config: SyncConfig, progress: ProgressFn | None = None)
         runs = [p for p in runs if p.name in set(config.runs)]
     if not runs:
         raise InputError("no raw runs (raw/<run>/series.h5)", path=raw_root, hint="run costmap-data extract first")
-    survey = load_survey_info(config.survey)  # once, and failing fast on a bad survey or rig before any run
+    from costmap_data.track.runsurvey import is_per_run_folder, run_survey_path
+
+    # once (or once per run for a folder of per-run surveys), failing fast on a bad survey or rig before any run
+    per_run = is_per_run_folder(Path(config.survey))
+    shared = None if per_run else load_survey_info(config.survey)
+    surveys = {p.name: shared or load_survey_info(run_survey_path(Path(config.survey), p.name)) for p in runs}
     rig = load_rig_info(config.extrinsics)
     out_root = data_dir / "synced"
-    jobs = [(p, out_root / p.name, config, survey, rig) for p in runs]
+    jobs = [(p, out_root / p.name, config, surveys[p.name], rig) for p in runs]
     reports: list[RunReport] = []
     if config.workers > 1 and len(jobs) > 1:
         with ProcessPoolExecutor(max_workers=min(config.workers, len(jobs))) as pool:
