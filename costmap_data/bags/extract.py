@@ -9,11 +9,13 @@ worker count. A log that cannot be read fails its run with a one-line reason; th
 ``extract_report.json``::
 
     {"source": PATH, "topics": {TOPIC: {"type": T, "messages": N, "extracted": M, "dropped": K,
-     "reasons": {REASON: COUNT}}}, "time_range_ns": [first, last] | null, "warnings": [...]}
+     "reasons": {REASON: COUNT}}}, "time_range_ns": [first, last] | null, "warnings": [...][, "damaged": [...]]}
 
 ``messages`` is what the log's index/metadata says the topic holds (independent of extraction);
 ``messages == extracted + dropped`` always: a topic without a role is dropped as ``unused_topic``, messages the
-metadata promises but the reader does not yield are ``not_yielded`` (and a warning).
+metadata promises but the reader does not yield are ``not_yielded`` (and a warning); messages in a damaged ROS1
+chunk are ``damaged_chunk``, and ``"damaged"`` lists each damaged chunk (file, byte range, time range, messages
+per topic, error), also as a warning.
 """
 
 from __future__ import annotations
@@ -106,11 +108,20 @@ def extract_bag(source: BagSource, raw_dir: Path, config: ExtractConfig,
         _swap(tmp, final)
     except CostmapDataError as err:
         return RunResult(source.run_id, source.label, "failed", error=err.message)
+    except Exception as err:  # noqa: BLE001 - anything else that goes wrong with one log fails that log only
+        return RunResult(source.run_id, source.label, "failed", error=unexpected_failure(source.label, err))
     finally:
         if tmp.exists():
             shutil.rmtree(tmp, ignore_errors=True)
     result.out_dir = str(final)
     return result
+
+
+def unexpected_failure(label: str, err: BaseException) -> str:
+    """One line for an error that is not one of the project's own (a library or internal failure)."""
+    text = " ".join(str(a) for a in err.args).strip().replace("\n", " ")
+    return (f"{label}: unexpected {type(err).__name__}{': ' + text if text else ''} "
+            "(the log may be damaged; if it is not, please report this)")
 
 
 def _swap(tmp: Path, final: Path) -> None:
@@ -129,6 +140,7 @@ class _Tally:
     """What reading a log's role topics counted, per topic."""
 
     read: Counter[str] = field(default_factory=Counter)
+    lost: Counter[str] = field(default_factory=Counter)  # in damaged chunks (the reader's ``damage``)
     undecodable: Counter[str] = field(default_factory=Counter)
     first_error: dict[str, str] = field(default_factory=dict)
 
@@ -166,6 +178,8 @@ def _extract_into(source: BagSource, out: Path, config: ExtractConfig, progress:
         }
         try:
             tally = _read(reader, source.run_id, sink, collectors, progress)
+            for damaged in reader.damage:
+                tally.lost.update(damaged.messages)
             if sink is not None:
                 sink.close()
         except BaseException:
@@ -173,16 +187,19 @@ def _extract_into(source: BagSource, out: Path, config: ExtractConfig, progress:
                 sink.abort()
             raise
     summary = _summarise(reader.topics, roles, sink, collectors, tally)
-    warnings = [*reader.warnings, *summary.warnings]
+    warnings = [*reader.warnings, *(d.describe() for d in reader.damage), *summary.warnings]
     write_file(out / SERIES, RAW_SERIES, config=config, inputs=hashing.result(), groups=summary.groups,
                group_attrs=summary.group_attrs, attrs={"source": source.label, "run": source.run_id})
     stamps = summary.stamps
-    atomic_write_json(out / REPORT, {
+    report: dict[str, Any] = {
         "source": source.label,
         "topics": summary.topics,
         "time_range_ns": [min(stamps), max(stamps)] if stamps else None,
         "warnings": warnings,
-    })
+    }
+    if reader.damage:
+        report["damaged"] = [d.to_dict() for d in reader.damage]
+    atomic_write_json(out / REPORT, report)
     return RunResult(source.run_id, source.label, "done", frames=sink.kept if sink else 0,
                      series={g: int(a["stamp_ns"].size) for g, a in summary.groups.items()}, warnings=warnings)
 
@@ -302,14 +319,16 @@ def _summarise(topics: dict[str, Any], roles: dict[str, Any], sink: Any, collect
             if order.keep.size:
                 out.groups[col.role], out.group_attrs[col.role] = arrays, attrs
                 out.stamps.extend([int(arrays["stamp_ns"][0]), int(arrays["stamp_ns"][-1])])
-        read = tally.read[topic]
-        if meta.count > read:
-            reasons["not_yielded"] = meta.count - read
+        read, lost = tally.read[topic], tally.lost[topic]
+        if lost:
+            reasons["damaged_chunk"] = lost
+        if meta.count > read + lost:
+            reasons["not_yielded"] = meta.count - read - lost
             out.warnings.append(
-                f"{topic}: the log's metadata promises {meta.count} messages but the reader yielded {read} "
+                f"{topic}: the log's metadata promises {meta.count} messages but the reader yielded {read + lost} "
                 "(e.g. a QoS or type mismatch between metadata and storage)"
             )
-        elif meta.count < read:
+        elif meta.count < read + lost:
             out.warnings.append(f"{topic}: the reader yielded {read} messages, the metadata says {meta.count}")
             entry["messages"] = read
         entry["reasons"] = dict(sorted(reasons.items()))
@@ -363,12 +382,20 @@ def extract(inputs: Sequence[Path], out: Path, config: ExtractConfig, *, workers
         try:
             with ProcessPoolExecutor(max_workers=min(workers, len(sources))) as pool:
                 futures = [pool.submit(_worker, s, raw_dir, config.to_json(), queue) for s in sources]
-                results = [f.result() for f in futures]
+                results = [_result(f, s) for f, s in zip(futures, sources, strict=True)]
         finally:
             stop.set()
             if pump is not None:
                 pump.join()
     return ExtractResult(results)
+
+
+def _result(future: Future[RunResult], source: BagSource) -> RunResult:
+    """A worker's result; a worker that died (killed, out of memory, crashed) fails its log only."""
+    try:
+        return future.result()
+    except Exception as err:  # noqa: BLE001 - e.g. BrokenProcessPool
+        return RunResult(source.run_id, source.label, "failed", error=unexpected_failure(source.label, err))
 
 
 def _pump(queue: Any, progress: ProgressFn, stop: threading.Event) -> None:

@@ -9,14 +9,16 @@
 - ROS1-profile MCAP files (which rosbags does not read) go through the ``mcap`` library; their embedded ROS1
   definitions are registered into a rosbags type store, so messages decode to the same classes.
 
-Every failure of the underlying libraries becomes a :class:`BagReadError` naming the file and what to do.
+Every failure of the underlying libraries becomes a :class:`BagReadError` naming the file and what to do. ROS1
+bags are read chunk by chunk (:mod:`costmap_data.bags.ros1chunks`): a chunk that does not decompress or parse
+costs its messages, recorded in :attr:`BagReader.damage`, and the rest of the log is still read.
 """
 
 from __future__ import annotations
 
 import functools
+import heapq
 import shutil
-import struct
 import tempfile
 from collections.abc import Callable, Collection, Iterator
 from contextlib import ExitStack, contextmanager
@@ -25,6 +27,7 @@ from pathlib import Path
 from typing import Any, BinaryIO
 
 from costmap_data.bags.discover import BagKind, BagSource, mcap_profile
+from costmap_data.bags.ros1chunks import Damage, iterate_ros1
 from costmap_data.errors import BagError
 
 ZSTD_MAGIC = b"\x28\xb5\x2f\xfd"
@@ -70,7 +73,10 @@ class RawMessage:
 
 @dataclass
 class BagReader:
-    """An open log. ``topics`` maps topic name -> :class:`TopicMeta`; ``warnings`` are notes for the report."""
+    """An open log. ``topics`` maps topic name -> :class:`TopicMeta`; ``warnings`` are notes for the report.
+
+    ``damage`` lists the damaged parts met while iterating (ROS1 chunks; filled as :meth:`messages` runs).
+    """
 
     source: BagSource
     topics: dict[str, TopicMeta]
@@ -78,40 +84,20 @@ class BagReader:
     iterate: Callable[[Collection[str] | None], Iterator[RawMessage]]
     decode: Callable[[bytes | memoryview, str], Any]
     warnings: list[str] = field(default_factory=list)
+    damage: list[Damage] = field(default_factory=list)
 
     def messages(self, topics: Collection[str] | None = None) -> Iterator[RawMessage]:
         """Messages of ``topics`` (all when ``None``) in log-time order; read errors become BagReadError."""
         try:
             yield from self.iterate(topics)
-        except _READ_ERRORS as err:
+        except BagError:
+            raise
+        except Exception as err:  # noqa: BLE001 - a library failure on damaged input (AssertionError too)
             raise explain(self.source, err) from err
 
     def deserialize(self, data: bytes | memoryview, msgtype: str) -> Any:
         """Decode one message to rosbags' message class (raises the library's error when it cannot)."""
         return self.decode(data, msgtype)
-
-
-def _read_errors() -> tuple[type[BaseException], ...]:
-    import apsw
-    from rosbags.highlevel import AnyReaderError
-    from rosbags.rosbag1 import ReaderError as Reader1Error
-    from rosbags.rosbag2 import ReaderError as Reader2Error
-    from rosbags.typesys import TypesysError
-
-    errors: list[type[BaseException]] = [
-        AnyReaderError, Reader1Error, Reader2Error, TypesysError, apsw.Error, OSError, EOFError, ValueError,
-        KeyError, IndexError, struct.error, UnicodeDecodeError,
-    ]
-    try:
-        from mcap.exceptions import McapError
-
-        errors.append(McapError)
-    except ImportError:  # pragma: no cover - old mcap
-        pass
-    return tuple(errors)
-
-
-_READ_ERRORS = _read_errors()
 
 
 def explain(source: BagSource, err: BaseException) -> BagReadError:
@@ -123,6 +109,9 @@ def explain(source: BagSource, err: BaseException) -> BagReadError:
     elif "index looks damaged" in low or "header could not be read" in low or "unexpected end" in low:
         msg = f"the bag is truncated or its index is damaged ({text})"
         hint = "copy the file again, or repair a copy with `rosbag reindex` (ROS1) / `ros2 bag reindex` (ROS2)"
+    elif "magic is invalid" in low and source.kind is BagKind.ros1:
+        msg = "not a ROS1 bag: the file does not start with '#ROSBAG V2.0' (garbage, or another format named .bag)"
+        hint = "copy the file again; a .bag must be a ROS1 bag written by rosbag record"
     elif "end magic" in low or "magic is invalid" in low or type(err).__module__.startswith("mcap"):
         msg = f"the MCAP file is truncated or corrupt ({type(err).__name__}: {text})"
         hint = "copy it again; `mcap recover` (the MCAP CLI) can salvage the messages of a cut-off recording"
@@ -194,7 +183,9 @@ def open_bag(source: BagSource, typestore: str = "auto") -> Iterator[BagReader]:
                 reader = _open_mcap_ros1(source, typestore, stack)
             else:
                 reader = _open_rosbags(source, typestore, stack)
-        except _READ_ERRORS as err:
+        except BagError:
+            raise
+        except Exception as err:  # noqa: BLE001 - a library failure on damaged input (AssertionError too)
             raise explain(source, err) from err
         yield reader
 
@@ -235,11 +226,19 @@ def _open_rosbags(source: BagSource, typestore: str, stack: ExitStack) -> BagRea
         topics[conn.topic] = TopicMeta(conn.topic, conn.msgtype, conn.msgcount + (prev.count if prev else 0))
     bare = source.kind is BagKind.rosbag2_files
 
+    damage: list[Damage] = []
+
     def iterate(wanted: Collection[str] | None) -> Iterator[RawMessage]:
         conns = [c for c in reader.connections if wanted is None or c.topic in wanted]
         if not conns:
             return
-        for conn, stamp, data in reader.messages(connections=conns):
+        if is_ros1:
+            owners = {id(c.owner): c.owner for c in conns}
+            its = [iterate_ros1(o, [c for c in conns if c.owner is o], damage) for o in owners.values()]
+            stream: Iterator[tuple[Any, int, Any]] = heapq.merge(*its, key=lambda x: x[1])
+        else:
+            stream = reader.messages(connections=conns)
+        for conn, stamp, data in stream:
             if bare and data[:4] == ZSTD_MAGIC:
                 from backports import zstd
 
@@ -257,7 +256,7 @@ def _open_rosbags(source: BagSource, typestore: str, stack: ExitStack) -> BagRea
     warnings = [source.note] if source.note else []
     if any(p.name.endswith(".zstd") for p in source.paths):
         warnings.append("storage files are zstd-compressed per file: decompressed to a temporary folder to read")
-    return BagReader(source, dict(sorted(topics.items())), is_ros1, iterate, decode, warnings)
+    return BagReader(source, dict(sorted(topics.items())), is_ros1, iterate, decode, warnings, damage)
 
 
 def _ros2_name(name: str) -> str:

@@ -1,0 +1,105 @@
+"""Damaged logs: a damaged ROS1 chunk costs its messages only (reported with byte and time range), a corrupt
+JPEG is never kept, and the good log beside a bad one is always extracted."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from costmap_data.bags.config import ExtractConfig
+from costmap_data.bags.extract import extract
+from tests.reliability.damage import Case, damage
+
+
+def frame_digests(run_dir: Path) -> list[str]:
+    """sha256 of every kept image of one extracted run."""
+    from costmap_data.shards.reader import open_shard
+
+    out = []
+    for path in sorted(run_dir.glob("frames-*.h5")):
+        with open_shard(path) as shard:
+            out += [hashlib.sha256(bytes(shard.read("image", i))).hexdigest() for i in range(len(shard))]
+    return out
+
+
+@pytest.fixture(scope="module")
+def originals(tiny_logs: dict[str, Path], tmp_path_factory: pytest.TempPathFactory) -> dict[str, set[str]]:
+    """format -> sha256 of the undamaged log's frames."""
+    out = tmp_path_factory.mktemp("clean")
+    result = extract(list(tiny_logs.values()), out, ExtractConfig(), workers=1)
+    assert not result.failed
+    return {fmt: set(frame_digests(Path(r.out_dir))) for fmt, r in zip(tiny_logs, result.runs, strict=True)}
+
+
+def test_damaged_ros1_chunk_costs_only_its_messages(tiny_logs: dict[str, Path], originals: dict[str, set[str]],
+                                                    tmp_path: Path) -> None:
+    from rosbags.rosbag1 import Reader
+
+    with Reader(tiny_logs["ros1"]) as reader:
+        info = reader.chunk_infos[3]
+        head = reader.chunks[info.pos]
+        total = reader.message_count
+    log = tmp_path / "in" / "bad.bag"
+    log.parent.mkdir()
+    data = bytearray(tiny_logs["ros1"].read_bytes())
+    data[head.datapos + 50: head.datapos + 250] = np.random.default_rng(0).integers(0, 256, 200, np.uint8).tobytes()
+    log.write_bytes(bytes(data))
+    result = extract([log.parent], tmp_path / "out", ExtractConfig(), workers=1)
+    run = result.runs[0]
+    assert run.status == "done", run.error
+    report = json.loads((Path(run.out_dir) / "extract_report.json").read_text())
+    [hit] = report["damaged"]
+    assert hit["byte_range"][0] == info.pos and hit["byte_range"][1] == head.datapos + head.datasize
+    assert info.start_time <= hit["time_range_ns"][0] <= hit["time_range_ns"][1] < info.end_time
+    assert "LZ4F_decompress" in hit["error"]
+    lost = sum(hit["messages"].values())
+    assert 0 < lost < total / 4
+    assert any("lost in a damaged chunk at bytes" in w for w in report["warnings"])
+    for topic, entry in report["topics"].items():
+        assert entry["messages"] == entry["extracted"] + entry["dropped"]
+        assert entry["reasons"].get("damaged_chunk", 0) == hit["messages"].get(topic, 0)
+    kept = frame_digests(Path(run.out_dir))
+    assert set(kept) <= originals["ros1"]
+    assert len(kept) == len(originals["ros1"]) - hit["messages"].get("/left_camera/image_color/compressed", 0)
+
+
+@pytest.mark.parametrize("workers", [1, 2])
+def test_good_log_beside_a_raising_one_is_extracted(tiny_logs: dict[str, Path], tmp_path: Path,
+                                                    workers: int) -> None:
+    """A log whose reading fails (index damaged) fails alone, for every worker count."""
+    inputs = tmp_path / "in"
+    damage(tiny_logs["ros1"], Case("ros1", "zero_index", 0.0, 64, 1), inputs)
+    (inputs / "good.bag").write_bytes(tiny_logs["ros1"].read_bytes())
+    result = extract([inputs], tmp_path / "out", ExtractConfig(), workers=workers)
+    status = {r.run_id: r.status for r in result.runs}
+    assert status["good"] == "done"
+    [(bad, why)] = result.failed.items()
+    assert "\n" not in why and "Traceback" not in why
+
+
+def test_unexpected_exception_fails_that_log_only(tiny_logs: dict[str, Path], tmp_path: Path,
+                                                  monkeypatch: pytest.MonkeyPatch) -> None:
+    """Not only the project's own errors: any exception inside one log's extraction is that log's failure."""
+    import costmap_data.bags.extract as ex
+
+    inputs = tmp_path / "in"
+    inputs.mkdir()
+    for name in ("a", "b"):
+        (inputs / f"{name}.bag").write_bytes(tiny_logs["ros1"].read_bytes())
+    real = ex._extract_into
+
+    def flaky(source, *args, **kw):  # type: ignore[no-untyped-def]
+        if source.run_id == "a":
+            raise AssertionError("boom inside a library")
+        return real(source, *args, **kw)
+
+    monkeypatch.setattr(ex, "_extract_into", flaky)
+    result = extract([inputs], tmp_path / "out", ExtractConfig(), workers=1)
+    assert [r.status for r in result.runs] == ["failed", "done"]
+    assert "unexpected AssertionError: boom inside a library" in result.failed["a"]
+    assert not list((tmp_path / "out" / "raw").glob(".*"))  # no temporary left behind
+    assert not (tmp_path / "out" / "raw" / "a").exists()
