@@ -36,7 +36,7 @@ lint: install
 
 # The main job end to end on the built-in synthetic world: logs -> shards -> top-down network -> scores -> laps.
 demo: install
-	$(CLI) synth $(DEMO_OUT)/world --runs $(DEMO_RUNS) --duration $(DEMO_SECONDS) $(SYNTH_ARGS)
+	$(CLI) synth --out $(DEMO_OUT)/world --runs $(DEMO_RUNS) --duration $(DEMO_SECONDS) $(SYNTH_ARGS)
 	$(CLI) extract $(DEMO_OUT)/world/bags --out $(DEMO_OUT)/data
 	$(CLI) sync $(DEMO_OUT)/data --survey $(DEMO_OUT)/world/survey/track.geojson \
 		--extrinsics $(DEMO_OUT)/world/rig/extrinsics.yaml
@@ -51,7 +51,7 @@ demo: install
 
 # The paper's comparison: both networks on the same data, scored, compared (does top-down beat image-plane?).
 reproduce: install
-	$(CLI) synth $(REPRO_OUT)/world --runs $(REPRO_RUNS) --duration $(REPRO_SECONDS) $(SYNTH_ARGS)
+	$(CLI) synth --out $(REPRO_OUT)/world --runs $(REPRO_RUNS) --duration $(REPRO_SECONDS) $(SYNTH_ARGS)
 	$(CLI) extract $(REPRO_OUT)/world/bags --out $(REPRO_OUT)/data
 	$(CLI) sync $(REPRO_OUT)/data --survey $(REPRO_OUT)/world/survey/track.geojson \
 		--extrinsics $(REPRO_OUT)/world/rig/extrinsics.yaml

@@ -17,13 +17,14 @@ console = Console(stderr=True, highlight=False)
 out = Console(highlight=False)
 """Standard output, for results a user may pipe (``info --json``, tables)."""
 
-STATE: dict[str, bool] = {"debug": False}
+STATE: dict[str, bool] = {"debug": False, "quiet": False}
 
 F = TypeVar("F", bound=Callable[..., Any])
 
 
 def fail(err: CostmapDataError) -> typer.Exit:
-    """Print ``ERROR: …`` for ``err`` and return the Exit to raise with its exit code."""
+    """Print ``ERROR: …`` for ``err`` and return the Exit to raise with its exit code (also under ``--quiet``)."""
+    console.quiet = False
     console.print(f"[bold red]ERROR:[/bold red] {err.message}", soft_wrap=True)
     return typer.Exit(code=err.exit_code)
 
@@ -36,14 +37,36 @@ def command(fn: F) -> F:
 
     @functools.wraps(fn)
     def wrapper(*args: Any, **kwargs: Any) -> Any:
+        quiet = bool(kwargs.get("quiet")) or STATE["quiet"]
+        console.quiet = quiet  # progress and summaries on stderr are silenced; errors are not (see fail)
+        _configure_logging(quiet)
         try:
             return fn(*args, **kwargs)
         except CostmapDataError as err:
             if STATE["debug"]:
                 raise
             raise fail(err) from err
+        finally:
+            console.quiet = False
 
     return wrapper  # type: ignore[return-value]
+
+
+def _configure_logging(quiet: bool) -> None:
+    """Library code logs through ``logging`` (``costmap_data.*`` loggers); the CLI shows INFO and up on stderr
+    through the console (WARNING and up under ``--quiet``, DEBUG with ``--debug``)."""
+    import logging
+
+    from costmap_data.progress import console_handler
+
+    root = logging.getLogger("costmap_data")
+    for handler in list(root.handlers):
+        if getattr(handler, "_costmap_cli", False):
+            root.removeHandler(handler)
+    handler = console_handler(console)
+    handler._costmap_cli = True  # type: ignore[attr-defined]
+    root.addHandler(handler)
+    root.setLevel(logging.DEBUG if STATE["debug"] else logging.WARNING if quiet else logging.INFO)
 
 
 def parse_size(text: str, what: str = "size") -> tuple[int, int]:

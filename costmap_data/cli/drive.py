@@ -6,7 +6,12 @@ from pathlib import Path
 
 import typer
 
-from costmap_data.cli.common import command, console, out
+from costmap_data.cli._options import Device, Json, Quiet, cfg_option, emit_json, emit_text, shown_default
+from costmap_data.cli.common import command, console
+from costmap_data.progress import StageProgress
+
+M = "costmap_data.control.drive:DriveConfig"
+MPPI = "costmap_data.control.config:MPPIConfig"
 
 
 def _floats(text: str, what: str) -> list[float]:
@@ -21,23 +26,25 @@ def _floats(text: str, what: str) -> list[float]:
 @command
 def drive_command(
     run: Path | None = typer.Argument(None, help="Training run folder (for --costmap model)."),
-    costmap: str = typer.Option("truth", help="Map MPPI plans on: truth or model."),
-    speed: float | None = typer.Option(None, help="Target speed (m/s)."),
-    laps: int | None = typer.Option(None, help="Laps to attempt."),
-    direction: str | None = typer.Option(None, help="ccw or cw."),
+    costmap: str | None = cfg_option(M, "costmap", "truth", "--costmap", help="Map MPPI plans on: truth or model."),
+    speed: float | None = cfg_option(M, "target_speed", "6.0", "--speed", help="Target speed (m/s)."),
+    laps: int | None = cfg_option(M, "laps", "10", "--laps", help="Laps to attempt."),
+    direction: str | None = cfg_option(M, "direction", "ccw", "--direction", help="ccw or cw."),
     sweep: str | None = typer.Option(None, help="Comma-separated target speeds, e.g. 5,6,7,8 (overrides --speed)."),
     directions: str | None = typer.Option(None, help="Comma-separated directions for a sweep, e.g. ccw,cw."),
-    track: Path | None = typer.Option(None, help="Survey to drive on (default: the built-in track)."),
-    world_seed: int | None = typer.Option(None, help="Synth seed of the world the network was trained in."),
-    rollouts: int | None = typer.Option(None, help="MPPI rollouts (AutoRally: 1920)."),
-    horizon: int | None = typer.Option(None, help="MPPI horizon steps (AutoRally: 100)."),
-    device: str | None = typer.Option(None, help="auto, cpu or cuda."),
-    out_dir: Path | None = typer.Option(None, "--out", help="Output folder (default RUN/drive or ./drive)."),
+    track: Path | None = typer.Option(None, help="Survey to drive on. " + shown_default("the built-in track")),
+    world_seed: int | None = cfg_option(M, "world_seed", "0", "--world-seed",
+                                        help="Synth seed of the world the network was trained in."),
+    rollouts: int | None = cfg_option(MPPI, "rollouts", "1920", "--rollouts", help="MPPI rollouts (as AutoRally)."),
+    horizon: int | None = cfg_option(MPPI, "horizon", "100", "--horizon", help="MPPI horizon steps (as AutoRally)."),
+    device: Device = None,
+    out_dir: Path | None = typer.Option(None, "--out", "-o", help="Output folder. "
+                                        + shown_default("RUN/drive or ./drive")),
     config: Path | None = typer.Option(None, help="YAML/TOML DriveConfig file (mppi settings under 'mppi')."),
+    as_json: Json = False,
+    quiet: Quiet = False,
 ) -> None:
     """Drive laps with MPPI on the truth map or a network's maps; write laps.csv, summary.json, a PNG."""
-    from rich.progress import BarColumn, Progress, TaskID, TextColumn
-
     from costmap_data.config import build_config, read_config_file
     from costmap_data.control.drive import DriveConfig, run_drive
     from costmap_data.control.table import write_sweep_summary, write_table
@@ -59,12 +66,10 @@ def drive_command(
             one = build_config(DriveConfig, None, **{**cfg.model_dump(), "target_speed": v, "direction": d})
             name = f"{one.costmap.value}-{one.direction.value}-{v:g}mps"
             folder = root / name if (len(speeds) > 1 or len(dirs) > 1 or out_dir is None) else root
-            with Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.completed}/{task.total}"
-                          " laps"), TextColumn("{task.fields[sim]}"), console=console, transient=True) as bar:
-                task = bar.add_task(f"drive {name}", total=one.laps, sim="")
+            with StageProgress(console, "drive", "laps", transient=True) as bar:
 
-                def progress(done: int, total: int, t: float, task: TaskID = task) -> None:
-                    bar.update(task, completed=done, sim=f"{t:.0f} s simulated")
+                def progress(done: int, total: int, t: float, bar: StageProgress = bar, name: str = name) -> None:
+                    bar.update(name, done, total, extra=f"{t:.0f} s simulated")
 
                 result, s = run_drive(one, run, folder, progress)
             if result is None:
@@ -77,12 +82,16 @@ def drive_command(
         write_sweep_summary(root / "sweep.json", summaries)
         write_table(root / "table1.md", summaries)
         console.print(f"drive: table {root / 'table1.md'}")
+    if as_json:
+        emit_json({"out_dir": root, "summaries": summaries})
 
 
 @command
 def table1_command(
     folders: list[Path] = typer.Argument(..., help="Drive output folders (searched for summary.json)."),
-    out_file: Path | None = typer.Option(None, "--out", help="Also write the Markdown table here."),
+    out_file: Path | None = typer.Option(None, "--out", "-o", help="Also write the Markdown table here."),
+    as_json: Json = False,
+    quiet: Quiet = False,
 ) -> None:
     """The paper's Table 1 (avg lap time and top speed per method, speed, direction) from drive outputs."""
     import json
@@ -96,7 +105,10 @@ def table1_command(
         raise InputError("no summary.json found", path=folders[0], hint="run `costmap-data drive` first")
     summaries = [json.loads(p.read_text(encoding="utf-8")) for p in paths]
     table = table1(summaries)
-    out.print(table, markup=False)
+    if as_json:
+        emit_json({"summaries": {str(p): s for p, s in zip(paths, summaries, strict=True)}, "markdown": table})
+    else:
+        emit_text(table)
     if out_file is not None:
         atomic_write_text(out_file, table)
 

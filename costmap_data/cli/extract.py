@@ -6,6 +6,7 @@ from pathlib import Path
 
 import typer
 
+from costmap_data.cli._options import Quiet
 from costmap_data.cli._topics import (
     CameraInfoTopic,
     CameraTopic,
@@ -18,6 +19,7 @@ from costmap_data.cli._topics import (
     topic_roles,
 )
 from costmap_data.cli.common import command
+from costmap_data.progress import StageProgress
 
 
 def register(app: typer.Typer) -> None:
@@ -49,10 +51,10 @@ def register(app: typer.Typer) -> None:
             help="Exit 0 even if some logs failed. Without it every log is still tried and the good ones are "
             "written, but the exit code is 9 when any failed.",
         ),
+        quiet: Quiet = False,
     ) -> None:
         """Extract camera frames (JPEG bytes kept as logged) and IMU/GPS/odometry/chassis/camera_info series."""
         from rich.markup import escape
-        from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
         from costmap_data.bags.config import ExtractConfig, default_workers
         from costmap_data.bags.discover import discover
@@ -72,19 +74,11 @@ def register(app: typer.Typer) -> None:
             raise ConfigError(f"--workers must be at least 1, got {n_workers}")
         sources = discover(bags)
         console.print(f"extract: {len(sources)} log(s) -> {out / 'raw'} with {n_workers} worker(s)", soft_wrap=True)
-        with Progress(
-            TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
-            console=console, transient=False,
-        ) as bar:
-            tasks = {s.run_id: bar.add_task(escape(s.run_id), total=None) for s in sources}
-
-            def progress(run_id: str, done: int, total: int) -> None:
-                bar.update(tasks[run_id], completed=done, total=max(total, done) or 1)
-
-            result = run_extract(bags, out, config, workers=n_workers, progress=progress, sources=sources)
+        with StageProgress(console, "extract", "msgs") as bar:
+            result = run_extract(bags, out, config, workers=n_workers, progress=bar.update, sources=sources)
             for run in result.runs:
                 if run.status != "done":
-                    bar.update(tasks[run.run_id], completed=1, total=1)
+                    bar.update(run.run_id, 1, 1)
         for run in result.runs:
             if run.status == "failed":
                 console.print(f"[bold red]FAILED[/bold red]  {escape(run.error)}", soft_wrap=True)

@@ -7,6 +7,7 @@ from typing import TYPE_CHECKING
 
 import typer
 
+from costmap_data.cli._options import Quiet
 from costmap_data.cli._topics import (
     CameraInfoTopic,
     CameraTopic,
@@ -46,6 +47,7 @@ def register(app: typer.Typer) -> None:
         chassis_topic: ChassisTopic = None,
         topic_map: TopicMap = None,
         gap_factor: float = typer.Option(5.0, "--gap-factor", help="A gap is a pause > this many median periods."),
+        quiet: Quiet = False,
     ) -> None:
         """Per topic: type, count, rate, time span and gaps; and the topics chosen for each role."""
         import json

@@ -6,25 +6,36 @@ from pathlib import Path
 
 import typer
 
+from costmap_data.cli._options import Json, Quiet, cfg_option, emit_json, shown_default
 from costmap_data.cli.common import command, console, parse_size
+from costmap_data.progress import StageProgress
+
+M = "costmap_data.label.config:LabelConfig"
 
 
 @command
 def label_command(
     data: Path = typer.Argument(..., help="Data folder holding raw/ and synced/ (output of extract + sync)."),
     homography: bool = typer.Option(True, "--homography/--no-homography",
-                                    help="Use the paper's flat-ground homography projection (the default)."),
+                                    help="Use the paper's flat-ground homography projection (the only method)."),
     survey: Path | None = typer.Option(None, help="Survey: GeoJSON, AutoRally boundaries/cost-map .npz or "
-                                       "track_data.txt (default: the built-in track)."),
+                                       "track_data.txt. " + shown_default("the built-in track")),
     camera: Path = typer.Option(..., help="ROS camera_info YAML of the logged camera."),
     extrinsics: Path = typer.Option(..., help="Rig extrinsics YAML (T_base_camera, T_base_imu, T_base_gps)."),
-    input_size: str = typer.Option("640x512", help="Network input size WIDTHxHEIGHT."),
-    td_resolution: float | None = typer.Option(None, help="Top-down target resolution, metres per pixel."),
-    split_by: str | None = typer.Option(None, help="Split unit: run or day."),
-    test_fraction: float | None = typer.Option(None, help="Fraction of runs (or days) held out for test."),
-    val_fraction: float | None = typer.Option(None, help="Fraction of runs (or days) that choose the checkpoint."),
-    workers: int | None = typer.Option(None, help="Parallel processes across runs (default: cores)."),
+    input_size: str | None = cfg_option(M, "input_size", "640x512", "--input-size",
+                                        help="Network input size WIDTHxHEIGHT (targets: a quarter of it)."),
+    td_resolution: float | None = cfg_option(M, "td_resolution", "0.1", "--td-resolution",
+                                             help="Top-down target resolution, metres per pixel."),
+    split_by: str | None = cfg_option(M, "split_by", "run", "--split-by", help="Split unit: run or day."),
+    test_fraction: float | None = cfg_option(M, "test_fraction", "0.2", "--test-fraction",
+                                             help="Fraction of runs (or days) held out for test."),
+    val_fraction: float | None = cfg_option(M, "val_fraction", "0.2", "--val-fraction",
+                                            help="Fraction of runs (or days) that choose the checkpoint."),
+    workers: int | None = cfg_option(M, "workers", "0", "--workers", help="Parallel processes across runs "
+                                     "(0: cores)."),
     config: Path | None = typer.Option(None, help="YAML/TOML file with label settings."),
+    as_json: Json = False,
+    quiet: Quiet = False,
 ) -> None:
     """Label every synced run of DATA into DATA/labeled/<run>/ shards and write DATA/manifest.json."""
     from costmap_data.config import build_config
@@ -34,8 +45,11 @@ def label_command(
 
     if not homography:
         raise ConfigError("only the homography method is implemented; drop --no-homography")
-    w, h = parse_size(input_size, "--input-size")
-    cfg = build_config(LabelConfig, config, input_size=(w, h), output_size=(w // 4, h // 4),
+    sizes = {}
+    if input_size is not None:
+        w, h = parse_size(input_size, "--input-size")
+        sizes = {"input_size": (w, h), "output_size": (w // 4, h // 4)}
+    cfg = build_config(LabelConfig, config, **sizes,
                        td_resolution=td_resolution, split_by=split_by, test_fraction=test_fraction,
                        val_fraction=val_fraction,
                        workers=workers)
@@ -47,11 +61,11 @@ def label_command(
     if not data.is_dir():
         raise ConfigError("data folder not found", path=data, hint="pass the folder given to extract --out")
 
-    def progress(run: str, done: int, total: int) -> None:
-        if done == total:
-            console.print(f"  {run}: {total} frames labelled")
-
-    result = label(LabelInputs(data, survey, camera, extrinsics), cfg, progress)
+    with StageProgress(console, "label", "frames") as bar:
+        result = label(LabelInputs(data, survey, camera, extrinsics), cfg, bar.update)
+    if as_json:
+        emit_json({"manifest": result.manifest, "labelled": result.labelled, "skipped_frames": result.skipped_frames,
+                   "up_to_date": result.up_to_date, "no_op": result.no_op})
     if result.no_op:
         console.print(f"label: nothing to do, {len(result.up_to_date)} run(s) up to date ({result.manifest})")
         return
@@ -64,9 +78,10 @@ def label_command(
 @command
 def show_command(
     data: Path = typer.Argument(..., help="Data folder with labeled/ shards."),
-    out: Path = typer.Option(..., "--out", help="Folder for the PNG sheets."),
-    run: list[str] | None = typer.Option(None, "--run", help="Run id (repeatable; default: all runs)."),
+    out: Path = typer.Option(..., "--out", "-o", help="Folder for the PNG sheets."),
+    run: list[str] | None = typer.Option(None, "--run", help="Run id (repeatable). " + shown_default("all runs")),
     frames: int = typer.Option(4, min=1, help="Sheets per run, evenly spaced."),
+    quiet: Quiet = False,
 ) -> None:
     """Write PNG sheets (camera + projected track | image-plane target | top-down target + FOV)."""
     from costmap_data.label.show import show

@@ -8,6 +8,7 @@ from typing import Any
 
 import typer
 
+from costmap_data.cli._options import Quiet
 from costmap_data.cli.common import command, console, out
 
 PATH_HELP = "A shard file (.h5) or a folder; folders are searched recursively for *.h5 files."
@@ -111,6 +112,7 @@ def register(app: typer.Typer) -> None:
     def inspect_cmd(
         path: Path = typer.Argument(..., help=PATH_HELP),
         as_json: bool = typer.Option(False, "--json", help="Print the descriptions as JSON on stdout."),
+        quiet: Quiet = False,
     ) -> None:
         """Show schema, version, frames, datasets (shape, dtype, chunks, codec, ratio) and provenance."""
         from costmap_data.errors import ShardError
@@ -137,6 +139,7 @@ def register(app: typer.Typer) -> None:
         no_checksums: bool = typer.Option(
             False, "--no-checksums", help="Skip re-reading every dataset to compare its sha256 (metadata only)."
         ),
+        quiet: Quiet = False,
     ) -> None:
         """Check every shard against its JSON Schema, frame counts and recorded checksums; exit non-zero listing
         the problems."""

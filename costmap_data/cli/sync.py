@@ -6,25 +6,35 @@ from pathlib import Path
 
 import typer
 
+from costmap_data.cli._options import Json, Quiet, cfg_option, emit_json
 from costmap_data.cli.common import command, console
+from costmap_data.progress import StageProgress
+
+M = "costmap_data.sync.config:SyncConfig"
 
 
 @command
 def sync_command(
     data: Path = typer.Argument(..., help="Data folder holding raw/ (the output of extract)."),
     survey: Path = typer.Option(..., "--survey", help="Survey of the track: GeoJSON, or synth's OUT/survey/ folder."),
-    camera_offset_ms: float | None = typer.Option(
-        None, "--camera-offset-ms", help="Camera − pose clock offset to remove from the camera stamps (ms)."),
-    max_gap_ms: float | None = typer.Option(
-        None, "--max-gap-ms", help="Frames whose bracketing pose samples are further apart are not usable (ms)."),
+    camera_offset_ms: float | None = cfg_option(
+        M, "camera_offset_ms", "0.0", "--camera-offset-ms",
+        help="Camera − pose clock offset to remove from the camera stamps (ms)."),
+    max_gap_ms: float | None = cfg_option(
+        M, "max_gap_ms", "100.0", "--max-gap-ms",
+        help="Frames whose bracketing pose samples are further apart are not usable (ms)."),
     estimate_offset: bool = typer.Option(
         False, "--estimate-offset", help="Estimate the camera offset from image motion vs the pose yaw."),
     extrinsics: Path | None = typer.Option(
         None, "--extrinsics", help="Rig extrinsics YAML: T_base_gps (antenna lever arm) and T_base_imu."),
-    workers: int | None = typer.Option(None, "--workers", help="Parallel processes across runs."),
+    workers: int | None = cfg_option(M, "workers", "1", "--workers", help="Parallel processes across runs."),
     config: Path | None = typer.Option(None, "--config", help="YAML/TOML/JSON file with sync settings."),
+    as_json: Json = False,
+    quiet: Quiet = False,
 ) -> None:
     """Synchronise every run of DATA/raw into DATA/synced/<run>/ (poses.h5, sync_report.json, sync.png)."""
+    import dataclasses
+
     from costmap_data.config import build_config
     from costmap_data.errors import ConfigError
     from costmap_data.sync.config import SyncConfig
@@ -39,10 +49,11 @@ def sync_command(
     cfg = build_config(SyncConfig, config, survey=survey, extrinsics=extrinsics, camera_offset_ms=camera_offset_ms,
                        max_gap_ms=max_gap_ms, estimate_offset=estimate_offset or None, workers=workers)
 
-    def progress(run: str, done: int, total: int) -> None:
-        console.print(f"  [{done}/{total}] {run}")
-
-    result = sync(data, cfg, progress)
+    with StageProgress(console, "sync", "runs") as bar:
+        result = sync(data, cfg, lambda run, done, total: bar.update("", done, total, extra=run))
+    if as_json:
+        emit_json({"out_dir": result.out_dir, "no_op": result.no_op, "failed": result.failed,
+                   "runs": [dataclasses.asdict(r) for r in result.runs]})
     if result.no_op:
         console.print(f"sync: nothing to do, {len(result.runs)} run(s) up to date in {result.out_dir}")
         return

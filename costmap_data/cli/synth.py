@@ -7,25 +7,35 @@ from typing import Any
 
 import typer
 
+from costmap_data.cli._options import REQUIRED, Quiet, cfg_option, out_folder, shown_default
 from costmap_data.cli.common import command, console, parse_size
+
+M = "costmap_data.sim.synth:SynthConfig"
 
 
 @command
 def synth_command(
-    out_dir: Path = typer.Argument(..., help="Output folder (bags/, survey/, rig/, truth/)."),
-    runs: int | None = typer.Option(None, "--runs", help="Number of runs, one bag each (default 4)."),
-    duration: float | None = typer.Option(None, "--duration", help="Seconds per run (default 30)."),
-    camera_hz: float | None = typer.Option(None, "--camera-hz", help="Camera frame rate in Hz (default 40)."),
-    fmt: str | None = typer.Option(None, "--format", help="ros1 (.bag, lz4), ros2 (sqlite3) or mcap (default ros1)."),
-    seed: int | None = typer.Option(None, "--seed", help="Seed of everything random (default 0)."),
-    track: Path | None = typer.Option(None, "--track", help="Survey to drive on (npz, GeoJSON, cost map)."),
-    image_size: str | None = typer.Option(None, "--image-size", help="Camera image WIDTHxHEIGHT (default 1280x1024)."),
-    workers: int | None = typer.Option(None, "--workers", help="Runs rendered at once (default: all cores)."),
-    camera_offset_ms: float | None = typer.Option(
-        None, "--camera-offset-ms", help="Inject a camera - IMU clock offset (ms) (default 0)."
-    ),
-    jpeg_quality: int | None = typer.Option(None, "--jpeg-quality", help="JPEG quality 10-100 (default 90)."),
+    out_arg: Path | None = typer.Argument(None, metavar="[OUT]", help="Deprecated spelling of --out OUT."),
+    out_opt: Path | None = typer.Option(None, "--out", "-o", help="Output folder (bags/, survey/, rig/, truth/). "
+                                        + REQUIRED, show_default=False),
+    runs: int | None = cfg_option(M, "runs", "4", "--runs", help="Number of runs, one bag each."),
+    duration: float | None = cfg_option(M, "duration_s", "30.0", "--duration", help="Seconds per run."),
+    camera_hz: float | None = cfg_option(M, "camera_hz", "40.0", "--camera-hz", help="Camera frame rate in Hz."),
+    fmt: str | None = cfg_option(M, "format", "ros1", "--format", help="ros1 (.bag, lz4), ros2 (sqlite3) or mcap."),
+    seed: int | None = cfg_option(M, "seed", "0", "--seed", help="Seed of everything random."),
+    track: Path | None = typer.Option(None, "--track", help="Survey to drive on (npz, GeoJSON, cost map). "
+                                      + shown_default("the built-in track")),
+    tracks: str | None = cfg_option(M, "tracks", "builtin", "--tracks", help="builtin: every run on one track "
+                                    "(--track or the built-in); random: a procedural track per run, surveys in "
+                                    "OUT/survey/<run>/."),
+    image_size: str | None = cfg_option(M, "image_size", "1280x1024", "--image-size",
+                                        help="Camera image WIDTHxHEIGHT."),
+    workers: int | None = cfg_option(M, "workers", "0", "--workers", help="Runs rendered at once (0: all cores)."),
+    camera_offset_ms: float | None = cfg_option(M, "camera_offset_ms", "0.0", "--camera-offset-ms",
+                                                help="Inject a camera - IMU clock offset (ms)."),
+    jpeg_quality: int | None = cfg_option(M, "jpeg_quality", "90", "--jpeg-quality", help="JPEG quality 10-100."),
     config: Path | None = typer.Option(None, "--config", help="YAML/TOML/JSON file with SynthConfig fields."),
+    quiet: Quiet = False,
 ) -> None:
     """Drive a simulated 1:5 car around a surveyed track and log it as real ROS bags, with the ground truth."""
     from rich.progress import (
@@ -41,9 +51,11 @@ def synth_command(
     from costmap_data.config import build_config
     from costmap_data.sim.synth import SynthConfig, SynthProgress, synth
 
+    out_dir = out_folder(out_opt, out_arg, "synth")
+
     cfg = build_config(
         SynthConfig, config, runs=runs, duration_s=duration, camera_hz=camera_hz, format=fmt, seed=seed,
-        track=track, image_size=parse_size(image_size, "--image-size") if image_size else None, workers=workers,
+        track=track, tracks=tracks, image_size=parse_size(image_size, "--image-size") if image_size else None, workers=workers,
         camera_offset_ms=camera_offset_ms, jpeg_quality=jpeg_quality,
     )
     columns = (TextColumn("{task.description:<24}"), TextColumn("{task.fields[phase]:<8}"), BarColumn(),

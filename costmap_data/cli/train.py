@@ -3,11 +3,14 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
 
 import typer
 
+from costmap_data.cli._options import REQUIRED, Device, Json, Quiet, cfg_option, emit_json, shown_default
 from costmap_data.cli.common import command, console, out
+from costmap_data.progress import StageProgress
+
+M = "costmap_data.train.config:TrainConfig"
 
 
 def _describe(preset: str | None, target: str | None) -> None:
@@ -36,17 +39,22 @@ def _describe(preset: str | None, target: str | None) -> None:
 @command
 def train_command(
     data: Path | None = typer.Argument(None, help="Labelled DATA folder (with manifest.json)."),
-    target: str | None = typer.Option(None, "--target", help="topdown or imageplane (default topdown)."),
-    run: Path | None = typer.Option(None, "--out", help="Run folder to write (config, checkpoints, metrics, tb/)."),
-    preset: str | None = typer.Option(None, "--preset", help="paper (GPU), demo (CPU minutes) or tiny (default demo)."),
-    iterations: int | None = typer.Option(None, "--iterations", help="Optimiser steps (default: the preset's)."),
-    batch_size: int | None = typer.Option(None, "--batch-size", help="Frames per step and process (default 10)."),
-    lr: float | None = typer.Option(None, "--lr", help="Adam learning rate (default 1e-3)."),
-    device: str | None = typer.Option(None, "--device", help="auto, cpu or cuda (default auto)."),
-    workers: int | None = typer.Option(None, "--workers", help="DataLoader workers per process (default 2)."),
+    target: str | None = cfg_option(M, "target", "topdown", "--target", help="topdown or imageplane."),
+    run: Path | None = typer.Option(None, "--out", "-o", help="Run folder to write (config, checkpoints, metrics, "
+                                    "tb/). " + REQUIRED + " (except with --describe)",
+                                    show_default=False),
+    preset: str | None = cfg_option(M, "preset", "demo", "--preset", help="paper (GPU), demo (CPU minutes) or tiny."),
+    iterations: int | None = typer.Option(None, "--iterations", help="Optimiser steps. " + shown_default("the "
+                                          "preset's")),
+    batch_size: int | None = cfg_option(M, "batch_size", "10", "--batch-size", help="Frames per step and process."),
+    lr: float | None = cfg_option(M, "lr", "0.001", "--lr", help="Adam learning rate."),
+    device: Device = None,
+    workers: int | None = cfg_option(M, "workers", "2", "--workers", help="DataLoader workers per process."),
     resume: bool = typer.Option(False, "--resume", help="Continue the run in --out from checkpoints/last.pt."),
     config: Path | None = typer.Option(None, "--config", help="YAML/TOML/JSON file with TrainConfig fields."),
     describe: bool = typer.Option(False, "--describe", help="Print parameters, FLOPs and frame rates; no training."),
+    as_json: Json = False,
+    quiet: Quiet = False,
 ) -> None:
     """Train a cost-map network (L1 over the loss mask, Adam); under torchrun, DistributedDataParallel."""
     from costmap_data.errors import ConfigError
@@ -61,15 +69,6 @@ def train_command(
     if data is None or run is None:
         raise ConfigError("train needs a DATA folder and --out RUN", hint="costmap-data train DATA --out RUN")
 
-    from rich.progress import (
-        BarColumn,
-        MofNCompleteColumn,
-        Progress,
-        TextColumn,
-        TimeElapsedColumn,
-        TimeRemainingColumn,
-    )
-
     from costmap_data.config import build_config
     from costmap_data.train.config import TrainConfig
     from costmap_data.train.loop import ProgressEvent, dist_from_env, train
@@ -77,21 +76,21 @@ def train_command(
     cfg = build_config(TrainConfig, config, target=target, preset=preset, iterations=iterations,
                        batch_size=batch_size, lr=lr, device=device, workers=workers)
     dist = dist_from_env()
-    columns = (TextColumn("train {task.fields[what]}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
-               TimeRemainingColumn(), TextColumn("loss {task.fields[loss]}  {task.fields[ips]}  {task.fields[score]}"))
-    with Progress(*columns, console=console, transient=False, disable=not dist.main) as bar:
-        task: dict[str, Any] = {}
+    console.quiet = console.quiet or not dist.main  # one process of a torchrun job talks
+    with StageProgress(console, "train", "steps") as bar:
+        state: dict[str, str] = {"val": ""}
 
         def show(e: ProgressEvent) -> None:
-            if "id" not in task:
-                task["id"] = bar.add_task("train", total=e.total, completed=e.step - 1, what=cfg.target.value,
-                                          loss="", ips="", score="")
             if e.phase == "val":
-                bar.update(task["id"], score=f"val score {e.score:.3f}")
-            else:
-                bar.update(task["id"], completed=e.step, loss=f"{e.loss:.4f}", ips=f"{e.images_per_s:.1f} img/s")
+                state["val"] = f", val score {e.score:.3f}"
+            bar.update(cfg.target.value, e.step, e.total,
+                       extra=f"loss {e.loss:.4f}, {e.images_per_s:.1f} img/s{state['val']}")
 
         result = train(data, run, cfg, resume=resume, progress=show)
+    if as_json and dist.main:
+        emit_json({"run": run, "skipped": result.skipped, "steps": result.steps, "start_step": result.start_step,
+                   "last_loss": result.last_loss, "best_score": result.best_score, "best_step": result.best_step,
+                   "last_score": result.last_score, "world_size": result.world_size})
     if dist.main and result.skipped:
         score = f", best val score {result.best_score:.4f} at step {result.best_step}" if result.best_score else ""
         console.print(f"up to date: {run} already holds this run ({result.steps} steps{score}); "

@@ -12,7 +12,7 @@ from costmap_data.cli.main import app
 def test_synth_command_writes_a_world_and_repeats_as_a_noop(tmp_path: Path) -> None:
     runner = CliRunner()
     out = tmp_path / "w"
-    args = ["synth", str(out), "--runs", "1", "--duration", "1", "--camera-hz", "20", "--format", "mcap",
+    args = ["synth", "--out", str(out), "--runs", "1", "--duration", "1", "--camera-hz", "20", "--format", "mcap",
             "--seed", "3", "--image-size", "320x256", "--workers", "1"]
     res = runner.invoke(app, args)
     assert res.exit_code == 0, res.output
