@@ -12,7 +12,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -25,26 +25,23 @@ from costmap_data.evaluate.figures import (
     save_png,
 )
 
+if TYPE_CHECKING:
+    from costmap_data.label.dataset import LabeledFrame
+
 ROW_HEIGHT = 256
 
 
-def _frame(ref: Any) -> dict[str, Any]:
-    from costmap_data.evaluate.evaluate import frame_pose
-    from costmap_data.shards.reader import open_shard
+def _frame(ref: Any) -> LabeledFrame:
+    from costmap_data.label.dataset import open_labeled
 
-    with open_shard(ref.path, "costmap-data/labeled") as shard:
-        i = ref.index
-        keys = ("topdown", "topdown_score_mask", "imageplane", "imageplane_score_mask", "img_H_map")
-        d: dict[str, Any] = {k: np.asarray(shard[k][i]) for k in keys}
-        d["image"] = np.asarray(shard["image"][i], np.uint8)
-        d["pose"] = frame_pose(shard, i)
-    return d
+    with open_labeled(ref.path) as shard:
+        return shard.frame(ref.index)
 
 
-def _input_panel(predictor: Any, d: Mapping[str, Any]) -> np.ndarray:
+def _input_panel(predictor: Any, d: LabeledFrame) -> np.ndarray:
     import cv2
 
-    img = predictor.decode([d["image"]])[0]
+    img = predictor.decode([d.image])[0]
     scale = ROW_HEIGHT / img.shape[0]
     return cv2.resize(img, (int(round(img.shape[1] * scale)), ROW_HEIGHT), interpolation=cv2.INTER_AREA)
 
@@ -55,12 +52,12 @@ def frame_grid(path: Path, predictor: Any, picks: Mapping[str, Any], reprojector
     t = predictor.target
     for name, ref in picks.items():
         d = _frame(ref)
-        pred = predictor.predict_encoded([d["image"]])[0]
+        pred = predictor.predict_encoded([d.image])[0]
         rows.append([
             label(_input_panel(predictor, d), f"{name}: {ref.run} #{ref.index} score {ref.score:.3f}"),
-            label(cost_image(d[t], ROW_HEIGHT), f"truth ({t})"),
+            label(cost_image(d.target(t), ROW_HEIGHT), f"truth ({t})"),
             label(cost_image(pred, ROW_HEIGHT), "prediction"),
-            label(error_image(pred, d[t], d[f"{t}_score_mask"], ROW_HEIGHT), "|error| on track"),
+            label(error_image(pred, d.target(t), d.score_mask(t), ROW_HEIGHT), "|error| on track"),
         ])
     return save_png(path, hstack_rows(rows))
 
@@ -68,12 +65,12 @@ def frame_grid(path: Path, predictor: Any, picks: Mapping[str, Any], reprojector
 def reprojection_figure(path: Path, predictor: Any, ref: Any, reprojector: Any) -> Path:
     """The paper's reprojection comparison for one frame."""
     d = _frame(ref)
-    pred = predictor.predict_encoded([d["image"]])[0]
+    pred = predictor.predict_encoded([d.image])[0]
     if predictor.target == "imageplane":
-        ip, ip_name, td, td_name = pred, "image-plane prediction", d["topdown"], "top-down truth"
+        ip, ip_name, td, td_name = pred, "image-plane prediction", d.topdown, "top-down truth"
     else:
-        ip, ip_name, td, td_name = d["imageplane"], "image-plane truth", pred, "top-down prediction"
-    projected, covered = reprojector.project(ip, d["img_H_map"], d["pose"])
+        ip, ip_name, td, td_name = d.imageplane, "image-plane truth", pred, "top-down prediction"
+    projected, covered = reprojector.project(ip, d.img_H_map, d.map_T_base)
     row = [
         label(_input_panel(predictor, d), f"{ref.run} #{ref.index}"),
         label(cost_image(ip, ROW_HEIGHT), ip_name),

@@ -1,0 +1,299 @@
+"""The typed reader of the labelled data set: the one place (with the writer, ``label/label.py``) that spells its
+column names and root attributes.
+
+- :class:`LabeledAttrs`: a shard's root attributes (grid, camera, sizes) as typed values.
+- :class:`LabeledShard`: one open ``costmap-data/labeled`` shard; reads targets, masks, images, poses and
+  kinematics by row (``target``, ``score_mask``, ``loss_mask``, ``encoded_image``, ``pose`` ...), and whole frames
+  (:meth:`LabeledShard.frame` -> :class:`LabeledFrame`).
+- :func:`split_frames`: "the frames of a split" of a DATA folder through the typed :class:`Manifest`.
+
+Arrays come back exactly as stored (targets float16, masks uint8) unless a method says otherwise, so consumers
+that convert (``astype(np.float32)``, ``astype(bool)``) get the same bits as reading the file directly.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from costmap_data.errors import InputError
+from costmap_data.shards.layout import LABELED
+from costmap_data.types import F64
+
+if TYPE_CHECKING:
+    from costmap_data.geometry.camera import CameraModel
+    from costmap_data.geometry.topdown import TopdownGrid
+    from costmap_data.label.manifest import Manifest
+    from costmap_data.shards.reader import Shard
+
+TARGETS = ("topdown", "imageplane")
+"""The two targets a labelled frame carries (each with loss mask, score mask and known mask)."""
+IMAGE = "image"
+"""Encoded camera frame (vlen uint8: the logged JPEG or PNG bytes)."""
+
+
+def loss_mask_column(target: str) -> str:
+    """Name of ``target``'s loss mask (the track plus a band: pixels the loss is taken over)."""
+    return f"{_target(target)}_loss_mask"
+
+
+def score_mask_column(target: str) -> str:
+    """Name of ``target``'s score mask (track pixels: ground truth not white)."""
+    return f"{_target(target)}_score_mask"
+
+
+def known_column(target: str) -> str:
+    """Name of ``target``'s known mask (pixels whose ground point the survey's cost map covers)."""
+    return f"{_target(target)}_known"
+
+
+def _target(target: str) -> str:
+    t = str(getattr(target, "value", target))
+    if t not in TARGETS:
+        raise ValueError(f"unknown target {t!r}; expected one of {TARGETS}")
+    return t
+
+
+def _size(attrs: dict[str, Any], key: str, path: Path) -> tuple[int, int]:
+    try:
+        w, h = (int(v) for v in attrs[key])
+    except (KeyError, TypeError, ValueError) as err:
+        raise InputError(f"labelled shard root attribute {key!r} is not [width, height]: {err}", path=path,
+                         hint="re-run costmap-data label") from err
+    return w, h
+
+
+@dataclass(frozen=True)
+class LabeledAttrs:
+    """Root attributes of a labelled shard (docs/ARCHITECTURE.md, "labeled"; ``labeled.schema.json``)."""
+
+    run: str
+    input_size: tuple[int, int]
+    """Network input (width, height): the size ``img_H_map`` and ``camera_K`` refer to."""
+    output_size: tuple[int, int]
+    """Image-plane target (width, height)."""
+    td_size: tuple[int, int]
+    """Top-down target (width, height); shards without it use ``output_size``."""
+    td_resolution: float
+    """Top-down grid resolution, m per pixel."""
+    camera_K: F64 | None
+    """(3, 3) intrinsics at ``input_size``."""
+    camera_D: F64 | None
+    """Plumb-bob distortion (k1, k2, p1, p2, k3)."""
+    camera_size: tuple[int, int] | None
+    """Full camera resolution (width, height)."""
+    base_T_camera: F64 | None
+    """(4, 4) camera optical frame -> base_link."""
+    survey: str
+    """Path of the survey the targets were built from, or ``builtin``."""
+
+    @classmethod
+    def from_attrs(cls, attrs: dict[str, Any], path: Path) -> LabeledAttrs:
+        """Typed view of a shard's plain-Python root attributes."""
+        output = _size(attrs, "output_size", path)
+        return cls(
+            run=str(attrs.get("run", "")),
+            input_size=_size(attrs, "input_size", path),
+            output_size=output,
+            td_size=_size(attrs, "td_size", path) if "td_size" in attrs else output,
+            td_resolution=float(attrs.get("td_resolution", 0.1)),
+            camera_K=np.asarray(attrs["camera_K"]) if "camera_K" in attrs else None,
+            camera_D=np.asarray(attrs["camera_D"]) if "camera_D" in attrs else None,
+            camera_size=_size(attrs, "camera_size", path) if "camera_size" in attrs else None,
+            base_T_camera=np.asarray(attrs["base_T_camera"], np.float64) if "base_T_camera" in attrs else None,
+            survey=str(attrs.get("survey", "builtin")),
+        )
+
+    def topdown_grid(self) -> TopdownGrid:
+        """The top-down grid of the targets."""
+        from costmap_data.geometry.topdown import TopdownGrid
+
+        return TopdownGrid(self.td_size[0], self.td_size[1], self.td_resolution)
+
+    def input_camera(self, path: Path | None = None) -> CameraModel:
+        """The camera model at the network input size (``camera_K``, ``camera_D``)."""
+        from costmap_data.geometry.camera import CameraModel
+
+        K, D = self.camera_K, self.camera_D
+        if K is None or D is None:
+            raise InputError("labelled shard has no camera_K/camera_D root attributes", path=path,
+                             hint="re-run costmap-data label")
+        return CameraModel(width=self.input_size[0], height=self.input_size[1], K=np.asarray(K, np.float64),
+                           D=np.asarray(D, np.float64))
+
+
+@dataclass
+class LabeledFrame:
+    """Everything of one labelled frame, as stored (targets float16, masks uint8)."""
+
+    run: str
+    path: Path
+    index: int
+    image: np.ndarray
+    """Encoded bytes as a uint8 array."""
+    topdown: np.ndarray
+    topdown_score_mask: np.ndarray
+    imageplane: np.ndarray
+    imageplane_score_mask: np.ndarray
+    img_H_map: F64
+    map_T_base: F64
+    """(4, 4) pose of base_link in the map."""
+
+    def target(self, target: str) -> np.ndarray:
+        """The (H, W) target ``topdown`` or ``imageplane``."""
+        return self.topdown if _target(target) == "topdown" else self.imageplane
+
+    def score_mask(self, target: str) -> np.ndarray:
+        """The (H, W) score mask of ``target`` (uint8)."""
+        return self.topdown_score_mask if _target(target) == "topdown" else self.imageplane_score_mask
+
+
+class LabeledShard:
+    """One open ``costmap-data/labeled`` shard; rows are frames. Holds a fork-safe :class:`Shard`."""
+
+    def __init__(self, shard: Shard) -> None:
+        self.shard = shard
+        self.path = shard.path
+        self.frames = int(shard.frames)
+        self.attrs = LabeledAttrs.from_attrs(shard.attrs, shard.path)
+
+    @classmethod
+    def open(cls, path: Path | str) -> LabeledShard:
+        """Open and validate ``path`` (schema ``costmap-data/labeled``); close with :meth:`close`."""
+        from costmap_data.shards.reader import open_shard
+
+        return cls(open_shard(Path(path), LABELED))
+
+    def close(self) -> None:
+        self.shard.close()
+
+    def __enter__(self) -> LabeledShard:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def require(self, target: str, shape: tuple[int, int] | None = None) -> None:
+        """Raise :class:`InputError` unless the shard has ``target``, its masks and images (of ``shape`` (H, W))."""
+        names = [_target(target), loss_mask_column(target), score_mask_column(target), IMAGE]
+        missing = [n for n in names if n not in self.shard]
+        if missing:
+            raise InputError(f"labelled shard lacks {missing}", path=self.path, hint="re-run costmap-data label")
+        found = tuple(self.shard[_target(target)].shape[1:])
+        if shape is not None and found != shape:
+            raise InputError(f"{target} frames are {found}, expected {shape}", path=self.path,
+                             hint=f"label with output_size {shape[1]}x{shape[0]}")
+
+    # ---------------------------------------------------------------- per row, as stored
+    def encoded_image(self, row: int) -> np.ndarray:
+        """The encoded frame ``row`` as a uint8 array."""
+        return np.asarray(self.shard[IMAGE][row], np.uint8)
+
+    def image_bytes(self, row: int) -> bytes:
+        """The encoded frame ``row`` as bytes."""
+        return bytes(self.shard.read(IMAGE, row))
+
+    def target_row(self, target: str, row: int) -> np.ndarray:
+        """(H, W) target ``row`` as stored (float16)."""
+        return np.asarray(self.shard[_target(target)][row])
+
+    def score_mask_row(self, target: str, row: int) -> np.ndarray:
+        """(H, W) score mask ``row`` as stored (uint8)."""
+        return np.asarray(self.shard[score_mask_column(target)][row])
+
+    def loss_mask_row(self, target: str, row: int) -> np.ndarray:
+        """(H, W) loss mask ``row`` as stored (uint8)."""
+        return np.asarray(self.shard[loss_mask_column(target)][row])
+
+    def img_H_map(self, row: int) -> F64:
+        """(3, 3) homography map ground (x, y, 1) -> input-size pixels of frame ``row``."""
+        return np.asarray(self.shard["img_H_map"][row])
+
+    def pose(self, row: int) -> F64:
+        """``map_T_base`` (4, 4) of frame ``row``."""
+        from costmap_data.geometry.rotations import pose_matrix
+
+        return pose_matrix(self.shard["position"][row], self.shard["quaternion"][row])
+
+    # ---------------------------------------------------------------- batches of rows
+    def targets(self, target: str, rows: Sequence[int]) -> np.ndarray:
+        """(N, H, W) float32 targets of ``rows``."""
+        ds = self.shard[_target(target)]
+        return np.stack([ds[i] for i in rows]).astype(np.float32)
+
+    def score_masks(self, target: str, rows: Sequence[int]) -> np.ndarray:
+        """(N, H, W) bool score masks of ``rows``."""
+        ds = self.shard[score_mask_column(target)]
+        return np.stack([ds[i] for i in rows]).astype(bool)
+
+    def encoded_images(self, rows: Sequence[int]) -> list[np.ndarray]:
+        """Encoded frames of ``rows`` (uint8 arrays)."""
+        return [self.encoded_image(i) for i in rows]
+
+    def velocity_body(self, rows: Sequence[int]) -> F64:
+        """(N, 2) body-frame velocity (vx forward, vy left), m/s."""
+        ds = self.shard["velocity_body"]
+        return np.stack([ds[i] for i in rows])
+
+    def yaw_rate(self, rows: Sequence[int]) -> F64:
+        """(N,) yaw rate, rad/s."""
+        ds = self.shard["yaw_rate"]
+        return np.array([ds[i] for i in rows])
+
+    def frame(self, row: int) -> LabeledFrame:
+        """Everything of frame ``row`` the figures and ``show`` draw."""
+        return LabeledFrame(
+            run=self.attrs.run, path=self.path, index=row, image=self.encoded_image(row),
+            topdown=self.target_row("topdown", row), topdown_score_mask=self.score_mask_row("topdown", row),
+            imageplane=self.target_row("imageplane", row),
+            imageplane_score_mask=self.score_mask_row("imageplane", row),
+            img_H_map=self.img_H_map(row), map_T_base=self.pose(row))
+
+
+@contextmanager
+def open_labeled(path: Path | str) -> Iterator[LabeledShard]:
+    """``with open_labeled(path) as shard:`` a :class:`LabeledShard` closed on exit."""
+    shard = LabeledShard.open(path)
+    try:
+        yield shard
+    finally:
+        shard.close()
+
+
+@dataclass(frozen=True)
+class FrameRef:
+    """Where one labelled frame lives: its run, shard and row."""
+
+    run: str
+    path: Path
+    index: int
+
+
+def split_frames(manifest: Manifest, split: str) -> list[FrameRef]:
+    """Every frame of the runs of ``split``, in manifest order; raises :class:`InputError` for a missing shard."""
+    refs: list[FrameRef] = []
+    for run in manifest.splits.get(str(getattr(split, "value", split)), []):
+        entry = manifest.runs.get(run)
+        if entry is None:
+            raise InputError(f"split lists run {run!r} that is not in 'runs'", path=manifest.path,
+                             hint="re-run costmap-data label")
+        for rel in entry.get("shards", []):
+            path = manifest.path.parent / rel
+            if not path.is_file():
+                raise InputError("shard listed in the manifest is missing", path=path,
+                                 hint="re-run `costmap-data label`")
+            with open_labeled(path) as shard:
+                refs.extend(FrameRef(run, path, i) for i in range(shard.frames))
+    return refs
+
+
+def read_frame(ref: FrameRef) -> LabeledFrame:
+    """Open the shard of ``ref`` and read its frame."""
+    with open_labeled(ref.path) as shard:
+        frame = shard.frame(ref.index)
+    return LabeledFrame(**{**frame.__dict__, "run": ref.run})
