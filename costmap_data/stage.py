@@ -24,7 +24,12 @@ of every input: path (relative to the output folder), size and modification time
 every file under it, temporaries excluded). That is cheap for multi-GB bags; pass ``hash_inputs=True`` to use
 content sha256 instead (then a ``touch`` does not trigger a rerun). A changed fingerprint starts the stage
 afresh: the items finished under the old fingerprint are not trusted. ``stage.json`` is rewritten atomically
-under a file lock, so worker processes of one stage may mark items concurrently.
+under a file lock, so worker processes of one stage may mark items concurrently; the lock file is removed again
+when it is released, so a finished stage leaves none.
+
+:func:`output_lock` guards a whole output folder for one run of a stage: a second run into the same folder is
+refused with "FOLDER is being written by process N (stage) since ..."; the lock of a process that died (killed,
+crashed) is taken over; a clean finish removes it.
 """
 
 from __future__ import annotations
@@ -32,7 +37,9 @@ from __future__ import annotations
 import fcntl
 import hashlib
 import json
+import logging
 import os
+import socket
 import time
 from collections.abc import Iterator, Mapping, Sequence
 from contextlib import contextmanager
@@ -41,11 +48,19 @@ from typing import Any
 
 from costmap_data import __version__
 from costmap_data.config import StageConfig
-from costmap_data.errors import InputError
+from costmap_data.errors import CostmapDataError, InputError
 from costmap_data.io import atomic_write_json, sha256_tree
 
 STAGE_FILE = "stage.json"
 LOCK_FILE = ".stage.json.lock"
+OUTPUT_LOCK = ".costmap-data.lock"
+log = logging.getLogger(__name__)
+
+
+class OutputBusyError(CostmapDataError):
+    """Another run of a stage is writing the same output folder."""
+
+    exit_code = 10
 
 
 def config_json(config: StageConfig | Mapping[str, Any]) -> str:
@@ -56,7 +71,7 @@ def config_json(config: StageConfig | Mapping[str, Any]) -> str:
 
 
 def _ignored(name: str) -> bool:
-    return name.endswith(".tmp") or name == LOCK_FILE
+    return name.endswith(".tmp") or name in (LOCK_FILE, OUTPUT_LOCK)
 
 
 def input_identity(
@@ -196,28 +211,25 @@ class StageRun:
     @contextmanager
     def _locked(self) -> Iterator[dict[str, Any]]:
         self.out_dir.mkdir(parents=True, exist_ok=True)
-        with open(self.out_dir / LOCK_FILE, "a+") as lock:
-            fcntl.flock(lock.fileno(), fcntl.LOCK_EX)
-            try:
-                current = self._load()
-                if not self._same(current) or current is None:
-                    current = {
-                        "stage": self.stage,
-                        "fingerprint": self.fingerprint,
-                        "package_version": __version__,
-                        "config": json.loads(self.config_json),
-                        "inputs": self.inputs,
-                        "complete": False,
-                        "items": {},
-                        "summary": None,
-                        "started_ns": time.time_ns(),
-                        "finished_ns": None,
-                    }
-                yield current
-                atomic_write_json(self.path, current)
-                self.previous = current
-            finally:
-                fcntl.flock(lock.fileno(), fcntl.LOCK_UN)
+        with _file_lock(self.out_dir / LOCK_FILE, blocking=True) as fd:
+            assert fd is not None
+            current = self._load()
+            if not self._same(current) or current is None:
+                current = {
+                    "stage": self.stage,
+                    "fingerprint": self.fingerprint,
+                    "package_version": __version__,
+                    "config": json.loads(self.config_json),
+                    "inputs": self.inputs,
+                    "complete": False,
+                    "items": {},
+                    "summary": None,
+                    "started_ns": time.time_ns(),
+                    "finished_ns": None,
+                }
+            yield current
+            atomic_write_json(self.path, current)
+            self.previous = current
 
     def _relative(self, p: Path | str) -> str:
         p = Path(p)
@@ -243,3 +255,96 @@ class StageRun:
             rec["complete"] = True
             rec["summary"] = dict(summary) if summary is not None else None
             rec["finished_ns"] = time.time_ns()
+
+
+# ---------------------------------------------------------------------------------------------- locks
+@contextmanager
+def _file_lock(path: Path, *, blocking: bool) -> Iterator[int | None]:
+    """``flock`` on ``path`` (created if missing), removed again on release; yields the fd, or ``None`` when
+    not ``blocking`` and another process holds it.
+
+    The kernel drops a dead process's flock, so a lock file left by a killed process is free to take. After
+    locking, the path must still name the locked file (a releaser may have unlinked it meanwhile): else retry.
+    """
+    while True:
+        fd = os.open(path, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o666)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | (0 if blocking else fcntl.LOCK_NB))
+        except BlockingIOError:
+            os.close(fd)
+            yield None
+            return
+        try:
+            same = os.stat(path).st_ino == os.fstat(fd).st_ino
+        except FileNotFoundError:
+            same = False
+        if same:
+            break
+        os.close(fd)
+    try:
+        yield fd
+    finally:
+        try:
+            os.unlink(path)
+        except FileNotFoundError:  # pragma: no cover - removed by hand
+            pass
+        os.close(fd)
+
+
+_HELD: dict[str, int] = {}
+
+
+def _holder(path: Path) -> dict[str, Any]:
+    try:
+        data = json.loads(path.read_text(encoding="utf-8") or "{}")
+    except (OSError, ValueError):
+        return {}
+    return data if isinstance(data, dict) else {}
+
+
+def _since(ns: Any) -> str:
+    try:
+        return time.strftime("%Y-%m-%d %H:%M:%S UTC", time.gmtime(int(ns) / 1e9))
+    except (TypeError, ValueError, OverflowError):
+        return "an unknown time"
+
+
+@contextmanager
+def output_lock(folder: Path | str, stage: str) -> Iterator[None]:
+    """Hold ``folder/.costmap-data.lock`` while a stage writes ``folder`` (re-entrant within one process).
+
+    Raises :class:`OutputBusyError` when a live process holds it. A lock left by a dead process is taken over
+    (with a warning); a clean finish or an exception removes it.
+    """
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    path = folder / OUTPUT_LOCK
+    key = str(path.resolve())
+    if key in _HELD:
+        _HELD[key] += 1
+        try:
+            yield
+        finally:
+            _HELD[key] -= 1
+        return
+    with _file_lock(path, blocking=False) as fd:
+        if fd is None:
+            who = _holder(path)
+            pid = who.get("pid", "?")
+            raise OutputBusyError(
+                f"is being written by process {pid} ({who.get('stage', 'a stage')}, on {who.get('host', '?')}) "
+                f"since {_since(who.get('since_ns'))}",
+                path=folder, hint="wait for it to finish; two runs writing one folder would mix their outputs",
+            )
+        old = _holder(path)
+        if old.get("pid") not in (None, os.getpid()):
+            log.warning("%s: taking over the lock of process %s (%s since %s), which is no longer running",
+                        folder, old.get("pid"), old.get("stage", "?"), _since(old.get("since_ns")))
+        info = {"pid": os.getpid(), "stage": stage, "host": socket.gethostname(), "since_ns": time.time_ns()}
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, (json.dumps(info) + "\n").encode(), 0)
+        _HELD[key] = 1
+        try:
+            yield
+        finally:
+            del _HELD[key]

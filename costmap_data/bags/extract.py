@@ -366,11 +366,18 @@ def extract(inputs: Sequence[Path], out: Path, config: ExtractConfig, *, workers
     Raises :class:`~costmap_data.errors.InputError` when an input does not exist (before any work); logs that
     fail are reported in the result (``ExtractResult.failed``), the others are written.
     """
+    from costmap_data.stage import output_lock
+
     sources = list(sources) if sources is not None else discover(inputs)
     raw_dir = Path(out) / "raw"
-    raw_dir.mkdir(parents=True, exist_ok=True)
-    if workers <= 1 or len(sources) <= 1:
-        return ExtractResult([extract_bag(s, raw_dir, config, progress) for s in sources])
+    with output_lock(raw_dir, STAGE):  # a second extract into the same folder is refused
+        if workers <= 1 or len(sources) <= 1:
+            return ExtractResult([extract_bag(s, raw_dir, config, progress) for s in sources])
+        return _extract_pool(sources, raw_dir, config, workers, progress)
+
+
+def _extract_pool(sources: list[BagSource], raw_dir: Path, config: ExtractConfig, workers: int,
+                  progress: ProgressFn | None) -> ExtractResult:
     import multiprocessing
 
     with multiprocessing.Manager() as manager:

@@ -22,8 +22,9 @@ from typing import Any
 
 import numpy as np
 
-from costmap_data.errors import CostmapDataError, InputError, StageFailed
+from costmap_data.errors import CostmapDataError, InputError, StageFailed, SyncError
 from costmap_data.geometry.rotations import quat_conjugate, quat_rotate, rpy_from_quat
+from costmap_data.stage import output_lock
 from costmap_data.sync.config import SyncConfig
 from costmap_data.sync.flags import REASONS, bracket_gap, camera_time_jumps, histogram, nearest_status, reasons
 from costmap_data.sync.inputs import RawRun, RigInfo, SurveyInfo, load_raw_run, load_rig_info, load_survey_info
@@ -231,17 +232,25 @@ def _run_one(args: tuple[Path, Path, SyncConfig, SurveyInfo, RigInfo], raise_err
     from costmap_data.stage import StageRun
 
     raw_dir, out_dir, config, survey, rig = args
+    for leftover in out_dir.glob(".*.tmp"):  # of a killed earlier sync of this run (the stage lock is held)
+        leftover.unlink(missing_ok=True)
     inputs = [raw_dir, survey.source or config.survey] + ([config.extrinsics] if config.extrinsics is not None else [])
-    record = StageRun(out_dir, STAGE, _fingerprint_config(config), inputs)
-    if record.up_to_date:
-        return RunReport(run=raw_dir.name, status="skipped")
     try:
+        record = StageRun(out_dir, STAGE, _fingerprint_config(config), inputs)
+        if record.up_to_date:
+            return RunReport(run=raw_dir.name, status="skipped")
         record.begin()
         report = sync_run(raw_dir, out_dir, config, survey, rig)
     except CostmapDataError as err:
         if raise_errors:
             raise
         return RunReport(run=raw_dir.name, status="failed", error=err.message)
+    except Exception as err:  # noqa: BLE001 - anything else that goes wrong with one run fails that run only
+        text = " ".join(str(a) for a in err.args).strip().replace("\n", " ")
+        message = f"{raw_dir.name}: unexpected {type(err).__name__}: {text} (if the raw run is intact, please report)"
+        if raise_errors:
+            raise SyncError(message) from err
+        return RunReport(run=raw_dir.name, status="failed", error=message)
     from costmap_data.shards.layout import POSES
 
     record.mark_item(raw_dir.name, [out_dir / POSES, out_dir / REPORT, out_dir / PLOT])
@@ -279,6 +288,16 @@ def sync(data_dir: Path, config: SyncConfig, progress: ProgressFn | None = None)
     rig = load_rig_info(config.extrinsics)
     out_root = data_dir / "synced"
     jobs = [(p, out_root / p.name, config, surveys[p.name], rig) for p in runs]
+    with output_lock(out_root, STAGE):
+        reports = _run_all(jobs, config, progress)
+    result = SyncResult(out_root, sorted(reports, key=lambda r: r.run))
+    if result.failed:
+        raise StageFailed(STAGE, result.failed)
+    return result
+
+
+def _run_all(jobs: list[tuple[Path, Path, SyncConfig, SurveyInfo, RigInfo]], config: SyncConfig,
+             progress: ProgressFn | None) -> list[RunReport]:
     reports: list[RunReport] = []
     if config.workers > 1 and len(jobs) > 1:
         with ProcessPoolExecutor(max_workers=min(config.workers, len(jobs))) as pool:
@@ -291,7 +310,4 @@ def sync(data_dir: Path, config: SyncConfig, progress: ProgressFn | None = None)
             reports.append(_run_one(job, raise_errors=len(jobs) == 1))
             if progress is not None:
                 progress(reports[-1].run, i, len(jobs))
-    result = SyncResult(out_root, sorted(reports, key=lambda r: r.run))
-    if result.failed:
-        raise StageFailed(STAGE, result.failed)
-    return result
+    return reports
