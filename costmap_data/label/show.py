@@ -9,11 +9,15 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import cv2
 import numpy as np
 
 from costmap_data.errors import InputError
+
+if TYPE_CHECKING:
+    from costmap_data.label.dataset import LabeledShard
 
 
 @dataclass
@@ -42,21 +46,22 @@ def _polylines(img: np.ndarray, uv: np.ndarray, valid: np.ndarray, colour: tuple
             cv2.polylines(img, [pts], False, colour, 2, cv2.LINE_AA, shift=4)
 
 
-def render_sheet(shard: object, index: int, track: object | None) -> np.ndarray:
+def render_sheet(shard: LabeledShard, index: int, track: object | None) -> np.ndarray:
     """One sheet (BGR uint8) for frame ``index`` of an open labelled shard."""
-    from costmap_data.geometry.camera import CameraModel
     from costmap_data.geometry.homography import project_ground
-    from costmap_data.geometry.rotations import invert_se3, pose_matrix
+    from costmap_data.geometry.rotations import invert_se3
     from costmap_data.geometry.topdown import TopdownGrid
     from costmap_data.imaging import decode_image
 
-    attrs = shard.attrs  # type: ignore[attr-defined]
-    in_w, in_h = (int(v) for v in attrs["input_size"])
-    camera = CameraModel(width=in_w, height=in_h, K=np.asarray(attrs["camera_K"], np.float64),
-                         D=np.asarray(attrs["camera_D"], np.float64))
-    base_T_camera = np.asarray(attrs["base_T_camera"], np.float64)
-    image = decode_image(shard.read("image", index), (in_w, in_h))  # type: ignore[attr-defined]
-    map_T_base = pose_matrix(shard["position"][index], shard["quaternion"][index])  # type: ignore[index]
+    attrs = shard.attrs
+    in_w, in_h = attrs.input_size
+    camera = attrs.input_camera(shard.path)
+    if attrs.base_T_camera is None:
+        raise InputError("labelled shard has no base_T_camera root attribute", path=shard.path,
+                         hint="re-run costmap-data label")
+    base_T_camera = attrs.base_T_camera
+    image = decode_image(shard.image_bytes(index), (in_w, in_h))
+    map_T_base = shard.pose(index)
     camera_T_map = invert_se3(map_T_base @ base_T_camera)
     if track is not None:
         for line, colour in ((track.inner, (0, 0, 255)), (track.outer, (0, 0, 255)),  # type: ignore[attr-defined]
@@ -64,13 +69,13 @@ def render_sheet(shard: object, index: int, track: object | None) -> np.ndarray:
             pts = np.vstack([line, line[:1]])
             uv, valid = project_ground(camera, camera_T_map, pts)
             _polylines(image, uv, valid, colour)
-    ip = _colour(shard["imageplane"][index], (in_w, in_h))  # type: ignore[index]
-    td_arr = shard["topdown"][index]  # type: ignore[index]
+    ip = _colour(shard.target_row("imageplane", index), (in_w, in_h))
+    td_arr = shard.target_row("topdown", index)
     th, tw = td_arr.shape
     scale = in_h / th
     td = _colour(td_arr, (int(round(tw * scale)), in_h))
     # Field of view: top-down pixels whose ground point the camera sees inside the image.
-    grid = TopdownGrid(tw, th, float(attrs["td_resolution"]))
+    grid = TopdownGrid(tw, th, attrs.td_resolution)
     base_pts = grid.base_points().reshape(-1, 2)
     camera_T_base = invert_se3(base_T_camera)
     uv, valid = project_ground(camera, camera_T_base, base_pts)
@@ -91,8 +96,9 @@ def render_sheet(shard: object, index: int, track: object | None) -> np.ndarray:
 def show(data_dir: Path, out_dir: Path, runs: list[str] | None = None, frames: int = 4) -> ShowResult:
     """Write ``frames`` evenly spaced sheets per labelled run (all runs, or ``runs``) into ``out_dir``."""
     from costmap_data.io import atomic_path
+    from costmap_data.label.dataset import open_labeled
     from costmap_data.shards import layout
-    from costmap_data.shards.reader import list_shards, open_shard
+    from costmap_data.shards.reader import list_shards
     from costmap_data.track import builtin_track, load_survey
 
     labeled = Path(data_dir) / "labeled"
@@ -111,7 +117,7 @@ def show(data_dir: Path, out_dir: Path, runs: list[str] | None = None, frames: i
         shards = list_shards(labeled / run, layout.SHARD)
         refs: list[tuple[Path, int]] = []
         for path in shards:
-            with open_shard(path, "costmap-data/labeled") as shard:
+            with open_labeled(path) as shard:
                 refs.extend((path, i) for i in range(shard.frames))
         if not refs:
             continue
@@ -119,8 +125,8 @@ def show(data_dir: Path, out_dir: Path, runs: list[str] | None = None, frames: i
         result.sheets[run] = []
         for k in pick:
             path, i = refs[k]
-            with open_shard(path, "costmap-data/labeled") as shard:
-                survey = str(shard.attrs.get("survey", "builtin"))
+            with open_labeled(path) as shard:
+                survey = shard.attrs.survey
                 if survey not in track_cache:
                     track_cache[survey] = builtin_track() if survey == "builtin" else \
                         load_survey(Path(survey)).track if Path(survey).exists() else None

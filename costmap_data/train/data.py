@@ -26,7 +26,7 @@ from __future__ import annotations
 import os
 import random
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import torch
@@ -37,7 +37,9 @@ from costmap_data.imaging import decode_image
 from costmap_data.label.manifest import Normalization, Split, read_manifest
 from costmap_data.train.models import Target
 
-LABELED_SCHEMA = "costmap-data/labeled"
+if TYPE_CHECKING:
+    from costmap_data.label.dataset import LabeledShard
+
 TARGET_SIZE = (160, 128)
 """(width, height) of every target and mask."""
 
@@ -89,7 +91,7 @@ class LabeledDataset(Dataset[dict[str, torch.Tensor]]):
         counts = [self._inspect(p) for p in self.paths]
         self.offsets = np.concatenate([[0], np.cumsum(counts, dtype=np.int64)]).astype(np.int64)
         self._rng = np.random.default_rng(seed)
-        self._open: dict[int, Any] = {}
+        self._open: dict[int, LabeledShard] = {}
         self.cache_bytes = int(cache_mb * 2**20)
         self._cache: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = {}
         self._cached_bytes = 0
@@ -97,18 +99,11 @@ class LabeledDataset(Dataset[dict[str, torch.Tensor]]):
 
     # -------------------------------------------------------------- metadata
     def _inspect(self, path: Path) -> int:
-        from costmap_data.shards.reader import open_shard
+        from costmap_data.label.dataset import open_labeled
 
-        names = [self.target.value, f"{self.target.value}_loss_mask", f"{self.target.value}_score_mask", "image"]
-        with open_shard(path, LABELED_SCHEMA) as shard:
-            missing = [n for n in names if n not in shard]
-            if missing:
-                raise InputError(f"labelled shard lacks {missing}", path=path, hint="re-run costmap-data label")
-            shape = tuple(shard[self.target.value].shape[1:])
-            if shape != (TARGET_SIZE[1], TARGET_SIZE[0]):
-                raise InputError(f"{self.target.value} frames are {shape}, expected (128, 160)", path=path,
-                                 hint="label with output_size 160x128")
-            return int(shard.frames)
+        with open_labeled(path) as shard:
+            shard.require(self.target.value, (TARGET_SIZE[1], TARGET_SIZE[0]))
+            return shard.frames
 
     def __len__(self) -> int:
         return int(self.offsets[-1])
@@ -121,15 +116,15 @@ class LabeledDataset(Dataset[dict[str, torch.Tensor]]):
         return self.paths[k], int(index - self.offsets[k])
 
     # -------------------------------------------------------------- handles
-    def _shard(self, k: int) -> Any:
+    def _shard(self, k: int) -> LabeledShard:
         if self._pid != os.getpid():  # forked: drop the parent's cache, never use its handles
             self._open, self._pid = {}, os.getpid()
             self._cache, self._cached_bytes = {}, 0
         shard = self._open.get(k)
         if shard is None:
-            from costmap_data.shards.reader import open_shard
+            from costmap_data.label.dataset import LabeledShard
 
-            shard = self._open[k] = open_shard(self.paths[k], LABELED_SCHEMA)
+            shard = self._open[k] = LabeledShard.open(self.paths[k])
         return shard
 
     def close(self) -> None:
@@ -163,10 +158,10 @@ class LabeledDataset(Dataset[dict[str, torch.Tensor]]):
         shard = self._shard(k)
         t = self.target.value
         return {
-            "image": shard.read("image", row),
-            "target": np.asarray(shard[t][row], dtype=np.float32),
-            "loss_mask": np.asarray(shard[f"{t}_loss_mask"][row]),
-            "score_mask": np.asarray(shard[f"{t}_score_mask"][row]),
+            "image": shard.image_bytes(row),
+            "target": np.asarray(shard.target_row(t, row), dtype=np.float32),
+            "loss_mask": shard.loss_mask_row(t, row),
+            "score_mask": shard.score_mask_row(t, row),
             "path": self.paths[k],
             "row": row,
         }
