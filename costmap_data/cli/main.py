@@ -82,7 +82,8 @@ def root(
         STATE["quiet"] = True
 
 
-PIPELINE_ORDER = ("synth", "info", "extract", "sync", "label", "train", "predict", "evaluate", "drive", "shards")
+PIPELINE_ORDER = ("synth", "info", "extract", "sync", "label", "train", "predict", "export", "evaluate", "drive",
+                  "shards")
 """Command modules in the order a user runs them (``--help`` lists commands in registration order)."""
 
 
