@@ -218,6 +218,32 @@ TRUTH_GROUP: Spec = {
 }
 
 
+def _described(schema: dict[str, Any], description: str) -> dict[str, Any]:
+    return {**schema, "description": description}
+
+
+_MATRIX = {"type": "array", "items": {"type": "array", "items": NUMBER}}
+LABELED_ATTRS: dict[str, Any] = {
+    "run": _described(STR, "name of the run the frames come from"),
+    "input_size": _described(SIZE2, "network input [width, height]: the size img_H_map and camera_K refer to"),
+    "output_size": _described(SIZE2, "image-plane target [width, height]"),
+    "td_resolution": _described(NUMBER, "top-down grid resolution, m per pixel"),
+}
+"""Root attributes every labelled shard has (read by ``costmap_data.label.dataset.LabeledAttrs``)."""
+LABELED_OPTIONAL_ATTRS: dict[str, Any] = {
+    "td_size": _described(SIZE2, "top-down target [width, height]; absent = output_size"),
+    "camera_K": _described({**_MATRIX, "minItems": 3, "maxItems": 3},
+                           "(3, 3) camera intrinsics at input_size (OpenCV pixel convention)"),
+    "camera_D": _described({"type": "array", "items": NUMBER}, "plumb_bob distortion k1, k2, p1, p2, k3"),
+    "camera_size": _described(SIZE2, "full camera resolution [width, height]"),
+    "base_T_camera": _described({**_MATRIX, "minItems": 4, "maxItems": 4},
+                                "(4, 4) camera optical frame -> base_link transform"),
+    "survey": _described(STR, "path of the survey the targets were built from, or 'builtin'"),
+}
+"""Root attributes ``costmap-data label`` writes (evaluate and show need the camera ones), optional for older
+or hand-written shards."""
+
+
 def _group(datasets: dict[str, Any], attrs: dict[str, Any]) -> dict[str, Any]:
     return {
         "type": "object",
@@ -233,6 +259,7 @@ def _document(
     datasets: dict[str, Any],
     groups: dict[str, Any] | None = None,
     required_groups: list[str] | None = None,
+    optional_attrs: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
     major, minor = SCHEMAS[name]
     root_attrs = {
@@ -241,6 +268,8 @@ def _document(
         **COMMON_ATTRS,
         **attrs,
     }
+    attrs_schema = _attrs(root_attrs)
+    attrs_schema["properties"].update(optional_attrs or {})
     groups_schema: dict[str, Any] = {
         "type": "object",
         "required": sorted(required_groups or []),
@@ -254,7 +283,7 @@ def _document(
         "description": description,
         "type": "object",
         "required": ["attrs", "datasets", "groups"],
-        "properties": {"attrs": _attrs(root_attrs), "datasets": datasets, "groups": groups_schema},
+        "properties": {"attrs": attrs_schema, "datasets": datasets, "groups": groups_schema},
         "$defs": {
             "dataset_attrs": {
                 "type": "object",
@@ -318,8 +347,9 @@ def documents() -> dict[str, dict[str, Any]]:
             LABELED,
             "Training frames of one run (shard-NNNNN.h5): encoded image, top-down and image-plane targets and masks,"
             " per-frame homographies and pose.",
-            {**SET_ATTRS, "run": STR, "input_size": SIZE2, "output_size": SIZE2, "td_resolution": NUMBER},
+            {**SET_ATTRS, **LABELED_ATTRS},
             _datasets(LABELED_DATASETS),
+            optional_attrs=LABELED_OPTIONAL_ATTRS,
         ),
         TRUTH_SCHEMA: _document(
             TRUTH_SCHEMA,
