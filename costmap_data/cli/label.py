@@ -34,6 +34,9 @@ def label_command(
     workers: int | None = cfg_option(M, "workers", "0", "--workers", help="Parallel processes across runs "
                                      "(0: cores)."),
     config: Path | None = typer.Option(None, help="YAML/TOML file with label settings."),
+    allow_missing: bool = typer.Option(False, "--allow-missing",
+                                       help="Label the synced runs even if some extracted runs have no complete "
+                                       "synced output (they are listed in a warning)."),
     as_json: Json = False,
     quiet: Quiet = False,
 ) -> None:
@@ -62,7 +65,7 @@ def label_command(
         raise ConfigError("data folder not found", path=data, hint="pass the folder given to extract --out")
 
     with StageProgress(console, "label", "frames") as bar:
-        result = label(LabelInputs(data, survey, camera, extrinsics), cfg, bar.update)
+        result = label(LabelInputs(data, survey, camera, extrinsics), cfg, bar.update, allow_missing=allow_missing)
     if as_json:
         emit_json({"manifest": result.manifest, "labelled": result.labelled, "skipped_frames": result.skipped_frames,
                    "up_to_date": result.up_to_date, "no_op": result.no_op})

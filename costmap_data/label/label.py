@@ -282,8 +282,24 @@ def _training_images(data_dir: Path, runs: Sequence[str], config: LabelConfig) -
     return images
 
 
-def label(inputs: LabelInputs, config: LabelConfig, progress: Progress | None = None) -> LabelResult:
-    """Run the labelling stage over every synced run of ``inputs.data_dir``; see the module docstring."""
+def label(inputs: LabelInputs, config: LabelConfig, progress: Progress | None = None, *args: Any,
+          allow_missing: bool = False, **kwargs: Any) -> LabelResult:
+    """Run the labelling stage over every synced run of ``inputs.data_dir`` (see the module docstring).
+
+    Extracted runs without complete synced output stop it with an :class:`InputError` listing them, unless
+    ``allow_missing`` (then a warning); a second label run into the same ``DATA/labeled`` is refused
+    (:func:`costmap_data.stage.output_lock`).
+    """
+    from costmap_data.label.missing import check_synced
+    from costmap_data.stage import output_lock
+
+    check_synced(inputs.data_dir, allow_missing=allow_missing)
+    with output_lock(inputs.data_dir / "labeled", STAGE):
+        return _label(inputs, config, progress, *args, **kwargs)
+
+
+def _label(inputs: LabelInputs, config: LabelConfig, progress: Progress | None = None) -> LabelResult:
+    """:func:`label` without its checks and lock."""
     from costmap_data.label.manifest import (
         MANIFEST,
         assign_split,

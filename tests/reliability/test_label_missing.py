@@ -1,0 +1,53 @@
+"""label after an interrupted or failed sync: the runs left out are listed, and it stops unless --allow-missing."""
+
+from __future__ import annotations
+
+import json
+import logging
+from pathlib import Path
+
+import pytest
+
+from costmap_data.errors import InputError
+from costmap_data.label.missing import check_synced, unsynced_runs
+
+
+def _data(tmp_path: Path) -> Path:
+    data = tmp_path / "DATA"
+    for run in ("a", "b", "c", "d"):
+        (data / "raw" / run).mkdir(parents=True)
+        (data / "raw" / run / "series.h5").write_bytes(b"")
+    (data / "raw" / ".e.x1.tmp").mkdir()  # an extract temporary: not a run
+    for run, complete, poses in (("a", True, True), ("b", False, True), ("c", False, False)):
+        (data / "synced" / run).mkdir(parents=True)
+        (data / "synced" / run / "stage.json").write_text(json.dumps({"complete": complete}))
+        if poses:
+            (data / "synced" / run / "poses.h5").write_bytes(b"")
+    return data
+
+
+def test_unsynced_runs_listed_with_why(tmp_path: Path) -> None:
+    assert unsynced_runs(_data(tmp_path)) == {
+        "b": "sync was interrupted (stage.json not complete)",
+        "c": "sync failed or was interrupted (no poses.h5)",
+        "d": "not synced",
+    }
+
+
+def test_label_stops_unless_allowed(tmp_path: Path, caplog: pytest.LogCaptureFixture) -> None:
+    data = _data(tmp_path)
+    with pytest.raises(InputError, match=r"3 extracted run\(s\) have no complete synced output .* d: not synced"):
+        check_synced(data, allow_missing=False)
+    with caplog.at_level(logging.WARNING):
+        assert set(check_synced(data, allow_missing=True)) == {"b", "c", "d"}
+    assert "leaving out 3 run(s)" in caplog.text
+
+
+def test_label_stage_refuses_before_any_work(tmp_path: Path) -> None:
+    from costmap_data.label.config import LabelConfig
+    from costmap_data.label.label import LabelInputs, label
+
+    data = _data(tmp_path)
+    with pytest.raises(InputError, match="--allow-missing"):
+        label(LabelInputs(data, None, tmp_path / "camera.yaml", tmp_path / "extrinsics.yaml"), LabelConfig())
+    assert not (data / "labeled").exists() and not (data / "manifest.json").exists()
