@@ -43,7 +43,10 @@ class LabelConfig(StageConfig):
         0.5, ge=0, le=1, description="refuse a run when fewer usable poses than this lie on the survey's map"
     )
     norm_max_frames: int = Field(
-        2000, gt=0, description="at most this many train frames (evenly spaced) for the mean/std statistics"
+        256, gt=0, description="at most this many train frames (evenly spaced) for the mean/std statistics"
+    )
+    chunk_frames: int = Field(
+        512, gt=0, description="frames per unit of parallel work; a long run's chunks label side by side"
     )
     max_shard_bytes: int = Field(256 << 20, gt=0, description="upper bound of one labelled shard file, bytes")
     workers: int = Field(0, ge=0, description="parallel processes across runs (0 = number of cores)")

@@ -9,11 +9,9 @@ runs are skipped on a re-run (stage runner) and a repeated run with the same inp
 from __future__ import annotations
 
 import json
-import multiprocessing
 import os
 import shutil
 from collections.abc import Callable, Sequence
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -134,113 +132,57 @@ def _run_date(raw_dir: Path, first_stamp_ns: int | None) -> str | None:
     return run_date(first_stamp_ns)
 
 
-class _RawFrames:
-    """Random access to a run's raw frames by global frame index across its numbered shards."""
+def run_setup(plan: RunPlan, inputs: LabelInputs, config: LabelConfig, rig: Any, survey: Any) -> Any:
+    """What every chunk of ``plan``'s run shares (:class:`~costmap_data.label.chunks.RunSetup`); hashes the inputs."""
+    from costmap_data.label.chunks import RunSetup
+    from costmap_data.shards import layout
+    from costmap_data.shards.reader import list_shards
+    from costmap_data.shards.writer import InputRecord
 
-    def __init__(self, raw_dir: Path) -> None:
-        from costmap_data.shards import layout
-        from costmap_data.shards.reader import list_shards, open_shard
-
-        self.shards = [open_shard(p, "costmap-data/raw-frames") for p in list_shards(raw_dir, layout.FRAMES)]
-        self.starts = np.cumsum([0] + [s.frames for s in self.shards])
-
-    def images(self, indices: Sequence[int]) -> list[bytes]:
-        """JPEG bytes of frames ``indices`` (global, in any order): one read per shard and batch, not per frame."""
-        idx = np.asarray(indices, dtype=np.int64)
-        out: list[bytes] = [b""] * len(idx)
-        owner = np.searchsorted(self.starts, idx, side="right") - 1
-        for k in np.unique(owner):
-            pos = np.flatnonzero(owner == k)
-            local = idx[pos] - self.starts[k]
-            lo, hi = int(local.min()), int(local.max())
-            if hi - lo + 1 == len(local) and np.all(np.diff(local) == 1):  # a contiguous run: one slice read
-                got = self.shards[int(k)].read("image", slice(lo, hi + 1))
-            else:
-                got = self.shards[int(k)].read("image", local)
-            for p, data in zip(pos, got, strict=True):
-                out[int(p)] = data
-        return out
-
-    def close(self) -> None:
-        for s in self.shards:
-            s.close()
+    survey = survey_of(survey, plan.run)
+    survey_path = run_survey_path(inputs.survey, plan.run)
+    records = [InputRecord.of(plan.poses)] + [InputRecord.of(p) for p in list_shards(plan.raw_dir, layout.FRAMES)]
+    survey_record = [InputRecord.of(survey_path)] if survey_path is not None else []
+    input_camera = rig.camera.scaled(*config.input_size)
+    attrs = {
+        "run": plan.run, "input_size": list(config.input_size), "output_size": list(config.output_size),
+        "td_size": list(config.td_size), "td_resolution": config.td_resolution,
+        "camera_K": np.asarray(input_camera.K), "camera_D": np.asarray(rig.camera.D, np.float64),
+        "camera_size": [rig.camera.width, rig.camera.height], "base_T_camera": np.asarray(rig.base_T_camera),
+        "survey": str(survey_path) if survey_path is not None else "builtin",
+    }
+    inputs_all = records + survey_record + [InputRecord.of(inputs.camera), InputRecord.of(inputs.extrinsics)]
+    return RunSetup(plan.run, plan.poses, plan.raw_dir, plan.usable, survey, tuple(inputs_all), attrs)
 
 
 def label_run(plan: RunPlan, inputs: LabelInputs, config: LabelConfig, out_dir: Path,
               progress: Progress | None = None, batch: int = 64, rig: Any = None,
               survey: Any = None) -> tuple[int, int]:
-    """Label one run into ``out_dir`` (a fresh folder). Returns (frames labelled, frames skipped as unusable)."""
-    from costmap_data.geometry.rotations import pose_matrix
-    from costmap_data.label.masks import loss_mask, score_mask
-    from costmap_data.label.targets import TargetBuilder
-    from costmap_data.shards import layout
-    from costmap_data.shards.reader import open_shard
-    from costmap_data.shards.writer import InputRecord, ShardSetWriter
+    """Label one run into ``out_dir`` (a fresh folder), its chunks one after the other in this process.
+    Returns (frames labelled, frames skipped as unusable)."""
+    from costmap_data.label.chunks import assemble, label_chunk
 
     if rig is None or survey is None:
         rig, survey = _load_rig_and_survey(inputs)
-    survey = survey_of(survey, plan.run)
-    survey_path = run_survey_path(inputs.survey, plan.run)
-    builder = TargetBuilder(rig, survey.costmap, config)
-    with open_shard(plan.poses, "costmap-data/synced") as shard:
-        cols = {k: shard[k][:] for k in ("stamp_ns", "frame_index", "position", "quaternion", "rpy",
-                                          "velocity_body", "yaw_rate", "gap_ns", "gps_status", "usable")}
-    keep = np.flatnonzero(cols["usable"].astype(bool))
-    poses = pose_matrix(cols["position"][keep], cols["quaternion"][keep])  # (N, 4, 4) map_T_base
-    raw = _RawFrames(plan.raw_dir)
-    records = [InputRecord.of(plan.poses)] + [InputRecord.of(s.path) for s in raw.shards]
-    survey_record = [InputRecord.of(survey_path)] if survey_path is not None else []
-    attrs = {
-        "run": plan.run, "input_size": list(config.input_size), "output_size": list(config.output_size),
-        "td_size": list(config.td_size), "td_resolution": config.td_resolution,
-        "camera_K": np.asarray(builder.input_camera.K), "camera_D": np.asarray(rig.camera.D, np.float64),
-        "camera_size": [rig.camera.width, rig.camera.height], "base_T_camera": np.asarray(rig.base_T_camera),
-        "survey": str(survey_path) if survey_path is not None else "builtin",
-    }
-    try:
-        with ShardSetWriter(out_dir, layout.SHARD, "costmap-data/labeled", config=config,
-                            inputs=records + survey_record + [InputRecord.of(inputs.camera),
-                                                              InputRecord.of(inputs.extrinsics)],
-                            max_shard_bytes=config.max_shard_bytes, attrs=attrs) as writer:
-            for start in range(0, len(keep), batch):
-                sel = range(start, min(start + batch, len(keep)))
-                frames: dict[str, list[Any]] = {}
-                images = raw.images([int(cols["frame_index"][keep[j]]) for j in sel])
-                for j, image in zip(sel, images, strict=True):
-                    i = keep[j]
-                    t = builder.build(poses[j])
-                    td_score = score_mask(t.topdown, t.topdown_known)
-                    ip_score = score_mask(t.imageplane, t.imageplane_known)
-                    row = {
-                        "stamp_ns": np.int64(cols["stamp_ns"][i]),
-                        "frame_index": np.int64(cols["frame_index"][i]),
-                        "image": image,
-                        "topdown": t.topdown.astype(np.float16),
-                        "topdown_loss_mask": loss_mask(td_score, config.loss_band_px),
-                        "topdown_score_mask": td_score,
-                        "topdown_known": t.topdown_known,
-                        "imageplane": t.imageplane.astype(np.float16),
-                        "imageplane_loss_mask": loss_mask(ip_score, config.loss_band_px),
-                        "imageplane_score_mask": ip_score,
-                        "imageplane_known": t.imageplane_known,
-                        "img_H_map": t.img_H_map,
-                        "img_H_base": t.img_H_base,
-                        "position": cols["position"][i].astype(np.float64),
-                        "quaternion": cols["quaternion"][i].astype(np.float64),
-                        "rpy": cols["rpy"][i].astype(np.float64),
-                        "velocity_body": cols["velocity_body"][i].astype(np.float64),
-                        "yaw_rate": np.float64(cols["yaw_rate"][i]),
-                        "gap_ns": np.int64(cols["gap_ns"][i]),
-                        "gps_status": np.int8(cols["gps_status"][i]),
-                    }
-                    for k, v in row.items():
-                        frames.setdefault(k, []).append(v)
-                writer.append_batch({k: (v if k == "image" else np.stack(v)) for k, v in frames.items()})
-                if progress is not None:
-                    progress(plan.run, sel.stop, len(keep))
-    finally:
-        raw.close()
-    return len(keep), plan.frames - len(keep)
+    setup = run_setup(plan, inputs, config, rig, survey)
+    dirs = []
+    for k, (a, b) in enumerate(setup.chunks(config.chunk_frames)):
+        dirs.append(Path(out_dir) / f".chunk-{k:05d}")
+        label_chunk(setup, a, b, config, rig, dirs[-1], batch)
+        if progress is not None:
+            progress(plan.run, b, plan.usable)
+    assemble(dirs, Path(out_dir), setup.set_id(config))
+    return plan.usable, plan.frames - plan.usable
+
+
+def _label_chunk_task(task: tuple[Any, ...]) -> int:
+    """One chunk of one run (module level: runs in a worker process or on a Ray node)."""
+    from costmap_data.label.chunks import label_chunk
+
+    setup, start, stop, config, rig, out_dir = task
+    if out_dir.exists():  # a retried task starts afresh
+        shutil.rmtree(out_dir)
+    return label_chunk(setup, start, stop, config, rig, out_dir)
 
 
 def _label_run_into_place(plan: RunPlan, inputs: LabelInputs, config: LabelConfig, rig: Any, survey: Any,
@@ -257,9 +199,13 @@ def _label_run_into_place(plan: RunPlan, inputs: LabelInputs, config: LabelConfi
     return counts
 
 
-def _training_images(data_dir: Path, runs: Sequence[str], config: LabelConfig) -> list[np.ndarray]:
-    """Evenly spaced train-split images decoded at the input size, at most ``norm_max_frames`` of them."""
+def _normalization(data_dir: Path, runs: Sequence[str], config: LabelConfig, threads: int) -> dict[str, Any]:
+    """Exact per-channel mean/std of evenly spaced train-split images (at most ``norm_max_frames``), decoded at the
+    input size as training decodes them (:func:`~costmap_data.imaging.decode_image`) on ``threads`` threads."""
+    from concurrent.futures import ThreadPoolExecutor
+
     from costmap_data.imaging import decode_image
+    from costmap_data.label.manifest import channel_histograms, normalization_from_histograms
     from costmap_data.shards import layout
     from costmap_data.shards.reader import list_shards, open_shard
 
@@ -268,18 +214,21 @@ def _training_images(data_dir: Path, runs: Sequence[str], config: LabelConfig) -
         for path in list_shards(data_dir / "labeled" / run, layout.SHARD):
             with open_shard(path, "costmap-data/labeled") as shard:
                 refs.extend((path, i) for i in range(shard.frames))
-    if not refs:
-        return []
     pick = np.unique(np.linspace(0, len(refs) - 1, min(len(refs), config.norm_max_frames)).astype(int))
-    images = []
     by_file: dict[Path, list[int]] = {}
-    for k in pick:
+    for k in pick if refs else []:
         by_file.setdefault(refs[k][0], []).append(refs[k][1])
-    for path, idx in by_file.items():
-        with open_shard(path, "costmap-data/labeled") as shard:
-            for i in idx:
-                images.append(decode_image(shard.read("image", i), config.input_size))
-    return images
+
+    def hist(data: bytes) -> np.ndarray:
+        return channel_histograms(decode_image(data, config.input_size))  # OpenCV releases the GIL
+
+    total = np.zeros((3, 256), np.int64)
+    with ThreadPoolExecutor(max_workers=max(1, threads)) as pool:
+        for path, idx in by_file.items():
+            with open_shard(path, "costmap-data/labeled") as shard:
+                for h in pool.map(hist, shard.read("image", np.asarray(idx))):
+                    total += h
+    return normalization_from_histograms(total, len(pick) if refs else 0)
 
 
 def label(inputs: LabelInputs, config: LabelConfig, progress: Progress | None = None, *args: Any,
@@ -298,18 +247,21 @@ def label(inputs: LabelInputs, config: LabelConfig, progress: Progress | None = 
         return _label(inputs, config, progress, *args, **kwargs)
 
 
-def _label(inputs: LabelInputs, config: LabelConfig, progress: Progress | None = None) -> LabelResult:
+def _label(inputs: LabelInputs, config: LabelConfig, progress: Progress | None = None,
+          executor: Any = None) -> LabelResult:
     """:func:`label` without its checks and lock."""
     from costmap_data.label.manifest import (
         MANIFEST,
         assign_split,
-        normalization_stats,
         write_manifest,
     )
     from costmap_data.shards import layout
     from costmap_data.shards.reader import list_shards
     from costmap_data.stage import StageRun
 
+    workers = config.workers or (os.cpu_count() or 1)
+    config = config.model_copy(update={"workers": 0})  # as recorded in every output: they do not depend on it
+    executor = executor or _local_executor(workers)
     rig, survey = _load_rig_and_survey(inputs)
     plans = plan_runs(inputs, config, rig, survey)
     labeled = inputs.data_dir / "labeled"
@@ -326,31 +278,7 @@ def _label(inputs: LabelInputs, config: LabelConfig, progress: Progress | None =
 
     todo = [p for p in plans if not (record.item_done(p.run) and (labeled / p.run).is_dir())]
     result.up_to_date = [p.run for p in plans if p not in todo]
-    failures: dict[str, str] = {}
-    workers = config.workers or (os.cpu_count() or 1)
-    if workers > 1 and len(todo) > 1:
-        ctx = multiprocessing.get_context("spawn")
-        with ProcessPoolExecutor(max_workers=min(workers, len(todo)), mp_context=ctx) as pool:
-            futures = {p.run: pool.submit(_label_run_into_place, p, inputs, config, rig, survey) for p in todo}
-            for p in todo:
-                try:
-                    n, skipped = futures[p.run].result()
-                except (LabelError, InputError) as err:
-                    failures[p.run] = err.message
-                    continue
-                result.labelled[p.run], result.skipped_frames[p.run] = n, skipped
-                record.mark_item(p.run, list_shards(labeled / p.run, layout.SHARD))
-                if progress is not None:
-                    progress(p.run, n, n)
-    else:
-        for p in todo:
-            try:
-                n, skipped = _label_run_into_place(p, inputs, config, rig, survey, progress)
-            except (LabelError, InputError) as err:
-                failures[p.run] = err.message
-                continue
-            result.labelled[p.run], result.skipped_frames[p.run] = n, skipped
-            record.mark_item(p.run, list_shards(labeled / p.run, layout.SHARD))
+    failures = _label_runs(todo, inputs, config, rig, survey, executor, progress, result, record)
     if failures:
         raise StageFailed(STAGE, failures)
 
@@ -363,9 +291,71 @@ def _label(inputs: LabelInputs, config: LabelConfig, progress: Progress | None =
         }
     split = assign_split({p.run: p.date for p in plans}, config)
     train_runs = [r for r, s in split.items() if s == "train"]
-    norm = normalization_stats(_training_images(inputs.data_dir, train_runs, config))
+    norm = _normalization(inputs.data_dir, train_runs, config, workers)
     norm["input_size"] = list(config.input_size)
     write_manifest(inputs.data_dir, run_info, split, norm, config)
     config.save(labeled / "label_config.json")
     record.complete({"runs": len(plans), "frames": sum(p.usable for p in plans)})
     return result
+
+
+def _local_executor(workers: int) -> Any:
+    from costmap_data.executor import LocalExecutor
+
+    return LocalExecutor(workers)
+
+
+def _label_runs(todo: Sequence[RunPlan], inputs: LabelInputs, config: LabelConfig, rig: Any, survey: Any,
+                executor: Any, progress: Progress | None, result: LabelResult, record: Any) -> dict[str, str]:
+    """Label the chunks of every run in ``todo`` on ``executor``; each run is swapped into place when all its chunks
+    are done. Returns the failed runs' messages."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    from costmap_data.label.chunks import assemble
+    from costmap_data.shards import layout
+    from costmap_data.shards.reader import list_shards
+
+    labeled = inputs.data_dir / "labeled"
+    with ThreadPoolExecutor(max_workers=max(1, min(len(todo), os.cpu_count() or 1))) as pool:  # hashing frees the GIL
+        setups = dict(zip([p.run for p in todo],
+                          pool.map(lambda p: run_setup(p, inputs, config, rig, survey), todo), strict=True))
+    tasks, dirs = [], {}
+    for p in todo:
+        tmp = labeled / f".{p.run}.partial"
+        if tmp.exists():
+            shutil.rmtree(tmp)
+        dirs[p.run] = [tmp / f".chunk-{k:05d}" for k in range(len(setups[p.run].chunks(config.chunk_frames)))]
+        tasks += [(p, (setups[p.run], a, b, config, rig, dirs[p.run][k]))
+                  for k, (a, b) in enumerate(setups[p.run].chunks(config.chunk_frames))]
+    left = {p.run: len(dirs[p.run]) for p in todo}
+    done_frames = dict.fromkeys(left, 0)
+    failures: dict[str, str] = {}
+
+    def finish(p: RunPlan) -> None:
+        tmp, final = labeled / f".{p.run}.partial", labeled / p.run
+        assemble(dirs[p.run], tmp, setups[p.run].set_id(config))
+        if final.exists():
+            shutil.rmtree(final)
+        os.replace(tmp, final)
+        result.labelled[p.run], result.skipped_frames[p.run] = p.usable, p.frames - p.usable
+        record.mark_item(p.run, list_shards(final, layout.SHARD))
+        if progress is not None:
+            progress(p.run, p.usable, p.usable)
+
+    for p in todo:
+        if left[p.run] == 0:
+            finish(p)
+    for i, outcome in executor.run(_label_chunk_task, [t for _, t in tasks]):
+        p = tasks[i][0]
+        if isinstance(outcome, LabelError | InputError):
+            failures.setdefault(p.run, outcome.message)
+        elif isinstance(outcome, BaseException):
+            raise outcome
+        else:
+            done_frames[p.run] += int(outcome)
+            if progress is not None and done_frames[p.run] < p.usable:
+                progress(p.run, done_frames[p.run], p.usable)
+        left[p.run] -= 1
+        if left[p.run] == 0 and p.run not in failures:
+            finish(p)
+    return failures

@@ -185,20 +185,39 @@ def read_manifest(data_dir: Path | str) -> Manifest:
     return Manifest(path, doc["runs"], splits, Normalization.from_dict(doc["normalization"], path))
 
 
-def normalization_stats(images: Sequence[np.ndarray]) -> dict[str, Any]:
-    """Per-channel mean and std (BGR, 0-255 scale) over decoded images of the input size."""
-    if not images:
+def channel_histograms(image_bgr: np.ndarray) -> np.ndarray:
+    """(3, 256) int64 pixel counts per channel of a uint8 (H, W, 3) image: exact, and summable over images."""
+    import cv2
+
+    if image_bgr.dtype != np.uint8 or image_bgr.ndim != 3 or image_bgr.shape[2] != 3:
+        raise ValueError(f"expected a uint8 (H, W, 3) image, got {image_bgr.dtype} {image_bgr.shape}")
+    return np.stack([cv2.calcHist([image_bgr], [c], None, [256], [0, 256]).reshape(-1) for c in range(3)]).astype(np.int64)
+
+
+def normalization_from_histograms(hist: np.ndarray, frames: int) -> dict[str, Any]:
+    """Per-channel mean and std (BGR, 0-255 scale) from summed :func:`channel_histograms` of ``frames`` images.
+
+    Exact: the per-channel sums and sums of squares are integers (Python ints, no overflow) and the variance is
+    ``(N * sum_sq - sum^2) / N^2`` evaluated in integers, so the only rounding is the final float conversion.
+    """
+    if frames == 0 or int(hist.sum()) == 0:
         return {"mean": [127.5, 127.5, 127.5], "std": [64.0, 64.0, 64.0], "channel_order": "bgr",
                 "scale": "0-255", "frames": 0}
-    total = np.zeros(3)
-    total_sq = np.zeros(3)
-    count = 0
+    values = list(range(256))
+    mean, std = [], []
+    for c in range(3):
+        counts = [int(v) for v in hist[c]]
+        n = sum(counts)
+        total = sum(k * v for k, v in zip(counts, values, strict=True))
+        total_sq = sum(k * v * v for k, v in zip(counts, values, strict=True))
+        mean.append(total / n)
+        std.append(max((n * total_sq - total * total) / (n * n), 1e-6) ** 0.5)
+    return {"mean": mean, "std": std, "channel_order": "bgr", "scale": "0-255", "frames": int(frames)}
+
+
+def normalization_stats(images: Sequence[np.ndarray]) -> dict[str, Any]:
+    """Per-channel mean and std (BGR, 0-255 scale) over decoded uint8 images of the input size (exact)."""
+    hist = np.zeros((3, 256), np.int64)
     for img in images:
-        px = img.reshape(-1, 3).astype(np.float64)
-        total += px.sum(0)
-        total_sq += (px * px).sum(0)
-        count += px.shape[0]
-    mean = total / count
-    std = np.sqrt(np.maximum(total_sq / count - mean * mean, 1e-6))
-    return {"mean": mean.round(4).tolist(), "std": std.round(4).tolist(), "channel_order": "bgr",
-            "scale": "0-255", "frames": len(images)}
+        hist += channel_histograms(img)
+    return normalization_from_histograms(hist, len(images))

@@ -36,3 +36,17 @@ def loss_mask(score: np.ndarray, band_px: int) -> np.ndarray:
     # (the same set as thresholding cv2.distanceTransform(DIST_MASK_PRECISE), ~4x faster at 160x128).
     return cv2.dilate((score != 0).astype(np.uint8), _disk(int(band_px)), borderType=cv2.BORDER_CONSTANT,
                       borderValue=0)
+
+
+def loss_masks(scores: np.ndarray, band_px: int) -> np.ndarray:
+    """:func:`loss_mask` of a stack of score masks (N, H, W) in one dilation: the frames are laid one above the
+    other with ``band_px`` empty rows between them, so no frame's band reaches the next (identical masks)."""
+    n, h, w = scores.shape
+    if band_px <= 0 or n == 0 or not scores.any():
+        return (scores != 0).astype(np.uint8)
+    pitch = h + band_px
+    canvas = np.zeros((n * pitch, w), np.uint8)
+    view = canvas.reshape(n, pitch, w)
+    view[:, :h] = scores != 0
+    out = cv2.dilate(canvas, _disk(int(band_px)), borderType=cv2.BORDER_CONSTANT, borderValue=0)
+    return np.ascontiguousarray(out.reshape(n, pitch, w)[:, :h])
