@@ -191,7 +191,8 @@ def channel_histograms(image_bgr: np.ndarray) -> np.ndarray:
 
     if image_bgr.dtype != np.uint8 or image_bgr.ndim != 3 or image_bgr.shape[2] != 3:
         raise ValueError(f"expected a uint8 (H, W, 3) image, got {image_bgr.dtype} {image_bgr.shape}")
-    return np.stack([cv2.calcHist([image_bgr], [c], None, [256], [0, 256]).reshape(-1) for c in range(3)]).astype(np.int64)
+    hists = [cv2.calcHist([image_bgr], [c], None, [256], [0, 256]).reshape(-1) for c in range(3)]
+    return np.stack(hists).astype(np.int64)
 
 
 def normalization_from_histograms(hist: np.ndarray, frames: int) -> dict[str, Any]:
