@@ -115,7 +115,7 @@ def _export_torchscript(module: Any, example: Any, out: Path) -> None:
     import torch
 
     with torch.no_grad(), warnings.catch_warnings():
-        warnings.simplefilter("ignore", DeprecationWarning)  # TorchScript is deprecated upstream, libtorch loads it
+        warnings.simplefilter("ignore")  # TorchScript is deprecated upstream (libtorch loads it); tracer notes
         traced = torch.jit.trace(module, (example,), check_trace=False)
         traced = torch.jit.freeze(traced.eval())
         torch.jit.save(traced, str(out))
