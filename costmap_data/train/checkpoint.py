@@ -9,6 +9,7 @@ lists), ``config`` (the resolved TrainConfig as JSON-able dict), ``model_config`
 
 from __future__ import annotations
 
+import pickle
 import random
 from pathlib import Path
 from typing import Any
@@ -57,13 +58,37 @@ def save_checkpoint(path: Path, payload: dict[str, Any]) -> None:
 
 
 def load_checkpoint(path: Path, map_location: str | torch.device = "cpu") -> dict[str, Any]:
-    """Load a checkpoint with ``weights_only=True``; raises :class:`TrainError` naming the file."""
+    """Load a checkpoint with ``weights_only=True``; raises :class:`TrainError` naming the file.
+
+    Whatever the file holds, the error is one line saying what it is: not a PyTorch file, a bare pickle or a
+    file holding Python objects (not safe to load: unpickling it could run code), corrupt, or another format.
+    Nothing in it is ever unpickled beyond tensors and plain containers.
+    """
+    path = Path(path)
     if not path.is_file():
         raise TrainError("checkpoint not found", path=path, hint="train first, or pass the RUN folder of a run")
+    hint = "pass best.pt or last.pt of a costmap-data training run"
+    try:
+        with open(path, "rb") as fh:
+            head = fh.read(4)
+    except OSError as err:
+        raise TrainError(f"checkpoint cannot be read ({err.strerror})", path=path, hint=hint) from err
+    if head != b"PK\x03\x04":  # torch.save writes a zip archive; anything else is not ours
+        what = ("a bare Python pickle, which is not safe to load (unpickling it could run code)"
+                if head[:1] == b"\x80" else "not a PyTorch file" if head else "an empty file")
+        raise TrainError(f"not a costmap-data checkpoint: {what}", path=path, hint=hint)
     try:
         ckpt = torch.load(path, map_location=map_location, weights_only=True)
-    except (RuntimeError, OSError, EOFError, ValueError) as err:
-        raise TrainError(f"checkpoint cannot be read: {err}", path=path, hint="use best.pt/last.pt of a run") from err
+    except pickle.UnpicklingError as err:
+        raise TrainError("not a costmap-data checkpoint and not safe to load: it holds Python objects other than "
+                         "tensors and plain data (unpickling them could run code from the file)",
+                         path=path, hint=hint) from err
+    except Exception as err:  # noqa: BLE001 - torch's errors on damaged archives vary (RuntimeError, EOFError...)
+        first = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
+        if "weights_only" in first:  # never relay torch's advice to disable the safe loader
+            first = type(err).__name__
+        raise TrainError(f"checkpoint is corrupt or truncated ({first.split('. ')[0]})", path=path,
+                         hint="copy it again, or " + hint) from err
     if not isinstance(ckpt, dict) or ckpt.get("format") != FORMAT:
         found = ckpt.get("format") if isinstance(ckpt, dict) else type(ckpt).__name__
         raise TrainError(f"not a costmap-data checkpoint (format {found!r})",
