@@ -145,6 +145,8 @@ class Renderer:
         scal = (float(g[0]), float(g[1]), float(g[2]), 0.0)
         pal = self.material_colors(appearance)
         levels = [cv2.multiply(lv, scal) for lv in self.ground.levels]
+        if appearance.shadows > 0 and self.world.landmarks:
+            levels = self._shadowed(levels, appearance)
         outside = tuple(float(v) for v in np.asarray(self.ground.outside) * g)
         # sky colour vs sqrt(sin(elevation)): haze at the horizon, horizon colour, then zenith
         t = np.sqrt(np.linspace(0.0, SKY_SIN_MAX, SKY_LUT))[:, None]  # LUT index i <-> sin(elev) = i / 255 * max
@@ -152,7 +154,12 @@ class Renderer:
         up = np.clip((t - 0.15) / 0.85, 0.0, 1.0) ** 0.8
         lut = np.where(t < 0.15, hz + (hor - hz) * (t / 0.15), hor + (zen - hor) * up)
         sky_lut = np.clip(lut, 0, 255).astype(np.uint8)[None]  # (1, SKY_LUT, 3)
-        vig = np.clip(255.0 * (1.0 - appearance.vignetting * self._r2), 0, 255).astype(np.uint8)
+        trans = 1.0 - appearance.vignetting * self._r2
+        if appearance.lens_dirt > 0:
+            from costmap_data.sim.variety import lens_dirt
+
+            trans = trans * lens_dirt(appearance.lens_dirt_seed, appearance.lens_dirt, self.width, self.height)
+        vig = np.clip(255.0 * trans, 0, 255).astype(np.uint8)
         noise = self._noise.astype(np.float32) * np.float32(appearance.noise_sigma)
         pos = np.clip(np.rint(noise), 0, 255).astype(np.uint8)
         neg = np.clip(np.rint(-noise), 0, 255).astype(np.uint8)
@@ -168,11 +175,32 @@ class Renderer:
         self._cache_key = key
         return self._cache
 
+    def _shadowed(self, levels: list[U8], appearance: Appearance) -> list[U8]:
+        """The albedo pyramid darkened in the scenery's cast shadows for this appearance's sun."""
+        from costmap_data.sim.variety import shadow_raster
+
+        gr = self.ground
+        ny, nx = gr.levels[0].shape[:2]
+        cover = shadow_raster(self.world.landmarks, appearance.sun_azimuth, appearance.sun_elevation,
+                              gr.x0, gr.y0, gr.resolution, (ny, nx))
+        if not cover.any():
+            return levels
+        light = np.clip(255.0 * (1.0 - appearance.shadows * cover), 0, 255).astype(np.uint8)
+        out = []
+        for lv in levels:
+            f = light if lv.shape[:2] == light.shape else cv2.resize(light, (lv.shape[1], lv.shape[0]),
+                                                                       interpolation=cv2.INTER_AREA)
+            out.append(cv2.multiply(lv, cv2.merge([f, f, f]), scale=1.0 / 255.0))
+        return out
+
     # -- rendering ----------------------------------------------------------------------------------------------
-    def render(self, map_T_base: NDArray[np.float64], appearance: Appearance, rng: np.random.Generator) -> U8:
+    def render(self, map_T_base: NDArray[np.float64], appearance: Appearance, rng: np.random.Generator,
+               motion: tuple[float, float] | None = None, gains: tuple[float, float, float] | None = None) -> U8:
         """The camera frame ``(H, W, 3)`` uint8 BGR seen from the vehicle pose ``map_T_base`` (4, 4).
 
-        Deterministic given the inputs and the generator's state (``rng`` draws only the sensor noise).
+        ``motion`` ``(speed m/s, yaw rate rad/s)`` blurs the frame over ``appearance.exposure_s``; ``gains``
+        (BGR) multiply it (exposure / white-balance drift). Deterministic given the inputs and the generator's
+        state (``rng`` draws only the sensor noise).
         """
         T = np.asarray(map_T_base, dtype=np.float64)
         if T.shape != (4, 4):
@@ -206,6 +234,13 @@ class Renderer:
             cv2.copyTo(self._sky(sin_dep, map_T_cam, r_sky, st), (sin_dep[:r_sky] <= thr).view(np.uint8),
                        out[:r_sky])
         self._draw_landmarks(out, map_T_cam, st)
+        if motion is not None and appearance.exposure_s > 0:
+            from costmap_data.sim.variety import motion_blur
+
+            out = motion_blur(out, row_max, float(self.camera.K[0, 0]), float(self.camera.K[1, 1]), cz,
+                              float(motion[0]), float(motion[1]), appearance.exposure_s)
+        if gains is not None:
+            cv2.multiply(out, (*gains, 0.0), out)
         cv2.multiply(out, st["vig"], out, scale=1.0 / 255.0)
         oy, ox = (int(v) for v in rng.integers(0, NOISE_PAD + 1, 2))
         cv2.add(out, st["noise_pos"][oy:oy + H, ox:ox + W], out)

@@ -132,10 +132,28 @@ class World:
     ``1 - Appearance.cloud_cover`` the sky is cloudy."""
     grain_resolution: float = GRAIN_RESOLUTION
     patch_resolution: float = PATCH_RESOLUTION
+    surface: str = "dirt"
+    """Track surface kind (:data:`costmap_data.sim.variety.SURFACES`)."""
+    offtrack: str = "grass"
+    boundary: str = "pipes"
+    """Boundary markers: pipes, tyres, cones, berms, none (:func:`costmap_data.sim.variety.draw_boundary`)."""
 
     @classmethod
-    def generate(cls, track: Any, seed: int) -> World:
-        """Draw a world for ``track`` (anything with ``inner`` (N, 2) and ``outer`` (M, 2) map boundaries)."""
+    def generate(cls, track: Any, seed: int, varied: bool = False) -> World:
+        """Draw a world for ``track`` (anything with ``inner`` (N, 2) and ``outer`` (M, 2) map boundaries).
+
+        ``varied``: also draw the surface, off-track ground, boundary kind, grain and scenery density and trees
+        near the track (:func:`costmap_data.sim.variety.vary_world`); without it the world is as it always was.
+        """
+        world = cls._generate(track, seed)
+        if not varied:
+            return world
+        from costmap_data.sim.variety import vary_world
+
+        return vary_world(world, track, np.random.default_rng([int(seed), 0x5CE9E, 5]))
+
+    @classmethod
+    def _generate(cls, track: Any, seed: int) -> World:
         def stream(part: int) -> np.random.Generator:  # one generator per part: editing one leaves the others
             return np.random.default_rng([int(seed), 0x5CE9E, part])
 
@@ -243,6 +261,19 @@ class Appearance:
     """Fraction of the sky covered by clouds (0 = clear)."""
     jpeg_quality: int = 90
     """JPEG quality the camera driver encodes with (used by the logger, not the renderer)."""
+    shadows: float = 0.0
+    """Darkening of the ground in the scenery's cast shadows (0: none, e.g. overcast; ~0.6: bright sun)."""
+    exposure_s: float = 0.0
+    """Exposure time (s): motion blur from the car's speed and yaw rate (0: none)."""
+    lens_dirt: float = 0.0
+    """Strongest light loss of the smudges on the lens (0: clean)."""
+    lens_dirt_seed: int = 0
+    drift_exposure: float = 0.0
+    """Relative amplitude of the auto-exposure's slow drift over the run."""
+    drift_white_balance: float = 0.0
+    """Amplitude of the white balance's slow drift (temperature units of :func:`_white_balance`)."""
+    drift_period_s: float = 20.0
+    drift_phase: float = 0.0
 
     @classmethod
     def sample(cls, rng: np.random.Generator) -> Appearance:
@@ -260,6 +291,37 @@ class Appearance:
             cloud_cover=float(rng.uniform(0.0, 0.8)),
         )
 
+    def varied(self, rng: np.random.Generator) -> Appearance:
+        """These conditions widened for randomised worlds: overcast to hard sun with cast shadows, lower sun,
+        longer exposures (motion blur), lens dirt, exposure and white-balance drift, JPEG quality 55-95."""
+        from dataclasses import replace as _replace
+
+        overcast = float(rng.uniform(0.0, 1.0)) ** 1.5
+        light = float(rng.uniform(0.55, 0.85) if overcast > 0.6 else rng.uniform(0.8, 1.3))
+        return _replace(
+            self, light=light, exposure=float(rng.uniform(0.8, 1.2)),
+            white_balance=_white_balance(float(rng.uniform(-0.12, 0.12)), float(rng.uniform(-0.05, 0.05))),
+            sun_elevation=float(rng.uniform(np.deg2rad(12), np.deg2rad(75))),
+            cloud_cover=float(np.clip(overcast + rng.uniform(-0.1, 0.1), 0.0, 1.0)),
+            shadows=float((1.0 - overcast) * rng.uniform(0.35, 0.7)),
+            exposure_s=float(np.exp(rng.uniform(np.log(0.001), np.log(0.012)))),
+            lens_dirt=float(rng.uniform(0.05, 0.25)) if rng.random() < 0.5 else 0.0,
+            lens_dirt_seed=int(rng.integers(1 << 30)),
+            vignetting=float(rng.uniform(0.05, 0.5)), noise_sigma=float(rng.uniform(1.0, 6.0)),
+            drift_exposure=float(rng.uniform(0.0, 0.15)), drift_white_balance=float(rng.uniform(0.0, 0.04)),
+            drift_period_s=float(rng.uniform(8.0, 40.0)), drift_phase=float(rng.uniform(0.0, 2 * np.pi)),
+            jpeg_quality=int(rng.integers(55, 96)),
+        )
+
+    def frame_gains(self, t_s: float) -> tuple[float, float, float] | None:
+        """BGR multipliers of the exposure / white-balance drift at ``t_s`` into the run (None: no drift)."""
+        if self.drift_exposure == 0.0 and self.drift_white_balance == 0.0:
+            return None
+        ph = 2.0 * np.pi * t_s / self.drift_period_s + self.drift_phase
+        e = 1.0 + self.drift_exposure * np.sin(ph)
+        wb = _white_balance(self.drift_white_balance * np.sin(0.61 * ph + 1.0), 0.0)
+        return (float(e * wb[0]), float(e * wb[1]), float(e * wb[2]))
+
     def gains(self) -> F64:
         """BGR gains (3,) = light * exposure * white balance."""
         return self.light * self.exposure * np.asarray(self.white_balance, dtype=np.float64)
@@ -267,7 +329,8 @@ class Appearance:
     def key(self) -> tuple[float, ...]:
         """A hashable identity (for the renderer's per-appearance caches)."""
         return (self.light, self.exposure, *self.white_balance, self.sun_azimuth, self.sun_elevation,
-                self.haze_distance, self.vignetting, self.noise_sigma, self.cloud_cover)
+                self.haze_distance, self.vignetting, self.noise_sigma, self.cloud_cover, self.shadows,
+                self.lens_dirt, self.lens_dirt_seed)
 
 
 def _wrap_pyramid(tile: NDArray[np.uint8], levels: int) -> list[NDArray[np.uint8]]:
@@ -346,6 +409,13 @@ def ground_albedo(world: World, track: Any, costmap: Any, resolution: float = 0.
     dirt *= 1.0 - mk
     col += (dirt - col) * w_track
     del dirt, mk, w_track
+    if world.boundary != "pipes":
+        from costmap_data.sim.variety import draw_boundary
+
+        rings = [np.asarray(r, np.float64) for r in (track.inner, track.outer)]
+        m, marker = draw_boundary(world.boundary, rings, float(x0), float(y0), resolution, (ny, nx), pal)
+        col += (marker - col) * m
+        return _albedo_raster(col, levels, pal, x0, y0, resolution)
     # boundary pipes, flat on the ground, with a faint highlight along their crest
     pipe = np.zeros((ny, nx), np.uint8)
     crest = np.zeros((ny, nx), np.uint8)
@@ -356,6 +426,13 @@ def ground_albedo(world: World, track: Any, costmap: Any, resolution: float = 0.
     m = pipe.astype(np.float32)[..., None] / 255.0
     pipe_col = pal["pipe"] + (pal["pipe_highlight"] - pal["pipe"]) * (crest.astype(np.float32)[..., None] / 255.0)
     col += (pipe_col - col) * m
+    return _albedo_raster(col, levels, pal, x0, y0, resolution)
+
+
+def _albedo_raster(col: Any, levels: int, pal: dict[str, Any], x0: float, y0: float,
+                   resolution: float) -> GroundRaster:
+    import cv2
+
     albedo = np.clip(col, 0, 255).astype(np.uint8)
     pyramid = [albedo]
     for _ in range(levels - 1):

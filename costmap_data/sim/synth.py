@@ -62,7 +62,7 @@ DEFAULT_START_NS = 1_496_329_200 * NS
 """2017-06-01T15:00:00Z, the season of the paper's data."""
 
 # SeedSequence streams of one run (never renumber: that would change every synthetic data set)
-_DRAW, _DRIVER, _SENSORS, _APPEARANCE, _RENDER, _TIMING = range(6)
+_DRAW, _DRIVER, _SENSORS, _APPEARANCE, _RENDER, _TIMING, _HARDER = range(7)
 
 STAGE = "synth"
 
@@ -103,6 +103,9 @@ class SynthConfig(StageConfig):
         default=(50.0, 300.0), description="Random tracks: centreline lap range (m).")
     track_width_range: tuple[float, float] = Field(
         default=(2.0, 6.0), description="Random tracks: width range along the lap (m).")
+    harder: bool | None = Field(
+        default=None, description="Varied surfaces, boundaries, scenery; cast shadows, motion blur, lens dirt, "
+        "exposure/white-balance drift, JPEG 55-95; survey error. None: on with tracks random.")
     image_size: tuple[int, int] = Field(
         default=(1280, 1024), description="Camera image size (width, height) in pixels."
     )
@@ -151,6 +154,11 @@ class SynthConfig(StageConfig):
     @property
     def random_tracks(self) -> bool:
         return self.tracks == TrackSource.RANDOM
+
+    @property
+    def harder_world(self) -> bool:
+        """Whether runs get the varied scenery, appearance and geometry (default: with random tracks)."""
+        return self.random_tracks if self.harder is None else self.harder
 
     @field_validator("speed_range")
     @classmethod
@@ -218,6 +226,8 @@ class World:
     scene: Any
     datum: Any
     survey: Any = None
+    visible: Any = None
+    """``(track, costmap)`` the renderer draws when it differs from the survey (survey error), else None."""
     _renderer: Any = None
 
     def renderer(self) -> Any:
@@ -225,7 +235,8 @@ class World:
         if self._renderer is None:
             from costmap_data.sim.render import Renderer
 
-            self._renderer = Renderer(self.rig, self.track, self.costmap, self.scene)
+            track, costmap = self.visible if self.visible is not None else (self.track, self.costmap)
+            self._renderer = Renderer(self.rig, track, costmap, self.scene)
         return self._renderer
 
 
@@ -323,7 +334,8 @@ def _build_world(config: SynthConfig, index: int | None = None) -> World:
     w, h = config.image_size
     if (rig.camera.width, rig.camera.height) != (w, h):
         rig = rig.scaled(w, h)
-    scene = Scene.generate(survey.track, scene_seed(config.seed, index if config.random_tracks else None))
+    scene = Scene.generate(survey.track, scene_seed(config.seed, index if config.random_tracks else None),
+                           varied=config.harder_world)
     return World(track=survey.track, costmap=survey.costmap, rig=rig, scene=scene, datum=datum, survey=survey)
 
 
@@ -410,6 +422,10 @@ def synth_run(out: Path, world: World | None, config: SynthConfig, index: int, r
     cam_truth = traj.sample(cam.capture_ns)
     n_frames = len(cam.capture_ns)
     appearance = Appearance.sample(_run_rng(config.seed, index, _APPEARANCE))
+    if config.harder_world:
+        appearance = appearance.varied(_run_rng(config.seed, index, _HARDER, 0))
+    jpeg_quality = appearance.jpeg_quality if config.harder_world else config.jpeg_quality
+    motion = np.column_stack([cam_truth.velocity_body()[:, 0], cam_truth.angular_velocity_body[:, 2]])
     map_T_base = pose_matrix(cam_truth.position, cam_truth.rpy)
     topics, info = config.topics, camera_info_fields(world.rig.camera)
 
@@ -430,10 +446,13 @@ def synth_run(out: Path, world: World | None, config: SynthConfig, index: int, r
                 topic, msg = sensor_message(bag.messages, log, topics, int(ev_kind[e]), int(ev_row[e]))
                 bag.write(topic, int(ev_time[e]), msg)
                 e += 1
-            image = renderer.render(map_T_base[k], appearance, _run_rng(config.seed, index, _RENDER, k))
+            t_run = (int(cam.capture_ns[k]) - int(traj.t_ns[0])) / NS
+            image = renderer.render(map_T_base[k], appearance, _run_rng(config.seed, index, _RENDER, k),
+                                    motion=(float(motion[k, 0]), float(motion[k, 1])),
+                                    gains=appearance.frame_gains(t_run))
             stamp = int(cam.stamp_ns[k])
             bag.write(topics.image, t_log, bag.messages.compressed_image(
-                stamp, topics.camera_frame, encode_jpeg(image, config.jpeg_quality), seq=k))
+                stamp, topics.camera_frame, encode_jpeg(image, jpeg_quality), seq=k))
             bag.write(topics.camera_info, t_log, bag.messages.camera_info(stamp, topics.camera_frame, seq=k, **info))
             if (k + 1) % 10 == 0 or k + 1 == n_frames:
                 report(SynthProgress(name, index, k + 1, n_frames, "render"))
