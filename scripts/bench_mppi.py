@@ -1,11 +1,14 @@
 """Benchmark MPPI iterations per second at AutoRally's 1920 rollouts x 100 steps.
 
-The floor is the bare tensor arithmetic of the same rollouts: the same number of dynamics evaluations (T steps of K
-states) as straight tensor ops, without sampling, clamping, costs, weights or the plan update. The ratio
-``MPPI time / floor time`` is the price of the MPPI bookkeeping; the absolute rates say whether the paper's 40 Hz
-control rate is reachable on this machine.
+The floor is the rollout alone: the same T steps of K states through the model (its fastest path), without
+sampling, costs, weights or the plan update. The ratio ``MPPI time / floor time`` is the price of the MPPI
+bookkeeping; the absolute rates say whether the paper's 40 Hz control rate is reachable on this machine.
 
-    .venv/bin/python scripts/bench_mppi.py [--rollouts 1920] [--horizon 100] [--iterations 20]
+Each figure is the minimum over ``--iterations`` calls, both as wall time and as this process's CPU time
+(``time.process_time``): on a machine shared with other jobs the CPU time is what the code costs, the wall time
+what it got. The load average is printed beside them.
+
+    .venv/bin/python scripts/bench_mppi.py [--rollouts 1920] [--horizon 100] [--iterations 15]
                                            [--dynamics nn,bicycle] [--threads 1] [--device cpu]
 """
 
@@ -42,21 +45,22 @@ def corridor_map(device: torch.device) -> MapCostSampler:
     return MapCostSampler(values.astype(np.float32), -5.0, -17.5, ppm, device=device)
 
 
-def time_it(fn, repeats: int, device: torch.device) -> float:
-    """Median seconds per call of ``fn`` over ``repeats`` calls (after two warm-up calls)."""
+def time_it(fn, repeats: int, device: torch.device) -> tuple[float, float]:
+    """(min wall seconds, min CPU seconds) per call of ``fn`` over ``repeats`` calls, after two warm-up calls."""
     for _ in range(2):
         fn()
     _sync(device)
-    times = []
+    walls, cpus = [], []
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         fn()
         _sync(device)
-        times.append(time.perf_counter() - t0)
-    return float(np.median(times))
+        walls.append(time.perf_counter() - t0)
+        cpus.append(time.process_time() - c0)
+    return min(walls), min(cpus)
 
 
-def bench(name: str, dynamics, args: argparse.Namespace, device: torch.device) -> dict[str, float]:
+def bench(name: str, dynamics, args: argparse.Namespace, device: torch.device) -> dict[str, tuple[float, float]]:
     cfg = MPPIConfig(rollouts=args.rollouts, horizon=args.horizon, threads=args.threads)
     mppi = MPPI(cfg, dynamics, device)
     cost_map = corridor_map(device)
@@ -67,25 +71,14 @@ def bench(name: str, dynamics, args: argparse.Namespace, device: torch.device) -
         if args.threads:
             torch.set_num_threads(args.threads)
         t_cmd = time_it(lambda: mppi.command(state, cost_map), args.iterations, device)
-
-        # Breakdown of one iteration.
+        # Breakdown of one iteration; the floor is the rollout alone.
         controls = mppi.sample()
         t_sample = time_it(mppi.sample, args.iterations, device)
         t_roll = time_it(lambda: mppi.rollout(s_t, controls), args.iterations, device)
         states = mppi.rollout(s_t, controls)
         t_cost = time_it(lambda: mppi.evaluate(states, controls, cost_map), args.iterations, device)
-
-        # Floor: T dynamics evaluations of K states as straight tensor ops.
-        ctrl = [c.contiguous() for c in controls.unbind(0)]
-        s0 = s_t.expand(args.rollouts, 7).contiguous()
-
-        def floor() -> None:
-            s = s0
-            for u in ctrl:
-                s = dynamics.step(s, u, cfg.dt)
-
-        t_floor = time_it(floor, args.iterations, device)
-    return {"name": name, "command": t_cmd, "sample": t_sample, "rollout": t_roll, "cost": t_cost, "floor": t_floor}
+    return {"name": name, "command": t_cmd, "sample": t_sample, "rollout": t_roll, "cost": t_cost,
+            "floor": t_roll}
 
 
 def main() -> None:
@@ -118,15 +111,18 @@ def main() -> None:
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
     print(f"device: {device} ({where}), cores: {os.cpu_count()}, torch threads: {args.threads or 'default'}, "
           f"load average (1 min): {load:.1f}, torch {torch.__version__}")
-    print(f"K = {args.rollouts} rollouts x T = {args.horizon} steps, median of {args.iterations} calls")
-    header = (f"{'dynamics':<18}{'MPPI Hz':>9}{'floor Hz':>10}{'MPPI/floor':>12}"
+    print(f"K = {args.rollouts} rollouts x T = {args.horizon} steps, min of {args.iterations} calls; "
+          "wall (CPU time of this process)")
+    header = (f"{'dynamics':<18}{'MPPI Hz':>16}{'floor Hz':>16}{'MPPI/floor':>12}"
               f"{'sample ms':>11}{'rollout ms':>12}{'cost ms':>9}{'command ms':>12}")
     print(header)
     for name, dyn in models.items():
         r = bench(name, dyn, args, device)
-        print(f"{name:<18}{1 / r['command']:>9.1f}{1 / r['floor']:>10.1f}{r['command'] / r['floor']:>12.2f}"
-              f"{r['sample'] * 1e3:>11.2f}{r['rollout'] * 1e3:>12.2f}{r['cost'] * 1e3:>9.2f}"
-              f"{r['command'] * 1e3:>12.2f}")
+        (cw, cc), (fw, fc) = r["command"], r["floor"]
+        print(f"{name:<18}{f'{1 / cw:.1f} ({1 / cc:.1f})':>16}{f'{1 / fw:.1f} ({1 / fc:.1f})':>16}"
+              f"{cc / fc:>12.2f}{r['sample'][1] * 1e3:>11.2f}{r['rollout'][1] * 1e3:>12.2f}"
+              f"{r['cost'][1] * 1e3:>9.2f}{cc * 1e3:>12.2f}")
+    print("(ms columns and MPPI/floor: CPU time)")
 
 
 if __name__ == "__main__":

@@ -14,6 +14,7 @@ Integration is AutoRally's explicit Euler step ``s += ds/dt * dt``.
 
 from __future__ import annotations
 
+import math
 import warnings
 from pathlib import Path
 from typing import Any, Protocol
@@ -70,6 +71,18 @@ class BicycleDynamics:
     def to(self, device: torch.device | str) -> BicycleDynamics:
         return self  # parameters are Python floats
 
+    def rollout(self, state: torch.Tensor, controls: torch.Tensor, dt: float) -> torch.Tensor:
+        """States (T, K, 7) after each of ``controls`` (T, K, 2) from ``state`` (7,), as a view of a component-major
+        (7, T, K) tensor. On the CPU (and not compiled) this is the hand-vectorised numpy step of
+        :mod:`costmap_data.control.fast_bicycle`; elsewhere T calls of :meth:`step`."""
+        if controls.device.type != "cpu" or self.compiled or controls.dtype != torch.float32:
+            return _step_loop(self, state, controls, dt)
+        from costmap_data.control.fast_bicycle import rollout_bicycle
+
+        u = controls.permute(2, 0, 1).contiguous().numpy()  # free when the controls are component-major already
+        out = rollout_bicycle(state.detach().cpu().numpy(), u, self.params, dt)
+        return torch.from_numpy(out).permute(1, 2, 0)
+
 
 class AutoRallyNNDynamics:
     """AutoRally's learned dynamics network (see the module docstring for the file format and conventions)."""
@@ -85,6 +98,8 @@ class AutoRallyNNDynamics:
         w[-1][3, :] *= -1.0
         b[-1][3] *= -1.0
         self._w64, self._b64 = w, b
+        self._aug: list[torch.Tensor] = []
+        self._aug_key: tuple[torch.device, torch.dtype] | None = None
         self.device = torch.device("cpu")
         self._load(torch.float32)
 
@@ -165,33 +180,64 @@ class AutoRallyNNDynamics:
     def rollout(self, state: torch.Tensor, controls: torch.Tensor, dt: float) -> torch.Tensor:
         """States (T, K, 7) after each of ``controls`` (T, K, 2) from ``state`` (7,); same result as T ``step``s.
 
-        Faster than stepping: each step writes into preallocated per-component buffers with fused
-        multiply-adds, and the result is assembled once at the end, component-major: it is a (T, K, 7) view of a
-        contiguous (7, T, K) tensor, which is the layout the batched cost evaluation reads.
+        Faster than stepping (BENCHMARKS.md, mppi): the network runs transposed, ``(width, K)`` activations, as
+        three plain matrix products per step on preallocated buffers; the biases ride on a constant input row
+        and on one extra hidden unit whose activation is always tanh(1) (``_augmented``), so no bias add and no
+        concatenation is left in the loop. The result is a (T, K, 7) view of a contiguous (7, T, K) tensor,
+        the layout the batched cost evaluation reads.
         """
         t_steps, k = controls.shape[:2]
         dev, dtype = controls.device, controls.dtype
-        xs, ys, yaws = (torch.empty((t_steps, k), device=dev, dtype=dtype) for _ in range(3))
-        dyn = torch.empty((t_steps, k, 4), device=dev, dtype=dtype)
-        x0, y0, yaw0, d0 = (state[0].expand(k), state[1].expand(k), state[2].expand(k),
-                            state[3:7].expand(k, 4))
-        last = len(self.weights_t) - 1
-        for t in range(t_steps):
-            x, y, yaw, d = (x0, y0, yaw0, d0) if t == 0 else (xs[t - 1], ys[t - 1], yaws[t - 1], dyn[t - 1])
-            h = torch.cat([d, controls[t]], dim=1)
-            for i in range(last):
-                h = torch.addmm(self.biases_t[i], h, self.weights_t[i]).tanh_()
-            deriv = torch.addmm(self.biases_t[last], h, self.weights_t[last])
-            cos_y, sin_y = torch.cos(yaw), torch.sin(yaw)
-            vx, vy = d[:, 1], d[:, 2]
-            torch.addcmul(x, vx, cos_y, value=dt, out=xs[t]).addcmul_(vy, sin_y, value=-dt)
-            torch.addcmul(y, vx, sin_y, value=dt, out=ys[t]).addcmul_(vy, cos_y, value=dt)
-            torch.add(yaw, d[:, 3], alpha=dt, out=yaws[t])
-            torch.add(d, deriv, alpha=dt, out=dyn[t])
+        mats = self._augmented(dev, dtype)
+        u = controls.permute(2, 0, 1)  # (2, T, K)
         out = torch.empty((STATE_DIM, t_steps, k), device=dev, dtype=dtype)
-        out[0], out[1], out[2] = xs, ys, yaws
-        out[3:].copy_(dyn.permute(2, 0, 1))
+        inp = torch.empty((7, k), device=dev, dtype=dtype)  # roll, vx, vy, r, steering, throttle, 1
+        inp[6] = 1.0
+        inp[0:4] = state[3:7].to(dtype).reshape(4, 1)
+        hidden = [torch.empty((m.shape[0], k), device=dev, dtype=dtype) for m in mats]
+        last = len(mats) - 1
+        for t in range(t_steps):
+            inp[4:6].copy_(u[:, t])
+            h = inp
+            for i, m in enumerate(mats):
+                h = torch.mm(m, h, out=hidden[i])
+                if i < last:
+                    h.tanh_()
+            torch.add(inp[0:4], h, alpha=dt, out=out[3:7, t])
+            inp[0:4].copy_(out[3:7, t])
+        # The pose does not feed back into the network: integrate it for all steps at once afterwards.
+        # Euler, as step(): pose_{t+1} = pose_t + dt * f(pose_t, d_t), with d_t the velocities before step t.
+        d_before = torch.cat([state[3:7].to(dtype).reshape(4, 1, 1).expand(4, 1, k), out[3:7, :-1]], dim=1)
+        vx, vy, r = d_before[1], d_before[2], d_before[3]
+        yaw = torch.cumsum(r, 0).mul_(dt).add_(float(state[2]))  # yaw after each step
+        yaw_before = torch.cat([torch.full((1, k), float(state[2]), device=dev, dtype=dtype), yaw[:-1]], dim=0)
+        cy, sy = torch.cos(yaw_before), torch.sin(yaw_before)
+        out[0] = torch.cumsum(vx * cy - vy * sy, 0).mul_(dt).add_(float(state[0]))
+        out[1] = torch.cumsum(vx * sy + vy * cy, 0).mul_(dt).add_(float(state[1]))
+        out[2] = yaw
         return out.permute(1, 2, 0)
+
+    def _augmented(self, device: torch.device, dtype: torch.dtype) -> list[torch.Tensor]:
+        """The layers as (out + 1, in + 1) matrices (the last (4, in + 1)) acting on column vectors.
+
+        Layer 1's bias is its last column, multiplied by the constant input 1; its extra output unit has
+        pre-activation 1, so after tanh it holds tanh(1), and each later layer's bias is its last column divided by
+        tanh(1) (its own extra unit again has pre-activation tanh(1) / tanh(1) = 1).
+        """
+        key = (device, dtype)
+        if self._aug_key != key:
+            th1 = math.tanh(1.0)
+            mats = []
+            for i, (w, b) in enumerate(zip(self._w64, self._b64, strict=True)):
+                last = i == len(self._w64) - 1
+                a = np.zeros((w.shape[0] + (0 if last else 1), w.shape[1] + 1))
+                a[: w.shape[0], : w.shape[1]] = w
+                a[: w.shape[0], -1] = b if i == 0 else b / th1
+                if not last:
+                    a[-1, -1] = 1.0 if i == 0 else 1.0 / th1
+                mats.append(torch.tensor(a, dtype=dtype, device=device))
+            self._aug, self._aug_key = mats, key
+        return self._aug
 
 
 def _step_loop(dynamics: Any, state: torch.Tensor, controls: torch.Tensor, dt: float) -> torch.Tensor:

@@ -70,8 +70,15 @@ class MPPI:
         self.init_u = init.clamp(self.low, self.high)
         self.zero_mean = int(cfg.zero_mean_fraction * k)
         self._threads = cfg.threads if self.device.type == "cpu" else None
-        self._noise = torch.empty((t, k, CONTROL_DIM), device=dev, dtype=f32)
-        self._controls = torch.empty((t, k, CONTROL_DIM), device=dev, dtype=f32)
+        # Noise and controls are stored component-major, (2, T, K), and handed out as (T, K, 2) views: the
+        # dynamics and the costs read contiguous (T, K) slabs per control.
+        self._noise_cm = torch.empty((CONTROL_DIM, t, k), device=dev, dtype=f32)
+        self._controls_cm = torch.empty((CONTROL_DIM, t, k), device=dev, dtype=f32)
+        self._noise = self._noise_cm.permute(1, 2, 0)
+        self._controls = self._controls_cm.permute(1, 2, 0)
+        self._std_cm = self.std.view(CONTROL_DIM, 1, 1)
+        self._low_cm = self.low.view(CONTROL_DIM, 1, 1)
+        self._high_cm = self.high.view(CONTROL_DIM, 1, 1)
         self.plan = torch.empty((t, CONTROL_DIM), device=dev, dtype=f32)
         self.history = torch.empty((2, CONTROL_DIM), device=dev, dtype=f32)
         self.last_costs: RolloutCosts | None = None
@@ -89,21 +96,22 @@ class MPPI:
     # --- the steps of one iteration (public so they can be tested one by one) ---------------------------------
     def sample(self, noise: torch.Tensor | None = None) -> torch.Tensor:
         """Control sequences ``V`` (T, K, 2) around the plan. ``noise``: standard normal (T, K, 2) to use."""
-        eps = self._noise
+        eps = self._noise_cm
         if noise is None:
             torch.randn(eps.shape, generator=self.generator, out=eps)
         else:
-            if tuple(noise.shape) != tuple(eps.shape):
-                raise ControlError(f"noise must have shape {tuple(eps.shape)}, got {tuple(noise.shape)}")
-            eps.copy_(noise)
-        eps.mul_(self.std)
-        v = self._controls
-        torch.add(eps, self.plan[:, None, :], out=v)
-        v[:, 0] = self.plan  # the nominal rollout
+            if tuple(noise.shape) != tuple(self._noise.shape):
+                raise ControlError(f"noise must have shape {tuple(self._noise.shape)}, got {tuple(noise.shape)}")
+            self._noise.copy_(noise)
+        eps.mul_(self._std_cm)
+        v = self._controls_cm
+        plan_cm = self.plan.t()  # (2, T)
+        torch.add(eps, plan_cm[:, :, None], out=v)
+        v[:, :, 0] = plan_cm  # the nominal rollout
         if self.zero_mean:
-            v[:, -self.zero_mean :] = eps[:, -self.zero_mean :]
-        torch.clamp(v, self.low, self.high, out=v)
-        return v
+            v[:, :, -self.zero_mean :] = eps[:, :, -self.zero_mean :]
+        torch.clamp(v, self._low_cm, self._high_cm, out=v)
+        return self._controls
 
     def rollout(self, state: torch.Tensor, controls: torch.Tensor) -> torch.Tensor:
         """States (T, K, 7) after each step of ``controls`` (T, K, 2) from ``state`` (7,)."""
@@ -125,7 +133,10 @@ class MPPI:
 
     def update(self, weights: torch.Tensor, controls: torch.Tensor) -> torch.Tensor:
         """New plan (T, 2) = sum_k w_k V_k; stored as :attr:`plan` and returned."""
-        self.plan.copy_(torch.einsum("k,tkc->tc", weights, controls))
+        cm = controls.permute(2, 0, 1)  # (2, T, K): contiguous when the controls come from sample()
+        if not cm.is_contiguous():
+            cm = cm.contiguous()
+        self.plan.copy_(torch.mv(cm.view(-1, cm.shape[-1]), weights.to(cm.dtype)).view(CONTROL_DIM, -1).t())
         return self.plan
 
     def smooth(self) -> None:

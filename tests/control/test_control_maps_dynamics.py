@@ -28,7 +28,7 @@ def _linear(x, y):
     return 0.3 + 0.05 * x - 0.02 * y
 
 
-def test_map_sampler_is_exact_on_a_linear_field_and_flags_outside():
+def test_map_sampler_reads_the_nearest_pixel_and_flags_outside():
     ppm, x_min, y_min = 5.0, -3.0, 2.0
     rows, cols = 40, 60
     xc = x_min + (np.arange(cols) + 0.5) / ppm
@@ -38,7 +38,11 @@ def test_map_sampler_is_exact_on_a_linear_field_and_flags_outside():
     rng = np.random.default_rng(0)
     x = torch.tensor(rng.uniform(xc[0], xc[-1], 500), dtype=torch.float32)
     y = torch.tensor(rng.uniform(yc[0], yc[-1], 500), dtype=torch.float32)
-    torch.testing.assert_close(sampler(x, y), _linear(x, y), atol=1e-5, rtol=0)
+    # Point filtering: the value of the pixel the point falls in (pixel c covers [x_min + c/ppm, x_min + (c+1)/ppm)).
+    col = np.floor((x.numpy() - x_min) * ppm).astype(int)
+    row = np.floor((y.numpy() - y_min) * ppm).astype(int)
+    np.testing.assert_allclose(sampler(x, y).numpy(), raster[row, col], atol=1e-7)
+    assert bool(sampler.known_at(x, y).all()) and torch.equal(sampler.sample_signed(x, y), sampler(x, y))
     # Pixel centres give the raster values; points beyond the raster's edge get the outside value.
     assert sampler(torch.tensor([xc[7]]), torch.tensor([yc[3]])).item() == pytest.approx(raster[3, 7], abs=1e-6)
     out = sampler(torch.tensor([x_min - 1.0, 0.0]), torch.tensor([3.0, y_min + rows / ppm + 0.5]))
@@ -69,13 +73,18 @@ def test_body_frame_sampler_matches_the_map_it_was_cut_from():
     fwd, left = rng.uniform(0.0, 12.6, 300), rng.uniform(-7.9, 7.9, 300)
     x = torch.tensor(pose[0] + c * fwd - s * left, dtype=torch.float32)
     y = torch.tensor(pose[1] + s * fwd + c * left, dtype=torch.float32)
-    torch.testing.assert_close(sampler(x, y), _linear(x, y), atol=1e-4, rtol=0)
+    # Nearest pixel: within half a pixel (0.05 m) of the point, i.e. |grad| * 0.05 * (1 + 1) of the field.
+    torch.testing.assert_close(sampler(x, y), _linear(x, y), atol=(0.05 + 0.02) * 0.05 + 1e-5, rtol=0)
     # Beside or beyond the map: "no track". Behind the vehicle: the bottom row continues backwards.
     beside = sampler(torch.tensor([pose[0] - s * 9.0]), torch.tensor([pose[1] + c * 9.0]))
     beyond = sampler(torch.tensor([pose[0] + c * 14.0]), torch.tensor([pose[1] + s * 14.0]))
     assert beside.item() == 1.0 and beyond.item() == 1.0
     behind = sampler(torch.tensor([pose[0] - c * 0.5]), torch.tensor([pose[1] - s * 0.5]))
-    assert behind.item() == pytest.approx(float(image[-1, 79:81].mean()), abs=1e-4)
+    assert behind.item() == pytest.approx(float(image[-1, 79:81].mean()), abs=0.006)
+    # A top-down network's map knows its grid; beside, beyond and behind it nothing is known (no crash there).
+    known = sampler.known_at(torch.tensor([pose[0] + c * 5.0, pose[0] - s * 9.0, pose[0] - c * 0.5]),
+                                    torch.tensor([pose[1] + s * 5.0, pose[1] + c * 9.0, pose[1] - s * 0.5]))
+    assert known.tolist() == [True, False, False]
 
 
 def test_samplers_reject_bad_rasters():
@@ -158,3 +167,65 @@ def test_network_file_errors_name_the_problem(tmp_path):
     np.savez(path, **{**good, "dynamics_b2": np.full(4, np.inf)})
     with pytest.raises(ControlError, match="non-finite"):
         AutoRallyNNDynamics.from_npz(path)
+
+
+def _imageplane_coverage(grid: TopdownGrid) -> np.ndarray:
+    """Top-down pixels the default rig's camera sees, as drive projects an image-plane map (at 160 x 128)."""
+    from costmap_data.geometry.homography import img_H_map
+    from costmap_data.geometry.reproject import Reprojector
+    from costmap_data.geometry.rig import default_rig
+    from costmap_data.geometry.rotations import invert_se3
+
+    rig = default_rig()
+    cam = rig.camera.scaled(160, 128)
+    reprojector = Reprojector(grid, cam.K, cam.D, (160, 128), (160, 128))
+    u, _ = reprojector.pixel_map(img_H_map(cam.K, invert_se3(rig.base_T_camera)), np.eye(4))
+    return np.isfinite(u)
+
+
+def _rollouts_from_origin(controls: list[tuple[float, float]], horizon: int) -> torch.Tensor:
+    u = torch.tensor(controls, dtype=torch.float32)[None].expand(horizon, len(controls), 2).contiguous()
+    return BicycleDynamics().rollout(torch.tensor([0.0, 0.0, 0.0, 0.0, 6.0, 0.0, 0.0]), u, 0.02)
+
+
+def test_unknown_pixels_under_the_car_do_not_crash_a_straight():
+    from costmap_data.control.costs import rollout_costs
+
+    grid = TopdownGrid()
+    known = _imageplane_coverage(grid)
+    assert not known[-1].any() and known[-20:].any()  # the camera does not see the rows under the car
+    left = grid.base_points()[..., 1]
+    perfect = np.minimum(np.abs(left) / 1.25, 1.0).astype(np.float32)  # straight 2.5 m track ahead
+    projected = np.where(known, perfect, 1.0).astype(np.float32)  # what drive's projection gives (fill 1.0)
+    cfg = MPPIConfig(rollouts=3, horizon=2)
+    states = _rollouts_from_origin([(0.0, 0.2), (0.1, 0.0), (-0.1, 0.5)], 2)
+    u = torch.zeros((2, 3, 2))
+    std, plan = torch.tensor([0.3, 0.3]), torch.zeros((2, 2))
+    with_mask = BodyFrameCostSampler(projected, (0.0, 0.0, 0.0), known=known)
+    costs = rollout_costs(states, u, plan, std, with_mask, cfg)
+    assert not costs.crashed.any()
+    # The rows under the car continue the nearest seen row: the centre costs what the perfect map says.
+    centre = with_mask(torch.tensor([0.0, -0.5, 0.5]), torch.tensor([0.0, 0.0, 0.0]))
+    np.testing.assert_allclose(centre.numpy(), 0.05 / 1.25, atol=1e-6)  # the centre pixels are 0.05 m off
+    # Without the mask (the old behaviour) every rollout crashes at its first step on the unseen rows.
+    blind = rollout_costs(states, u, plan, std, BodyFrameCostSampler(projected, (0.0, 0.0, 0.0)), cfg)
+    assert blind.crashed.all()
+
+
+def test_on_a_corner_a_rollout_that_leaves_the_seen_track_crashes():
+    from costmap_data.control.costs import rollout_costs
+
+    grid = TopdownGrid()
+    known = _imageplane_coverage(grid)
+    pts = grid.base_points()
+    radius = 6.0  # a left-hand bend: centreline circle about (0, radius) in base_link
+    off = np.abs(np.hypot(pts[..., 0], pts[..., 1] - radius) - radius)
+    perfect = np.minimum(off / 1.25, 1.0).astype(np.float32)
+    projected = np.where(known, perfect, 1.0).astype(np.float32)
+    sampler = BodyFrameCostSampler(projected, (0.0, 0.0, 0.0), known=known)
+    cfg = MPPIConfig(rollouts=2, horizon=75)
+    states = _rollouts_from_origin([(0.0, 0.0), (0.0, -0.3)], 75)  # straight on; turning away from the bend
+    u = torch.zeros((75, 2, 2))
+    costs = rollout_costs(states, u, torch.zeros((75, 2)), torch.tensor([0.3, 0.3]), sampler, cfg)
+    assert costs.crashed.all()
+    assert (costs.crash > 0.5 * cfg.crash_weight).all()  # crashed within the first few steps of the horizon
