@@ -135,6 +135,7 @@ def _run_date(raw_dir: Path, first_stamp_ns: int | None) -> str | None:
 def run_setup(plan: RunPlan, inputs: LabelInputs, config: LabelConfig, rig: Any, survey: Any) -> Any:
     """What every chunk of ``plan``'s run shares (:class:`~costmap_data.label.chunks.RunSetup`); hashes the inputs."""
     from costmap_data.label.chunks import RunSetup
+    from costmap_data.paths import portable, portable_records
     from costmap_data.shards import layout
     from costmap_data.shards.reader import list_shards
     from costmap_data.shards.writer import InputRecord
@@ -149,9 +150,10 @@ def run_setup(plan: RunPlan, inputs: LabelInputs, config: LabelConfig, rig: Any,
         "td_size": list(config.td_size), "td_resolution": config.td_resolution,
         "camera_K": np.asarray(input_camera.K), "camera_D": np.asarray(rig.camera.D, np.float64),
         "camera_size": [rig.camera.width, rig.camera.height], "base_T_camera": np.asarray(rig.base_T_camera),
-        "survey": str(survey_path) if survey_path is not None else "builtin",
+        "survey": portable(survey_path, inputs.data_dir) if survey_path is not None else "builtin",
     }
     inputs_all = records + survey_record + [InputRecord.of(inputs.camera), InputRecord.of(inputs.extrinsics)]
+    inputs_all = portable_records(inputs_all, inputs.data_dir)  # relative to DATA inside it: DATA travels
     return RunSetup(plan.run, plan.poses, plan.raw_dir, plan.usable, survey, tuple(inputs_all), attrs)
 
 

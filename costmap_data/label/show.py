@@ -97,6 +97,7 @@ def show(data_dir: Path, out_dir: Path, runs: list[str] | None = None, frames: i
     """Write ``frames`` evenly spaced sheets per labelled run (all runs, or ``runs``) into ``out_dir``."""
     from costmap_data.io import atomic_path
     from costmap_data.label.dataset import open_labeled
+    from costmap_data.paths import recorded_input
     from costmap_data.shards import layout
     from costmap_data.shards.reader import list_shards
     from costmap_data.track import builtin_track, load_survey
@@ -128,8 +129,9 @@ def show(data_dir: Path, out_dir: Path, runs: list[str] | None = None, frames: i
             with open_labeled(path) as shard:
                 survey = shard.attrs.survey
                 if survey not in track_cache:
+                    found = None if survey == "builtin" else recorded_input(survey, data_dir, "survey", path)
                     track_cache[survey] = builtin_track() if survey == "builtin" else \
-                        load_survey(Path(survey)).track if Path(survey).exists() else None
+                        load_survey(found).track if found is not None else None
                 sheet = render_sheet(shard, i, track_cache[survey])
             target = Path(out_dir) / f"{run}_{k:05d}.png"
             with atomic_path(target) as tmp:
