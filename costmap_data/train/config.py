@@ -60,16 +60,25 @@ class TrainConfig(StageConfig):
     wb_clip: float = Field(0.1, ge=0, lt=1, description="gains are clipped to [1 - wb_clip, 1 + wb_clip]")
     tensorboard: bool = Field(True, description="write TensorBoard event files under RUN/tb")
 
-    def resolved(self) -> TrainConfig:
+    def resolved(self) -> ResolvedTrainConfig:
         """A copy with every preset-dependent default filled in."""
         d = PRESET_DEFAULTS[self.preset]
-        out = self.model_copy()
-        if out.iterations is None:
-            out.iterations = d["iterations"]
-        if out.val_every is None:
-            out.val_every = d["val_every"]
-        if out.val_frames is None:
-            out.val_frames = d["val_frames"]
-        if out.checkpoint_every is None:
-            out.checkpoint_every = out.val_every
-        return out
+        values = dict(self)
+        for key in ("iterations", "val_every", "val_frames"):
+            if values[key] is None:
+                values[key] = d[key]
+        if values["checkpoint_every"] is None:
+            values["checkpoint_every"] = values["val_every"]
+        return ResolvedTrainConfig(**values)
+
+
+class ResolvedTrainConfig(TrainConfig):
+    """A :class:`TrainConfig` whose preset-dependent fields are filled in (what a run actually uses)."""
+
+    iterations: int = Field(ge=1, description="optimiser steps in total")
+    val_every: int = Field(ge=1, description="steps between validations")
+    val_frames: int = Field(ge=0, description="val frames per validation, evenly spaced (0: all)")
+    checkpoint_every: int = Field(ge=1, description="steps between last.pt saves")
+
+    def resolved(self) -> ResolvedTrainConfig:
+        return self

@@ -35,6 +35,7 @@ from torch.utils.data import DataLoader, Sampler
 
 from costmap_data.errors import ConfigError, TrainError
 from costmap_data.io import atomic_write_json, atomic_write_text, sha256_file
+from costmap_data.label.manifest import Manifest
 from costmap_data.train.checkpoint import (
     BEST,
     CHECKPOINTS,
@@ -44,7 +45,7 @@ from costmap_data.train.checkpoint import (
     save_checkpoint,
     set_rng_state,
 )
-from costmap_data.train.config import Device, Schedule, TrainConfig
+from costmap_data.train.config import Device, ResolvedTrainConfig, Schedule, TrainConfig
 from costmap_data.train.data import LabeledDataset, Split, read_manifest, seed_worker
 from costmap_data.train.models import NetConfig, build_model, net_config
 
@@ -89,9 +90,8 @@ class TrainResult:
     """True when the run folder already held this run, complete: nothing was trained."""
 
 
-def learning_rate(step: int, cfg: TrainConfig) -> float:
+def learning_rate(step: int, cfg: ResolvedTrainConfig) -> float:
     """Learning rate of 1-based ``step``: linear warm-up, then constant or cosine decay to min_lr_ratio*lr."""
-    assert cfg.iterations is not None
     if cfg.warmup and step <= cfg.warmup:
         return cfg.lr * step / cfg.warmup
     if cfg.schedule is Schedule.constant:
@@ -237,7 +237,7 @@ class _Metrics:
         self._fh.close()
 
 
-def _validate(model: torch.nn.Module, ds: LabeledDataset, cfg: TrainConfig, dist: DistInfo,
+def _validate(model: torch.nn.Module, ds: LabeledDataset, cfg: ResolvedTrainConfig, dist: DistInfo,
               device: torch.device) -> tuple[float, float]:
     """(score, masked L1 loss) on the val split, pooled over frames (and processes)."""
     n = len(ds)
@@ -306,7 +306,6 @@ def train(data_dir: Path, run_dir: Path, config: TrainConfig, *, resume: bool = 
     Raises :class:`TrainError` (no data, bad checkpoint, non-finite loss) and :class:`ConfigError`.
     """
     cfg = config.resolved()
-    assert cfg.iterations is not None and cfg.val_every is not None and cfg.checkpoint_every is not None
     run_dir = Path(run_dir)
     dist = dist_from_env()
     device = _device(cfg, dist)
@@ -324,9 +323,184 @@ def train(data_dir: Path, run_dir: Path, config: TrainConfig, *, resume: bool = 
             torch.distributed.destroy_process_group()
 
 
-def _train(data_dir: Path, run_dir: Path, cfg: TrainConfig, resume: bool, progress: Progress | None,
+def _open_data(data_dir: Path, cfg: ResolvedTrainConfig, netcfg: NetConfig, dist: DistInfo,
+               manifest_path: Path) -> tuple[LabeledDataset, LabeledDataset]:
+    """The train split (augmented) and the val split (normalised with the train statistics)."""
+    train_ds = LabeledDataset(data_dir, Split.train, cfg.target, netcfg.input_size, augment=True,
+                              wb_sigma=cfg.wb_sigma, wb_clip=cfg.wb_clip, seed=cfg.seed, cache_mb=cfg.cache_mb)
+    if len(train_ds) == 0:
+        raise TrainError("the manifest's train split has no frames", path=Path(data_dir) / "manifest.json",
+                         hint="label runs into the train split")
+    val_ds = LabeledDataset(data_dir, Split.val, cfg.target, netcfg.input_size, normalization=train_ds.norm)
+    if len(val_ds) == 0 and dist.main:
+        warnings.warn(f"{manifest_path}: the val split is empty, so best.pt is the last checkpoint (nothing to "
+                      "choose on); label with --val-fraction > 0 and at least 3 runs to choose on val",
+                      stacklevel=3)
+    return train_ds, val_ds
+
+
+class _Run:
+    """One training attempt: model, optimiser, the best checkpoint so far and (rank 0) the run's files."""
+
+    def __init__(self, run_dir: Path, cfg: ResolvedTrainConfig, netcfg: NetConfig, ckpt: dict[str, Any] | None,
+                 data: tuple[LabeledDataset, LabeledDataset], data_sha: str, dist: DistInfo,
+                 device: torch.device) -> None:
+        self.run_dir, self.cfg, self.netcfg, self.dist, self.device = run_dir, cfg, netcfg, dist, device
+        self.train_ds, self.val_ds = data
+        self.data_sha = data_sha
+        torch.manual_seed(cfg.seed)
+        self.model = build_model(netcfg).to(device)
+        self.optimizer = torch.optim.Adam(self.model.parameters(), lr=cfg.lr, betas=cfg.betas)
+        self.start_step, self.best_score, self.best_step = 0, None, None
+        if ckpt is not None:
+            self.model.load_state_dict(ckpt["model"])
+            self.optimizer.load_state_dict(ckpt["optimizer"])
+            self.start_step, self.best_score, self.best_step = (int(ckpt["step"]), ckpt.get("best_score"),
+                                                                ckpt.get("best_step"))
+            set_rng_state(ckpt["rng"])
+        if self.start_step >= cfg.iterations:
+            raise TrainError(f"the run already has {self.start_step} of {cfg.iterations} iterations", path=run_dir,
+                             hint="pass a larger --iterations to continue it")
+        self.ddp: torch.nn.Module = self.model
+        if dist.world_size > 1:
+            self.ddp = torch.nn.parallel.DistributedDataParallel(
+                self.model, device_ids=[device.index] if device.type == "cuda" else None)
+        self.ckpt_dir = run_dir / CHECKPOINTS
+        self.metrics: _Metrics | None = None
+        self.tb: Any = None
+        if dist.main:
+            self.ckpt_dir.mkdir(parents=True, exist_ok=True)
+            cfg.save(run_dir / "config.json")
+            self.metrics = _Metrics(run_dir / METRICS, self.start_step)
+            if cfg.tensorboard:
+                from torch.utils.tensorboard import SummaryWriter
+
+                self.tb = SummaryWriter(str(run_dir / "tb"), purge_step=self.start_step + 1 if self.start_step
+                                        else None)
+        self.saved_step: int | None = self.start_step if ckpt is not None else None
+        self.last_score: float | None = None
+        self.loss_v = float("nan")
+        self.losses: list[float] = []
+
+    def payload(self, step: int) -> dict[str, Any]:
+        """What a checkpoint of ``step`` holds (see :mod:`costmap_data.train.checkpoint`)."""
+        return {"model": self.model.state_dict(), "optimizer": self.optimizer.state_dict(), "step": step,
+                "rng": rng_state(), "config": self.cfg.model_dump(mode="json"),
+                "model_config": self.netcfg.model_dump(mode="json"), "normalization": self.train_ds.norm.to_dict(),
+                "best_score": self.best_score, "best_step": self.best_step, "data_sha256": self.data_sha}
+
+    def loader(self) -> DataLoader[Any]:
+        """Batches of the steps still to run (a pure function of seed and step)."""
+        cfg, dist = self.cfg, self.dist
+        sampler = StepBatchSampler(len(self.train_ds), cfg.batch_size, cfg.seed, self.start_step, cfg.iterations,
+                                   dist.rank, dist.world_size)
+        return DataLoader(self.train_ds, batch_sampler=sampler, num_workers=cfg.workers, worker_init_fn=seed_worker,
+                          pin_memory=self.device.type == "cuda", prefetch_factor=4 if cfg.workers else None,
+                          generator=torch.Generator().manual_seed(cfg.seed))
+
+    def step(self, step: int, batch: dict[str, torch.Tensor], lr: float) -> int:
+        """One optimiser step on ``batch``; returns its number of frames. Stops on a non-finite loss."""
+        for g in self.optimizer.param_groups:
+            g["lr"] = lr
+        x = batch["image"].to(self.device, non_blocking=True)
+        tgt = batch["target"].to(self.device, non_blocking=True)
+        lm = batch["loss_mask"].to(self.device, non_blocking=True)
+        pred = self.ddp(x)  # (B, 1, 128, 160)
+        loss = masked_l1(pred, tgt, lm)
+        (self.loss_v,) = _all_mean([float(loss.detach())], self.dist, self.device)
+        if not math.isfinite(self.loss_v):
+            kept = (f"checkpoints/last.pt (step {self.saved_step}) was left as it was, the last good one"
+                    if self.saved_step is not None else "no checkpoint had been written yet")
+            raise TrainError(f"non-finite training loss ({self.loss_v}) at step {step}; training stopped and {kept}",
+                             path=self.run_dir, hint="resume with a lower --lr, or check the data of the train split")
+        self.optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        self.optimizer.step()
+        self.losses.append(self.loss_v)
+        return int(x.shape[0])
+
+    def log_train(self, step: int, lr: float, ips: float, elapsed: float) -> None:
+        if self.metrics is not None:
+            self.metrics.write(step=step, phase="train", loss=f"{self.loss_v:.6f}", lr=f"{lr:.6g}",
+                               images_per_s=f"{ips:.2f}", elapsed_s=f"{elapsed:.1f}")
+        if self.tb is not None:
+            self.tb.add_scalar("train/loss", self.loss_v, step)
+            self.tb.add_scalar("train/lr", lr, step)
+
+    def validate(self, step: int, lr: float, ips: float, t0: float, progress: Progress | None) -> None:
+        """Score the val split; a better score than any before writes ``best.pt``."""
+        self.last_score, val_loss = _validate(self.model, self.val_ds, self.cfg, self.dist, self.device)
+        if self.best_score is None or self.last_score > self.best_score:
+            self.best_score, self.best_step = self.last_score, step
+            if self.dist.main:
+                save_checkpoint(self.ckpt_dir / BEST, self.payload(step))
+        if self.metrics is not None:
+            self.metrics.write(step=step, phase="val", loss=f"{val_loss:.6f}", score=f"{self.last_score:.6f}",
+                               elapsed_s=f"{time.perf_counter() - t0:.1f}")
+        if self.tb is not None:
+            self.tb.add_scalar("val/score", self.last_score, step)
+            self.tb.add_scalar("val/loss", val_loss, step)
+        if progress is not None and self.dist.main:
+            progress(ProgressEvent("val", step, self.cfg.iterations, val_loss, lr, ips, self.last_score))
+
+    def save_last(self, step: int) -> None:
+        save_checkpoint(self.ckpt_dir / LAST, self.payload(step))
+        self.saved_step = step
+        if len(self.val_ds) == 0:
+            save_checkpoint(self.ckpt_dir / BEST, self.payload(step))
+
+    def fit(self, loader: DataLoader[Any], t0: float, progress: Progress | None) -> None:
+        """Steps ``start_step + 1 .. iterations``: train, log, validate and checkpoint on their periods."""
+        cfg, dist = self.cfg, self.dist
+        window_t, window_n = t0, 0
+        self.model.train()
+        for step, batch in enumerate(loader, start=self.start_step + 1):
+            lr = learning_rate(step, cfg)
+            window_n += self.step(step, batch, lr) * dist.world_size
+            now = time.perf_counter()
+            ips = window_n / max(now - window_t, 1e-9)
+            if step % cfg.log_every == 0 or step == cfg.iterations:
+                self.log_train(step, lr, ips, now - t0)
+                window_t, window_n = now, 0
+            if progress is not None and dist.main:
+                progress(ProgressEvent("train", step, cfg.iterations, self.loss_v, lr, ips))
+            if len(self.val_ds) > 0 and (step % cfg.val_every == 0 or step == cfg.iterations):
+                self.validate(step, lr, ips, t0, progress)
+            if dist.main and (step % cfg.checkpoint_every == 0 or step == cfg.iterations):
+                self.save_last(step)
+
+    def close(self) -> None:
+        if self.metrics is not None:
+            self.metrics.close()
+        if self.tb is not None:
+            self.tb.close()
+        self.train_ds.close()
+        self.val_ds.close()
+
+    def result(self, manifest: Manifest, t0: float) -> TrainResult:
+        """The outcome; rank 0 also writes ``train_result.json``."""
+        dist = self.dist
+        digests = [param_digest(self.model)]
+        if dist.world_size > 1:
+            gathered: list[Any] = [None] * dist.world_size
+            torch.distributed.all_gather_object(gathered, digests[0])
+            digests = [str(d) for d in gathered]
+        result = TrainResult(self.run_dir, self.cfg.iterations, self.start_step, self.loss_v, self.best_score,
+                             self.best_step, self.last_score, dist.world_size, self.losses, digests)
+        if dist.main:
+            atomic_write_json(self.run_dir / RESULT, {
+                "steps": result.steps, "start_step": self.start_step, "last_loss": self.loss_v,
+                "best_score": self.best_score, "best_step": self.best_step,
+                "best_chosen_on": "val" if len(self.val_ds) else "last (empty val split)",
+                "val_runs": manifest.splits.get("val", []), "last_score": self.last_score,
+                "world_size": dist.world_size, "param_digests": digests,
+                "elapsed_s": round(time.perf_counter() - t0, 3), "model_config": self.netcfg.model_dump(mode="json")})
+        return result
+
+
+def _train(data_dir: Path, run_dir: Path, cfg: ResolvedTrainConfig, resume: bool, progress: Progress | None,
            net: NetConfig | None, dist: DistInfo, device: torch.device) -> TrainResult:
-    assert cfg.iterations is not None and cfg.val_every is not None and cfg.checkpoint_every is not None
+    """Resume check -> data -> model and run files -> the step loop -> result."""
     manifest = read_manifest(data_dir)
     manifest.require_val()
     data_sha = sha256_file(manifest.path)
@@ -335,135 +509,12 @@ def _train(data_dir: Path, run_dir: Path, cfg: TrainConfig, resume: bool, progre
         return TrainResult(run_dir, int(ckpt["step"]), int(ckpt["step"]), float("nan"), ckpt.get("best_score"),
                            ckpt.get("best_step"), None, dist.world_size, skipped=True)
     netcfg = NetConfig.model_validate(ckpt["model_config"]) if ckpt else (net or net_config(cfg.preset, cfg.target))
-    train_ds = LabeledDataset(data_dir, Split.train, cfg.target, netcfg.input_size, augment=True,
-                              wb_sigma=cfg.wb_sigma, wb_clip=cfg.wb_clip, seed=cfg.seed, cache_mb=cfg.cache_mb)
-    if len(train_ds) == 0:
-        raise TrainError("the manifest's train split has no frames", path=Path(data_dir) / "manifest.json",
-                         hint="label runs into the train split")
-    val_ds = LabeledDataset(data_dir, Split.val, cfg.target, netcfg.input_size, normalization=train_ds.norm)
-    if len(val_ds) == 0 and dist.main:
-        warnings.warn(f"{manifest.path}: the val split is empty, so best.pt is the last checkpoint (nothing to "
-                      "choose on); label with --val-fraction > 0 and at least 3 runs to choose on val",
-                      stacklevel=2)
-
-    torch.manual_seed(cfg.seed)
-    model = build_model(netcfg).to(device)
-    optimizer = torch.optim.Adam(model.parameters(), lr=cfg.lr, betas=cfg.betas)
-    start_step, best_score, best_step = 0, None, None
-    if ckpt is not None:
-        model.load_state_dict(ckpt["model"])
-        optimizer.load_state_dict(ckpt["optimizer"])
-        start_step, best_score, best_step = int(ckpt["step"]), ckpt.get("best_score"), ckpt.get("best_step")
-        set_rng_state(ckpt["rng"])
-    if start_step >= cfg.iterations:
-        raise TrainError(f"the run already has {start_step} of {cfg.iterations} iterations", path=run_dir,
-                         hint="pass a larger --iterations to continue it")
-    ddp: torch.nn.Module = model
-    if dist.world_size > 1:
-        ddp = torch.nn.parallel.DistributedDataParallel(model, device_ids=[device.index] if device.type == "cuda"
-                                                        else None)
-
-    ckpt_dir = run_dir / CHECKPOINTS
-    metrics = tb = None
-    if dist.main:
-        ckpt_dir.mkdir(parents=True, exist_ok=True)
-        cfg.save(run_dir / "config.json")
-        metrics = _Metrics(run_dir / METRICS, start_step)
-        if cfg.tensorboard:
-            from torch.utils.tensorboard import SummaryWriter
-
-            tb = SummaryWriter(str(run_dir / "tb"), purge_step=start_step + 1 if start_step else None)
-
-    def payload(step: int) -> dict[str, Any]:
-        return {"model": model.state_dict(), "optimizer": optimizer.state_dict(), "step": step, "rng": rng_state(),
-                "config": cfg.model_dump(mode="json"), "model_config": netcfg.model_dump(mode="json"),
-                "normalization": train_ds.norm.to_dict(), "best_score": best_score, "best_step": best_step,
-                "data_sha256": data_sha}
-
-    sampler = StepBatchSampler(len(train_ds), cfg.batch_size, cfg.seed, start_step, cfg.iterations,
-                               dist.rank, dist.world_size)
-    loader = DataLoader(train_ds, batch_sampler=sampler, num_workers=cfg.workers, worker_init_fn=seed_worker,
-                        pin_memory=device.type == "cuda", prefetch_factor=4 if cfg.workers else None,
-                        generator=torch.Generator().manual_seed(cfg.seed))
-    losses: list[float] = []
-    saved_step: int | None = start_step if ckpt is not None else None
-    last_score: float | None = None
-    loss_v = float("nan")
+    data = _open_data(data_dir, cfg, netcfg, dist, manifest.path)
+    run = _Run(run_dir, cfg, netcfg, ckpt, data, data_sha, dist, device)
+    loader = run.loader()
     t0 = time.perf_counter()
-    window_t, window_n = t0, 0
-    model.train()
     try:
-        for step, batch in enumerate(loader, start=start_step + 1):
-            lr = learning_rate(step, cfg)
-            for g in optimizer.param_groups:
-                g["lr"] = lr
-            x = batch["image"].to(device, non_blocking=True)
-            tgt = batch["target"].to(device, non_blocking=True)
-            lm = batch["loss_mask"].to(device, non_blocking=True)
-            pred = ddp(x)  # (B, 1, 128, 160)
-            loss = masked_l1(pred, tgt, lm)
-            (loss_v,) = _all_mean([float(loss.detach())], dist, device)
-            if not math.isfinite(loss_v):
-                kept = (f"checkpoints/last.pt (step {saved_step}) was left as it was, the last good one"
-                        if saved_step is not None else "no checkpoint had been written yet")
-                raise TrainError(f"non-finite training loss ({loss_v}) at step {step}; training stopped and {kept}",
-                                 path=run_dir, hint="resume with a lower --lr, or check the data of the train split")
-            optimizer.zero_grad(set_to_none=True)
-            loss.backward()
-            optimizer.step()
-            losses.append(loss_v)
-            window_n += x.shape[0] * dist.world_size
-            now = time.perf_counter()
-            ips = window_n / max(now - window_t, 1e-9)
-            if step % cfg.log_every == 0 or step == cfg.iterations:
-                if metrics is not None:
-                    metrics.write(step=step, phase="train", loss=f"{loss_v:.6f}", lr=f"{lr:.6g}",
-                                  images_per_s=f"{ips:.2f}", elapsed_s=f"{now - t0:.1f}")
-                if tb is not None:
-                    tb.add_scalar("train/loss", loss_v, step)
-                    tb.add_scalar("train/lr", lr, step)
-                window_t, window_n = now, 0
-            if progress is not None and dist.main:
-                progress(ProgressEvent("train", step, cfg.iterations, loss_v, lr, ips))
-            validate = len(val_ds) > 0 and (step % cfg.val_every == 0 or step == cfg.iterations)
-            if validate:
-                last_score, val_loss = _validate(model, val_ds, cfg, dist, device)
-                if best_score is None or last_score > best_score:
-                    best_score, best_step = last_score, step
-                    if dist.main:
-                        save_checkpoint(ckpt_dir / BEST, payload(step))
-                if metrics is not None:
-                    metrics.write(step=step, phase="val", loss=f"{val_loss:.6f}", score=f"{last_score:.6f}",
-                                  elapsed_s=f"{time.perf_counter() - t0:.1f}")
-                if tb is not None:
-                    tb.add_scalar("val/score", last_score, step)
-                    tb.add_scalar("val/loss", val_loss, step)
-                if progress is not None and dist.main:
-                    progress(ProgressEvent("val", step, cfg.iterations, val_loss, lr, ips, last_score))
-            if dist.main and (step % cfg.checkpoint_every == 0 or step == cfg.iterations):
-                save_checkpoint(ckpt_dir / LAST, payload(step))
-                saved_step = step
-                if len(val_ds) == 0:
-                    save_checkpoint(ckpt_dir / BEST, payload(step))
+        run.fit(loader, t0, progress)
     finally:
-        if metrics is not None:
-            metrics.close()
-        if tb is not None:
-            tb.close()
-        train_ds.close()
-        val_ds.close()
-    digests = [param_digest(model)]
-    if dist.world_size > 1:
-        gathered: list[Any] = [None] * dist.world_size
-        torch.distributed.all_gather_object(gathered, digests[0])
-        digests = [str(d) for d in gathered]
-    result = TrainResult(run_dir, cfg.iterations, start_step, loss_v, best_score, best_step, last_score,
-                         dist.world_size, losses, digests)
-    if dist.main:
-        atomic_write_json(run_dir / RESULT, {
-            "steps": result.steps, "start_step": start_step, "last_loss": loss_v, "best_score": best_score,
-            "best_step": best_step, "best_chosen_on": "val" if len(val_ds) else "last (empty val split)",
-            "val_runs": manifest.splits.get("val", []), "last_score": last_score, "world_size": dist.world_size,
-            "param_digests": digests, "elapsed_s": round(time.perf_counter() - t0, 3),
-            "model_config": netcfg.model_dump(mode="json")})
-    return result
+        run.close()
+    return run.result(manifest, t0)
