@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import json
 import os
-from collections.abc import Iterator
 from pathlib import Path
 from types import TracebackType
 from typing import Any
@@ -314,18 +313,3 @@ def _set_meta(path: Path) -> tuple[Any, Any] | None:
             return py_value(h5.attrs.get("shard_count")), py_value(h5.attrs.get("set_id"))
     except OSError:
         return None
-
-
-def is_complete(path: Path) -> bool:
-    """Whether ``path`` opens as HDF5 and carries the ``complete`` marker."""
-    try:
-        with _h5open(path) as h5:
-            return py_value(h5.attrs.get("complete")) is True
-    except OSError:
-        return False
-
-
-def iter_shards(folder: Path | str, pattern: str, schema: str | None = None) -> Iterator[Shard]:
-    """Open every complete shard of ``folder``/``pattern`` in order."""
-    for p in list_shards(folder, pattern):
-        yield open_shard(p, schema)

@@ -275,12 +275,6 @@ def step(state: Any, control: Any, params: VehicleParams | None = None, dt: floa
     ])
 
 
-def wheel_speed(state: Any, params: VehicleParams | None = None) -> Any:
-    """Wheel angular speed (rad/s) of free-rolling wheels, ``vx / wheel_radius``; shape ``(...,)``."""
-    p = params or VehicleParams()
-    return _as_array(state)[..., 4] / p.wheel_radius
-
-
 def simulate(
     state: np.ndarray, controls: np.ndarray, params: VehicleParams | None = None, dt: float = 0.005
 ) -> np.ndarray:

@@ -112,21 +112,6 @@ def _shift_from_spectra(fa: NDArray[np.complex128], fb: NDArray[np.complex128], 
     return centre, float(v0), peak
 
 
-def phase_shift(a: F64, b: F64, window: F64 | None = None, *, power: float = 0.5) -> tuple[float, float, float]:
-    """Translation ``(du, dv)`` px of image ``b`` relative to ``a`` by phase correlation, and the peak height.
-
-    The integer peak of the phase-only correlation (cross-power spectrum divided by its magnitude) is refined
-    along u by evaluating the inverse transform of the cross spectrum weighted by ``|X|^-power`` directly (a
-    matrix DFT, as Guizar-Sicairos et al. 2008) on grids of 0.1 px then 0.01 px, each with a parabola through
-    its top three points. For a pure translation that peak sits at the shift: no pull towards whole pixels
-    (OpenCV's centroid: slope 0.68 against rendered sub-pixel shifts); ``power`` 0.5 keeps the high, noisy
-    frequencies (JPEG) from dominating as they do in the phase-only surface (measured residual 0.026 px vs
-    0.14 px at power 1 and 0.033 px with a bias at 0). ``dv`` is the integer peak row.
-    """
-    a = np.asarray(a, dtype=np.float64)
-    return _shift_from_spectra(_spectrum(a, window), _spectrum(np.asarray(b, np.float64), window), a.shape, power)
-
-
 def horizontal_shifts(images: Iterable[F64], step: int = 1) -> tuple[F64, F64]:
     """Horizontal (u) shift in pixels and phase-correlation peak between images ``k`` and ``k + step``.
 

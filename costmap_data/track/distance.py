@@ -114,11 +114,6 @@ def exact_distance(field: SeedField, where: np.ndarray | None = None) -> np.ndar
     return out
 
 
-def grid_distance(ring: np.ndarray, x0: float, y0: float, h: float, shape: tuple[int, int]) -> np.ndarray:
-    """``(H, W)`` float64 exact distance (m) from every cell centre to the ring (resampled at spacing <= ``h``)."""
-    return exact_distance(seed_field(ring, x0, y0, h, shape))
-
-
 def grid_inside(
     ring: np.ndarray, x0: float, y0: float, h: float, shape: tuple[int, int], distance: np.ndarray | None = None
 ) -> np.ndarray:
