@@ -21,6 +21,7 @@ from costmap_data.config import StageConfig
 from costmap_data.errors import EvaluateError
 
 if TYPE_CHECKING:
+    from costmap_data.evaluate.metrics_pass import EvidencePass
     from costmap_data.evaluate.scoring import Scores
     from costmap_data.geometry.reproject import Reprojector
     from costmap_data.inference import Predictor
@@ -32,13 +33,19 @@ Progress = Callable[[int, int], None]
 class EvaluateConfig(StageConfig):
     """Settings of one evaluation."""
 
-    split: str = Field("test", description="manifest split to score: test or train")
+    split: str = Field("test", description="manifest split to score: test (val chose the checkpoint), val or train")
     ablation: bool = Field(False, description="run the occlusion ablation study")
     boxes: list[int] = Field([6, 10, 20], description="ablation box sizes, pixels of the network input")
     ablation_frames: int = Field(3, ge=1, description="frames (evenly spaced in score rank) to ablate")
     batch_size: int = Field(16, ge=1, description="frames per forward pass")
     device: str = Field("auto", description="auto, cpu or cuda")
     max_frames: int | None = Field(None, ge=1, description="score at most this many frames (evenly spaced)")
+    evidence: bool = Field(True, description="baselines fitted on train, ceiling, skill, false track, intervals")
+    bootstrap_block: int = Field(100, ge=1, description="interval bootstrap: block of consecutive scored frames")
+    bootstrap_reps: int = Field(1000, ge=10, description="interval bootstrap: resamples (seeded by bootstrap_seed)")
+    bootstrap_seed: int = Field(0, description="seed of the interval bootstrap")
+    crash_threshold: float | None = Field(None, gt=0, description="false track: cost below it is drivable (None: "
+                                          "the closed loop's MPPIConfig.crash_threshold)")
 
 
 @dataclass
@@ -126,6 +133,17 @@ def ablation_study(out: Path, predictor: Predictor, scores: Scores, config: Eval
     return entry, figures
 
 
+def evidence_pass(predictor: Predictor, data_dir: Path, out: Path, config: EvaluateConfig) -> EvidencePass:
+    """Baselines fitted on the train split (cached in ``out``) and the per-frame evidence accumulator."""
+    from costmap_data.evaluate.metrics import default_crash_threshold
+    from costmap_data.evaluate.metrics_pass import EvidencePass, fit_baselines
+
+    threshold = config.crash_threshold if config.crash_threshold is not None else default_crash_threshold()
+    native = tuple(int(v) for v in predictor.model.cfg.native_size)
+    return EvidencePass(predictor.target, fit_baselines(data_dir, out), (native[0], native[1]), threshold,
+                        config.bootstrap_block, config.bootstrap_reps, config.bootstrap_seed)
+
+
 def evaluate(run_dir: Path, data_dir: Path, config: EvaluateConfig, out_dir: Path | None = None,
              progress: Progress | None = None) -> EvaluateResult:
     """Score the run in ``run_dir`` on ``data_dir``'s split; see the module docstring."""
@@ -145,10 +163,13 @@ def evaluate(run_dir: Path, data_dir: Path, config: EvaluateConfig, out_dir: Pat
         return EvaluateResult(out, load_scores(out / "scores.json"), sorted(out.glob("*.png")), skipped=True)
     record.begin()
 
-    scores, reprojector = score_frames(predictor, refs, config.batch_size, progress)
+    evidence = evidence_pass(predictor, Path(data_dir), out, config) if config.evidence else None
+    scores, reprojector = score_frames(predictor, refs, config.batch_size, progress, evidence)
     if not scores.frames or scores.overall.count == 0 or reprojector is None:
         raise EvaluateError(f"no track pixels in the {config.split!r} split to score", path=data_dir)
     document = scores_document(scores, predictor, config, run_dir, data_dir)
+    if evidence is not None:
+        document["evidence"] = evidence.to_json()
     figures = write_figures(out, predictor, scores, reprojector)
     if config.ablation:
         document["ablation"], more = ablation_study(out, predictor, scores, config)

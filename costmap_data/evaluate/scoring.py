@@ -18,6 +18,7 @@ import numpy as np
 from costmap_data.evaluate.score import curvature_bin, distance_rows, frame_errors, speed_bin
 
 if TYPE_CHECKING:
+    from costmap_data.evaluate.metrics_pass import EvidencePass
     from costmap_data.geometry.reproject import Reprojector
     from costmap_data.inference import Predictor
     from costmap_data.label.dataset import FrameRef, LabeledShard
@@ -126,23 +127,30 @@ class _Batch:
 
     refs: list[FrameRef]
     pred: np.ndarray
+    truth: np.ndarray
+    mask: np.ndarray
     sums: np.ndarray
     counts: np.ndarray
     vx: np.ndarray
     yaw_rate: np.ndarray
     td_truth: np.ndarray
     td_mask: np.ndarray
+    td_known: np.ndarray | None = None
+    """Known top-down pixels (read only when an :class:`EvidencePass` needs them)."""
 
 
-def _batches(predictor: Predictor, shard: LabeledShard, refs: list[FrameRef], batch_size: int) -> Iterator[_Batch]:
+def _batches(predictor: Predictor, shard: LabeledShard, refs: list[FrameRef], batch_size: int,
+             known: bool = False) -> Iterator[_Batch]:
     target = predictor.target
     for start in range(0, len(refs), batch_size):
         chunk = refs[start:start + batch_size]
         rows = [r.index for r in chunk]
         pred = predictor.predict_encoded(shard.encoded_images(rows))
-        sums, counts = frame_errors(pred, shard.targets(target, rows), shard.score_masks(target, rows))
-        yield _Batch(chunk, pred, sums, counts, shard.velocity_body(rows)[:, 0], shard.yaw_rate(rows),
-                     shard.targets("topdown", rows), shard.score_masks("topdown", rows))
+        truth, mask = shard.targets(target, rows), shard.score_masks(target, rows)
+        sums, counts = frame_errors(pred, truth, mask)
+        yield _Batch(chunk, pred, truth, mask, sums, counts, shard.velocity_body(rows)[:, 0], shard.yaw_rate(rows),
+                     shard.targets("topdown", rows), shard.score_masks("topdown", rows),
+                     shard.known_masks("topdown", rows) if known else None)
 
 
 def _add_topdown_frame(td: TopdownFrameScores, target: str, td_pred: np.ndarray, covered: np.ndarray,
@@ -160,7 +168,7 @@ def _add_topdown_frame(td: TopdownFrameScores, target: str, td_pred: np.ndarray,
 
 
 def _score_batch(scores: Scores, batch: _Batch, shard: LabeledShard, reprojector: Reprojector,
-                 rows: dict[str, slice]) -> None:
+                 rows: dict[str, slice], evidence: EvidencePass | None = None) -> None:
     target = scores.target
     for k, ref in enumerate(batch.refs):
         s, n = float(batch.sums[k]), int(batch.counts[k])
@@ -179,6 +187,13 @@ def _score_batch(scores: Scores, batch: _Batch, shard: LabeledShard, reprojector
             _, covered = reprojector.project(np.ones_like(batch.pred[k]), h, pose)
         _add_topdown_frame(scores.topdown_frame, target, td_pred, covered, batch.td_truth[k], batch.td_mask[k],
                            rows)
+        if evidence is not None and batch.td_known is not None:
+            def project(ip: np.ndarray, h: np.ndarray = h, pose: np.ndarray = pose) -> tuple[np.ndarray, np.ndarray]:
+                return reprojector.project(ip, h, pose)
+
+            evidence.add_frame(ref.run, speed_bin(vx), curvature_bin(vx, float(batch.yaw_rate[k])), batch.pred[k],
+                               batch.truth[k], batch.mask[k], td_pred, covered, batch.td_truth[k], batch.td_mask[k],
+                               batch.td_known[k], project)
 
 
 def make_reprojector(shard: LabeledShard) -> Reprojector:
@@ -194,10 +209,12 @@ def make_reprojector(shard: LabeledShard) -> Reprojector:
 
 
 def score_frames(predictor: Predictor, refs: Sequence[FrameRef], batch_size: int = 16,
-                 progress: Progress | None = None) -> tuple[Scores, Reprojector | None]:
+                 progress: Progress | None = None, evidence: EvidencePass | None = None
+                 ) -> tuple[Scores, Reprojector | None]:
     """Score every frame of ``refs`` (shard by shard, ``batch_size`` frames per forward pass).
 
-    Returns the scores and the reprojector of the first shard (the figures draw with it).
+    Returns the scores and the reprojector of the first shard (the figures draw with it). ``evidence`` (optional)
+    receives every frame too: baselines, ceiling, false track and intervals (``metrics_pass``).
     """
     from costmap_data.label.dataset import open_labeled
 
@@ -213,8 +230,10 @@ def score_frames(predictor: Predictor, refs: Sequence[FrameRef], batch_size: int
             if reprojector is None:
                 reprojector = make_reprojector(shard)
                 rows = dict(distance_rows(shard.attrs.td_size[1], shard.attrs.td_resolution))
-            for batch in _batches(predictor, shard, items, batch_size):
-                _score_batch(scores, batch, shard, reprojector, rows)
+                if evidence is not None:
+                    evidence.set_grid(rows, shard.attrs.td_size[1], shard.attrs.td_resolution)
+            for batch in _batches(predictor, shard, items, batch_size, known=evidence is not None):
+                _score_batch(scores, batch, shard, reprojector, rows, evidence)
                 done += len(batch.refs)
                 if progress is not None:
                     progress(done, len(refs))

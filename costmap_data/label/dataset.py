@@ -231,6 +231,11 @@ class LabeledShard:
         ds = self.shard[score_mask_column(target)]
         return np.stack([ds[i] for i in rows]).astype(bool)
 
+    def known_masks(self, target: str, rows: Sequence[int]) -> np.ndarray:
+        """(N, H, W) bool masks of the pixels whose truth is known (seen ground, inside the survey) of ``rows``."""
+        ds = self.shard[known_column(target)]
+        return np.stack([ds[i] for i in rows]).astype(bool)
+
     def encoded_images(self, rows: Sequence[int]) -> list[np.ndarray]:
         """Encoded frames of ``rows`` (uint8 arrays)."""
         return [self.encoded_image(i) for i in rows]

@@ -16,8 +16,8 @@ from costmap_data.evaluate.evaluate import EvaluateConfig, evaluate
 
 PIN_DIR = os.environ.get("COSTMAP_PIN_DIR", "")
 PINNED = {
-    "topdown": "b92ccc5dbc0eec48fc789e6190bbb62542ff75168b680314af331f842d2ca38b",
-    "imageplane": "6f40ff1bfd16d2d3c7fc468dbb77bfe2665a788a992a96be0e54c9ab355bca23",
+    "topdown": "c3b5e5aefff50b2b2866dd146db6d03c4486f4da1c1cf10558e5a321778fa5cc",
+    "imageplane": "f9d37f411d4ae803d0eeac5511f0355015e3d8784b79ecbe7dc5e531146cb354",
 }
 
 
