@@ -57,7 +57,16 @@ def _h5open(path: Path) -> Any:
     import h5py
     import hdf5plugin  # noqa: F401  (registers the Zstd/LZ4 filters: without it compressed datasets do not read)
 
-    return h5py.File(path, "r", rdcc_nbytes=READ_CACHE_BYTES, rdcc_nslots=READ_CACHE_SLOTS, locking=False)
+    return h5py.File(path, "r", rdcc_nbytes=READ_CACHE_BYTES, rdcc_nslots=READ_CACHE_SLOTS, locking=_locking())
+
+
+def _locking() -> str | None:
+    """HDF5 file locking of the reader: ``HDF5_USE_FILE_LOCKING`` when the user set it, else ``best-effort`` (lock
+    where the file system can, never fail where it cannot). Both match a plain ``h5py.File(path)`` opened later in
+    the same process; ``locking=False`` did not ("file locking flag values don't match")."""
+    import os
+
+    return None if "HDF5_USE_FILE_LOCKING" in os.environ else "best-effort"
 
 
 def _json_attr(path: Path, attrs: dict[str, Any], key: str, default: Any) -> Any:
