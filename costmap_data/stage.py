@@ -63,6 +63,13 @@ class OutputBusyError(CostmapDataError):
     exit_code = 10
 
 
+def record_time_ns() -> int:
+    """Now, for ``stage.json``'s times, or ``SOURCE_DATE_EPOCH`` (seconds) when set: then a repeated stage gives a
+    byte-identical ``stage.json`` too (its outputs are byte-identical either way)."""
+    epoch = os.environ.get("SOURCE_DATE_EPOCH", "").strip()
+    return int(epoch) * 1_000_000_000 if epoch.isdigit() else time.time_ns()
+
+
 def config_json(config: StageConfig | Mapping[str, Any]) -> str:
     """The resolved config as canonical JSON (sorted keys)."""
     if isinstance(config, StageConfig):
@@ -224,7 +231,7 @@ class StageRun:
                     "complete": False,
                     "items": {},
                     "summary": None,
-                    "started_ns": time.time_ns(),
+                    "started_ns": record_time_ns(),
                     "finished_ns": None,
                 }
             yield current
@@ -246,7 +253,7 @@ class StageRun:
     def mark_item(self, item: str, outputs: Sequence[Path | str] = ()) -> None:
         """Record ``item`` as finished with its ``outputs`` (paths, stored relative to ``out_dir``)."""
         with self._locked() as rec:
-            rec["items"][item] = {"outputs": [self._relative(o) for o in outputs], "done_ns": time.time_ns()}
+            rec["items"][item] = {"outputs": [self._relative(o) for o in outputs], "done_ns": record_time_ns()}
             rec["complete"] = False
 
     def complete(self, summary: Mapping[str, Any] | None = None) -> None:
@@ -254,7 +261,7 @@ class StageRun:
         with self._locked() as rec:
             rec["complete"] = True
             rec["summary"] = dict(summary) if summary is not None else None
-            rec["finished_ns"] = time.time_ns()
+            rec["finished_ns"] = record_time_ns()
 
 
 # ---------------------------------------------------------------------------------------------- locks

@@ -10,12 +10,13 @@ File names are path templates (``SHARD.format(index=3) == "shard-00003.h5"``). A
 ``config``            str, the resolved stage config as canonical JSON
 ``inputs``            str, JSON list of ``{"path", "sha256", "size"}`` of the files it was made from
 ``frames``            int, the length of the first axis of every root dataset (0 when the root has none)
-``created_ns``        int, wall-clock time of writing (ns since the epoch)
+``created_ns``        int, ns since the epoch: SOURCE_DATE_EPOCH, else the newest input's mtime (reproducible), else now
 ``complete``          bool ``True``, written last, just before the atomic rename
 
 Numbered shard sets (:class:`~costmap_data.shards.writer.ShardSetWriter`) add ``shard_index``, ``shard_count``,
-``frame_offset`` (index of this shard's first frame within the set), ``set_frames`` and ``set_id`` (one random id
-per set, so shards of two different writes are never mixed). Every dataset carries ``blake3`` (schema 1.1; 1.0
+``frame_offset`` (index of this shard's first frame within the set), ``set_frames`` and ``set_id`` (one id per
+set, a digest of its attributes: shards of writes from other inputs or config are never mixed, and the same
+write repeated gives the same bytes). Every dataset carries ``blake3`` (schema 1.1; 1.0
 files: ``sha256``), the digest of its logical content (see :mod:`costmap_data.shards.digest`), and ``nbytes``
 (its uncompressed payload).
 Groups (``series.h5``, truth) carry ``frames`` too: the common first-axis length of their datasets.

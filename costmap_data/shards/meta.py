@@ -87,13 +87,41 @@ def attr_value(name: str, value: Any) -> Any:
         raise ShardError(f"attribute {name!r} of type {type(value).__name__} cannot be stored: {err}") from err
 
 
-def _created_ns(given: int | None) -> int:
+def _created_ns(given: int | None, records: Sequence[InputRecord] = ()) -> int:
     if given is not None:
         return int(given)
     epoch = os.environ.get("SOURCE_DATE_EPOCH", "").strip()
     if epoch.isdigit():
         return int(epoch) * 1_000_000_000
-    return time.time_ns()
+    newest = inputs_time_ns([r.path for r in records])
+    return newest if newest is not None else time.time_ns()
+
+
+def inputs_time_ns(paths: Sequence[Path | str]) -> int | None:
+    """The newest time of ``paths`` (a folder: of the files under it), ``None`` if none exist.
+
+    A shard's time is its own ``created_ns`` (so a stage's output depends on its inputs' content, not on when
+    they were copied), any other file's its modification time.
+    """
+    stamps: list[int] = []
+    for path in map(Path, paths):
+        files = [path] if path.is_file() else sorted(f for f in path.rglob("*") if f.is_file()) if path.is_dir() else []
+        stamps.extend(_file_time_ns(f) for f in files if not f.name.endswith(".tmp"))
+    return max(stamps) if stamps else None
+
+
+def _file_time_ns(path: Path) -> int:
+    if path.suffix == ".h5":
+        import h5py
+
+        try:
+            with h5py.File(path, "r") as h5:
+                value = h5.attrs.get("created_ns")
+            if value is not None:
+                return int(value)
+        except (OSError, ValueError, TypeError):
+            pass
+    return path.stat().st_mtime_ns
 
 
 def base_attrs(
@@ -105,20 +133,21 @@ def base_attrs(
 ) -> dict[str, Any]:
     """The contract attributes of a shard root (without ``frames``/``complete``) plus the caller's ``attrs``.
 
-    ``created_ns`` is the wall-clock time of writing unless the caller gives one (a deterministic stage passes
-    a stamp derived from its inputs, so the same inputs give byte-identical files) or ``SOURCE_DATE_EPOCH`` (the
-    reproducible-builds convention, seconds since the epoch) is set.
+    ``created_ns`` is, in order: the caller's stamp; ``SOURCE_DATE_EPOCH`` (the reproducible-builds convention,
+    seconds since the epoch) when set; the newest time of the inputs (:func:`inputs_time_ns`), so the same inputs
+    and config give byte-identical files; the wall-clock time of writing only for a shard without inputs on disk.
     """
     if schema not in SCHEMAS:
         raise ShardError(f"unknown schema {schema!r}; known: {', '.join(sorted(SCHEMAS))}")
+    records = _records(inputs)
     out: dict[str, Any] = {
         "schema": schema,
         "schema_version": format_version(SCHEMAS[schema]),
         "producer": f"costmap-data {__version__}",
         "producer_version": __version__,
         "config": config_json(config),
-        "inputs": json.dumps([asdict(r) for r in _records(inputs)]),
-        "created_ns": _created_ns(created_ns),
+        "inputs": json.dumps([asdict(r) for r in records]),
+        "created_ns": _created_ns(created_ns, records),
     }
     for key, value in (attrs or {}).items():
         if key in RESERVED_ATTRS:

@@ -16,9 +16,10 @@ variable-length UTF-8.
 
 from __future__ import annotations
 
+import hashlib
+import json
 import os
 import tempfile
-import uuid
 from collections.abc import Mapping, Sequence
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
@@ -30,7 +31,7 @@ import numpy as np
 
 from costmap_data.config import StageConfig
 from costmap_data.errors import ShardError
-from costmap_data.io import atomic_path
+from costmap_data.io import atomic_path, file_mode
 from costmap_data.shards import digest as dg
 from costmap_data.shards.columns import (
     Column,
@@ -50,6 +51,7 @@ __all__ = ["DATASET_ATTRS", "RESERVED_ATTRS", "InputRecord", "ShardSetWriter", "
 def _new_temp(final: Path) -> Path:
     """A temporary beside ``final`` named like :func:`costmap_data.io.atomic_path`'s (``.<name>.*.tmp``)."""
     fd, name = tempfile.mkstemp(prefix=f".{final.name}.", suffix=TMP_SUFFIX, dir=final.parent)
+    os.fchmod(fd, file_mode())  # mkstemp makes 0600: outputs get the umask's permissions like any new file
     os.close(fd)
     return Path(name)
 
@@ -125,7 +127,9 @@ class ShardSetWriter:
         self.buffer_bytes = int(buffer_bytes)
         self.digest_algorithm = dg.default_algorithm()
         self._attrs = base_attrs(schema, config, inputs, attrs, created_ns)
-        self._attrs["set_id"] = uuid.uuid4().hex
+        # derived from what the set is made of (not random), so the same inputs and config give the same bytes
+        self._attrs["set_id"] = hashlib.sha256(
+            json.dumps(self._attrs, sort_keys=True, default=str).encode()).hexdigest()[:32]
         self._dataset_attrs = {k: dict(v) for k, v in (dataset_attrs or {}).items()}
         self._cols: dict[str, Column] | None = None
         self._pending: list[tuple[dict[str, Any], int]] = []
