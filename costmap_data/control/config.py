@@ -15,22 +15,22 @@ from costmap_data.config import StageConfig
 class TrackCostReduce(str, Enum):
     """How the track cost of the two points sampled along the heading becomes one value."""
 
-    MEAN = "mean"  # AutoRally: (|C(front)| + |C(back)|) / 2; crash if either point reaches the threshold
-    MAX = "max"
+    mean = "mean"  # AutoRally: (|C(front)| + |C(back)|) / 2; crash if either point reaches the threshold
+    max = "max"
 
 
 class HorizonReduce(str, Enum):
     """How the running costs of one rollout become its cost S."""
 
-    SUM = "sum"  # the paper's C = sum_t q(x_t)
-    MEAN = "mean"  # AutoRally's running average over the horizon (with lambda = 1/0.15 it barely selects here)
+    sum = "sum"  # the paper's C = sum_t q(x_t)
+    mean = "mean"  # AutoRally's running average over the horizon (with lambda = 1/0.15 it barely selects here)
 
 
 class ShiftFill(str, Enum):
     """What fills the last plan step after the plan is shifted (warm start)."""
 
-    INIT = "init"  # AutoRally: (init_steering, init_throttle)
-    LAST = "last"  # repeat the previous last step (no pull of the throttle towards init_throttle)
+    init = "init"  # AutoRally: (init_steering, init_throttle)
+    last = "last"  # repeat the previous last step (no pull of the throttle towards init_throttle)
 
 
 class MPPIConfig(StageConfig):
@@ -57,7 +57,7 @@ class MPPIConfig(StageConfig):
         default=0.0, ge=-1.0, le=1.0, description="Throttle of a fresh or newly appended plan step."
     )
     shift_fill: ShiftFill = Field(
-        default=ShiftFill.LAST, description="What fills the plan's last step after a shift."
+        default=ShiftFill.last, description="What fills the plan's last step after a shift."
     )
     temperature: float = Field(
         default=1.0 / 0.15,
@@ -93,9 +93,9 @@ class MPPIConfig(StageConfig):
         description="Track cost is sampled at +-this distance (m) along the heading (front/back).",
     )
     track_reduce: TrackCostReduce = Field(
-        default=TrackCostReduce.MEAN, description="Combine the front and back samples."
+        default=TrackCostReduce.mean, description="Combine the front and back samples."
     )
-    horizon_reduce: HorizonReduce = Field(default=HorizonReduce.SUM, description="Combine running costs into S.")
+    horizon_reduce: HorizonReduce = Field(default=HorizonReduce.sum, description="Combine running costs into S.")
     slip_min_speed: float = Field(default=0.5, gt=0.0, description="|vx| floor (m/s) in the slip term vy / vx.")
     zero_mean_fraction: float = Field(
         default=0.01,

@@ -279,7 +279,7 @@ def rollout_costs(
     sample = getattr(cost_map, "sample_signed", cost_map)  # < 0: a pixel the map has not seen
     both = sample(points_x, points_y)
     front, back = both[0], both[1]
-    if cfg.track_reduce is TrackCostReduce.MEAN:
+    if cfg.track_reduce is TrackCostReduce.mean:
         c_m = front.abs().add_(back.abs()).mul_(0.5)
     else:
         c_m = torch.maximum(front.abs(), back.abs())
@@ -291,7 +291,7 @@ def rollout_costs(
     crash_now |= slip_ratio.abs() > math.tan(min(cfg.max_slip_angle, 1.5707))  # |atan(r)| > a  <=>  |r| > tan a
     # Sticky flag, as AutoRally: from the first crashed step on. sum_{t >= first} discount^t is a suffix sum.
     horizon = states.shape[0]
-    scale = 1.0 / horizon if cfg.horizon_reduce is HorizonReduce.MEAN else 1.0
+    scale = 1.0 / horizon if cfg.horizon_reduce is HorizonReduce.mean else 1.0
     discount = cfg.crash_discount ** torch.arange(1, horizon + 1, device=states.device, dtype=torch.float64)
     suffix = torch.flip(torch.cumsum(torch.flip(discount, [0]), 0), [0]).to(states.dtype)
     crashed_any = crash_now.any(dim=0)

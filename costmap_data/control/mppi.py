@@ -189,7 +189,7 @@ class MPPI:
         self.history[0] = self.history[1]
         self.history[1] = u0
         self.plan[:-1] = self.plan[1:].clone()
-        if self.cfg.shift_fill is ShiftFill.INIT:
+        if self.cfg.shift_fill is ShiftFill.init:
             self.plan[-1] = self.init_u
         return u0.cpu().numpy().astype(np.float64)
 

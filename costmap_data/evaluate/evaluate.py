@@ -9,6 +9,7 @@ ablation sensitivity maps) and ``report.md`` / ``report.html``.
 from __future__ import annotations
 
 import json
+import logging
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -19,6 +20,8 @@ from pydantic import Field
 
 from costmap_data.config import StageConfig
 from costmap_data.errors import EvaluateError
+
+log = logging.getLogger(__name__)
 
 if TYPE_CHECKING:
     from costmap_data.evaluate.metrics_pass import EvidencePass
@@ -126,7 +129,10 @@ def ablation_study(out: Path, predictor: Predictor, scores: Scores, config: Eval
             truth = shard.targets(predictor.target, [ref.index])[0]
             mask = shard.score_masks(predictor.target, [ref.index])[0]
         x = predictor.normalise_encoded([img])[0]
-        sens = [occlusion_sensitivity(predictor.forward_normalised, x, truth, mask, b) for b in config.boxes]
+        sens = []
+        for b in config.boxes:  # tens of seconds each on a CPU: say where it is
+            log.info("evaluate: ablation frame %d/%d (%s #%d), box %d px", n + 1, len(chosen), ref.run, ref.index, b)
+            sens.append(occlusion_sensitivity(predictor.forward_normalised, x, truth, mask, b))
         figures.append(ablation_figure(out / f"ablation_{n}.png", predictor, img, sens))
         entry[f"{ref.run}#{ref.index}"] = {
             str(s.box): {"base_error": s.base_error, "max_increase": float(s.error_increase.max())} for s in sens}

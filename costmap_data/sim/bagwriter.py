@@ -45,9 +45,9 @@ DEFAULT_CALLERID = "/costmap_data_synth"
 class BagFormat(str, Enum):
     """On-disk log format written by ``synth``."""
 
-    ROS1 = "ros1"
-    ROS2 = "ros2"
-    MCAP = "mcap"
+    ros1 = "ros1"
+    ros2 = "ros2"
+    mcap = "mcap"
 
 
 class BagWriteError(InputError):
@@ -76,14 +76,14 @@ def make_typestore(fmt: BagFormat) -> Any:
     """A rosbags typestore for ``fmt`` (ROS1 Noetic or ROS2 Humble) with ``chassisState`` registered."""
     from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
-    store = get_typestore(Stores.ROS1_NOETIC if fmt == BagFormat.ROS1 else Stores.ROS2_HUMBLE)
+    store = get_typestore(Stores.ROS1_NOETIC if fmt == BagFormat.ros1 else Stores.ROS2_HUMBLE)
     store.register(get_types_from_msg(CHASSIS_STATE_DEFINITION, CHASSIS_STATE_MSGTYPE))
     return store
 
 
 def bag_path(bags_dir: Path, run: str, fmt: BagFormat) -> Path:
     """Where the bag of ``run`` lives: ``bags/<run>.bag`` (ROS1) or the folder ``bags/<run>/`` (rosbag2)."""
-    return Path(bags_dir) / (f"{run}.bag" if fmt == BagFormat.ROS1 else run)
+    return Path(bags_dir) / (f"{run}.bag" if fmt == BagFormat.ros1 else run)
 
 
 def _covariance(values: Any, size: int, what: str) -> np.ndarray:
@@ -337,11 +337,11 @@ class BagWriter:
         if self._tmp_root.exists():
             shutil.rmtree(self._tmp_root)
         self._tmp_root.mkdir(parents=True)
-        if self.fmt == BagFormat.ROS1:
+        if self.fmt == BagFormat.ros1:
             writer: Any = Writer1(self._tmp_bag)
             writer.set_compression(Writer1.CompressionFormat.LZ4)
         else:
-            plugin = StoragePlugin.SQLITE3 if self.fmt == BagFormat.ROS2 else StoragePlugin.MCAP
+            plugin = StoragePlugin.SQLITE3 if self.fmt == BagFormat.ros2 else StoragePlugin.MCAP
             writer = Writer2(self._tmp_bag, version=Writer2.VERSION_LATEST, storage_plugin=plugin)
         writer.open()
         self._writer = writer
@@ -354,7 +354,7 @@ class BagWriter:
             raise BagWriteError(f"topic {topic!r} was added twice", path=self.path)
         if msgtype not in self.typestore.types:
             raise BagWriteError(f"message type {msgtype!r} is unknown to the typestore", path=self.path)
-        if self.fmt == BagFormat.ROS1:
+        if self.fmt == BagFormat.ros1:
             conn = self._writer.add_connection(topic, msgtype, typestore=self.typestore, callerid=self.callerid)
         else:
             conn = self._writer.add_connection(topic, msgtype, typestore=self.typestore)
@@ -367,7 +367,7 @@ class BagWriter:
             conn, msgtype = self._connections[topic]
         except KeyError:
             raise BagWriteError(f"topic {topic!r} was not added before writing", path=self.path) from None
-        if self.fmt == BagFormat.ROS1:
+        if self.fmt == BagFormat.ros1:
             data = self.typestore.serialize_ros1(message, msgtype)
         else:
             data = self.typestore.serialize_cdr(message, msgtype)
@@ -388,7 +388,7 @@ class BagWriter:
     def abort(self) -> None:
         """Drop the partial bag; ``path`` is left as it was."""
         writer, self._writer = self._writer, None
-        if writer is not None and self.fmt != BagFormat.ROS1:
+        if writer is not None and self.fmt != BagFormat.ros1:
             writer.abort()
         elif writer is not None and getattr(writer, "bio", None) is not None:
             writer.bio.close()

@@ -67,21 +67,21 @@ _DRAW, _DRIVER, _SENSORS, _APPEARANCE, _RENDER, _TIMING, _HARDER = range(7)
 STAGE = "synth"
 
 
-class Direction(str, Enum):
-    """Driving direction of the runs."""
+class RunDirection(str, Enum):
+    """How the runs' directions of travel are chosen."""
 
-    ALTERNATE = "alternate"
-    CCW = "ccw"
-    CW = "cw"
-    RANDOM = "random"
+    alternate = "alternate"
+    ccw = "ccw"
+    cw = "cw"
+    random = "random"
 
 
 class TrackSource(str, Enum):
     """Where the runs' tracks come from."""
 
-    BUILTIN = "builtin"
+    builtin = "builtin"
     """One track for all runs: ``track`` (a survey file) or the built-in oval."""
-    RANDOM = "random"
+    random = "random"
     """Each run draws its own procedural track and scenery (seeded by ``(seed, run)``)."""
 
 
@@ -91,13 +91,13 @@ class SynthConfig(StageConfig):
     runs: int = Field(default=4, ge=1, le=1000, description="Number of runs (one bag each).")
     duration_s: float = Field(default=30.0, gt=0.5, le=3600, description="Length of each run (s).")
     camera_hz: float = Field(default=40.0, gt=0, le=200, description="Camera frame rate (Hz).")
-    format: BagFormat = Field(default=BagFormat.ROS1, description="Log format: ros1 (.bag, lz4), ros2 (sqlite3), mcap.")
+    format: BagFormat = Field(default=BagFormat.ros1, description="Log format: ros1 (.bag, lz4), ros2 (sqlite3), mcap.")
     seed: int = Field(default=0, ge=0, description="Seed of everything random; run i uses (seed, i).")
     track: Path | None = Field(
         default=None, description="Survey to drive on (npz/GeoJSON/cost map); None: built-in track."
     )
     tracks: TrackSource = Field(
-        default=TrackSource.BUILTIN, description="builtin: one track (track or the built-in); random: one "
+        default=TrackSource.builtin, description="builtin: one track (track or the built-in); random: one "
         "procedural track per run, surveys in OUT/survey/<run>/.")
     track_lap_range: tuple[float, float] = Field(
         default=(50.0, 300.0), description="Random tracks: centreline lap range (m).")
@@ -113,8 +113,8 @@ class SynthConfig(StageConfig):
         default=0, ge=0, le=256, description="Processes rendering runs at once; 0: one per core (output unchanged)."
     )
     speed_range: tuple[float, float] = Field(default=(3.0, 8.0), description="Per-run target speed range (m/s).")
-    direction: Direction = Field(
-        default=Direction.ALTERNATE, description="Run direction: alternate ccw/cw, ccw, cw, random."
+    direction: RunDirection = Field(
+        default=RunDirection.alternate, description="Run direction: alternate ccw/cw, ccw, cw, random."
     )
     jpeg_quality: int = Field(default=90, ge=10, le=100, description="JPEG quality of the logged images.")
     camera_offset_ms: float = Field(
@@ -153,7 +153,7 @@ class SynthConfig(StageConfig):
 
     @property
     def random_tracks(self) -> bool:
-        return self.tracks == TrackSource.RANDOM
+        return self.tracks == TrackSource.random
 
     @property
     def harder_world(self) -> bool:
@@ -249,9 +249,9 @@ def run_plan(config: SynthConfig, index: int) -> tuple[str, str, float]:
     rng = _run_rng(config.seed, index, _DRAW)
     lo, hi = config.speed_range
     speed = round(float(rng.uniform(lo, hi)), 1)
-    if config.direction == Direction.ALTERNATE:
+    if config.direction == RunDirection.alternate:
         direction = "ccw" if index % 2 == 0 else "cw"
-    elif config.direction == Direction.RANDOM:
+    elif config.direction == RunDirection.random:
         direction = "ccw" if rng.random() < 0.5 else "cw"
     else:
         direction = config.direction.value

@@ -13,16 +13,16 @@ from costmap_data.config import StageConfig
 class PoseSource(str, Enum):
     """Where the poses come from."""
 
-    AUTO = "auto"  # the state estimate (odom) when the run has one, else the GPS + IMU filter
-    ODOM = "odom"  # the state estimate, aligned to map by a rigid fit to GPS
-    FILTER = "filter"  # GPS fixes fused with the IMU (costmap_data.sync.filter)
+    auto = "auto"  # the state estimate (odom) when the run has one, else the GPS + IMU filter
+    odom = "odom"  # the state estimate, aligned to map by a rigid fit to GPS
+    filter = "filter"  # GPS fixes fused with the IMU (costmap_data.sync.filter)
 
 
 class AlignMode(str, Enum):
     """Degrees of freedom of the odom → map rigid fit."""
 
-    YAW = "yaw"  # rotation about z + 3D translation (gravity-aligned odom frame, REP-105)
-    FULL = "full"  # any 3D rotation + translation
+    yaw = "yaw"  # rotation about z + 3D translation (gravity-aligned odom frame, REP-105)
+    full = "full"  # any 3D rotation + translation
 
 
 class SyncConfig(StageConfig):
@@ -45,8 +45,8 @@ class SyncConfig(StageConfig):
     max_gap_ms: float = Field(100.0, gt=0, description="Longest pose-sample gap to interpolate across (ms).")
     gps_max_gap_ms: float = Field(500.0, gt=0, description="GPS fix gap above which frames are in a dropout (ms).")
     time_jump_ms: float = Field(20.0, gt=0, description="Camera header−log time step that counts as a jump (ms).")
-    pose_source: PoseSource = Field(PoseSource.AUTO, description="auto, odom (state estimate) or filter.")
-    align_mode: AlignMode = Field(AlignMode.YAW, description="odom → map fit: yaw (4 DOF) or full (6 DOF).")
+    pose_source: PoseSource = Field(PoseSource.auto, description="auto, odom (state estimate) or filter.")
+    align_mode: AlignMode = Field(AlignMode.yaw, description="odom → map fit: yaw (4 DOF) or full (6 DOF).")
     max_align_rms_m: float = Field(1.0, gt=0, description="Refuse an odom → map fit with a larger residual RMS (m).")
     max_track_distance_m: float = Field(200.0, gt=0, description="Refuse GPS lying this far from the track (m).")
     default_gps_sigma_m: float = Field(0.05, gt=0, description="GPS σ (m) when a fix has no covariance.")

@@ -103,13 +103,13 @@ def map_track(raw: RawRun, survey: SurveyInfo, rig: RigInfo, config: SyncConfig,
     imu = _imu(raw)
     where = f"run {raw.run}"
     source = config.pose_source
-    if source == PoseSource.AUTO:
-        source = PoseSource.ODOM if odom is not None else PoseSource.FILTER
+    if source == PoseSource.auto:
+        source = PoseSource.odom if odom is not None else PoseSource.filter
     if gps is None or gps.valid.sum() < 3:
         raise SyncError(f"{where} has {0 if gps is None else int(gps.valid.sum())} valid GPS fixes: its poses "
                         "cannot be put into the survey's map frame", path=raw.raw_dir,
                         hint="sync needs a GPS topic (sensor_msgs/NavSatFix) with fixes (status >= 0)")
-    if source == PoseSource.ODOM:
+    if source == PoseSource.odom:
         if odom is None:
             raise SyncError(f"{where} has no state estimate (odom group)", path=raw.raw_dir,
                             hint="use pose_source 'filter' (GPS + IMU) or 'auto'")

@@ -60,7 +60,7 @@ def test_every_message_kind_round_trips_through_anyreader(tmp_path: Path, fmt: B
 
     path = bag_path(tmp_path / "bags", "run-000", fmt)
     write_sample(path, fmt)
-    assert path.exists() and path.name == ("run-000.bag" if fmt == BagFormat.ROS1 else "run-000")
+    assert path.exists() and path.name == ("run-000.bag" if fmt == BagFormat.ros1 else "run-000")
     assert not any(p.name.startswith(".") for p in path.parent.iterdir())  # temporaries are gone
     with AnyReader([path]) as reader:
         assert {c.topic: c.msgtype for c in reader.connections} == TOPICS
@@ -87,9 +87,9 @@ def test_every_message_kind_round_trips_through_anyreader(tmp_path: Path, fmt: B
     img = got["/left_camera/image_color/compressed"][2][1]
     assert img.format == "jpeg" and bytes(img.data) == bytes([255, 216, 2, 255, 217])
     info = got["/left_camera/camera_info"][0][1]
-    K = info.K if fmt == BagFormat.ROS1 else info.k
+    K = info.K if fmt == BagFormat.ros1 else info.k
     assert info.width == 640 and info.distortion_model == "plumb_bob" and K[4] == 410.0
-    if fmt == BagFormat.ROS1:
+    if fmt == BagFormat.ros1:
         assert imu.header.seq == 2
 
 
@@ -97,7 +97,7 @@ def test_ros1_chunks_are_lz4_and_chassis_definition_embedded(tmp_path: Path) -> 
     from rosbags.rosbag1 import Reader
 
     path = tmp_path / "a.bag"
-    write_sample(path, BagFormat.ROS1)
+    write_sample(path, BagFormat.ros1)
     assert b"compression=lz4" in path.read_bytes()
     with Reader(path) as reader:
         conn = next(c for c in reader.connections if c.topic == "/chassisState")
@@ -105,8 +105,8 @@ def test_ros1_chunks_are_lz4_and_chassis_definition_embedded(tmp_path: Path) -> 
 
 
 def test_mcap_storage_and_sqlite_storage(tmp_path: Path) -> None:
-    write_sample(tmp_path / "m", BagFormat.MCAP)
-    write_sample(tmp_path / "s", BagFormat.ROS2)
+    write_sample(tmp_path / "m", BagFormat.mcap)
+    write_sample(tmp_path / "s", BagFormat.ros2)
     assert (tmp_path / "m" / "m.mcap").is_file() and (tmp_path / "m" / "metadata.yaml").is_file()
     assert (tmp_path / "s" / "s.db3").is_file()
     assert "storage_identifier: mcap" in (tmp_path / "m" / "metadata.yaml").read_text()
@@ -114,19 +114,19 @@ def test_mcap_storage_and_sqlite_storage(tmp_path: Path) -> None:
 
 def test_failed_write_leaves_the_old_bag_and_no_partial(tmp_path: Path) -> None:
     path = tmp_path / "run.bag"
-    write_sample(path, BagFormat.ROS1)
+    write_sample(path, BagFormat.ros1)
     before = path.read_bytes()
-    with pytest.raises(RuntimeError, match="boom"), BagWriter(path, BagFormat.ROS1) as bag:
+    with pytest.raises(RuntimeError, match="boom"), BagWriter(path, BagFormat.ros1) as bag:
         bag.add_topic("/x", "sensor_msgs/msg/Imu")
         raise RuntimeError("boom")
     assert path.read_bytes() == before
     assert sorted(p.name for p in tmp_path.iterdir()) == ["run.bag"]
-    write_sample(path, BagFormat.ROS1)  # rewriting replaces it
+    write_sample(path, BagFormat.ros1)  # rewriting replaces it
     assert path.read_bytes() == before  # and is deterministic
 
 
 def test_writer_errors_name_the_problem(tmp_path: Path) -> None:
-    with BagWriter(tmp_path / "b", BagFormat.MCAP) as bag:
+    with BagWriter(tmp_path / "b", BagFormat.mcap) as bag:
         bag.add_topic("/a", "sensor_msgs/msg/Imu")
         with pytest.raises(BagWriteError, match="added twice"):
             bag.add_topic("/a", "sensor_msgs/msg/Imu")
@@ -150,7 +150,7 @@ def test_mcap_is_read_by_the_mcap_library_too(tmp_path: Path) -> None:
     from mcap.reader import make_reader
     from mcap_ros2.decoder import DecoderFactory
 
-    write_sample(tmp_path / "m", BagFormat.MCAP)
+    write_sample(tmp_path / "m", BagFormat.mcap)
     with open(tmp_path / "m" / "m.mcap", "rb") as fh:
         reader = make_reader(fh, decoder_factories=[DecoderFactory()])
         schemas = {s.name: s.data.decode() for s in reader.get_summary().schemas.values()}

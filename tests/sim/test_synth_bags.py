@@ -67,7 +67,7 @@ def test_outputs_and_run_names(world: tuple[Path, object]) -> None:
     assert (cam.width, cam.height) == SIZE
 
 
-@pytest.mark.parametrize("fmt", [BagFormat.ROS2, BagFormat.MCAP])
+@pytest.mark.parametrize("fmt", [BagFormat.ros2, BagFormat.mcap])
 def test_rosbag2_formats_have_the_topics_types_rates_and_counts(tmp_path: Path, fmt: BagFormat) -> None:
     out = tmp_path / fmt.value
     result = synth(out, SynthConfig(runs=1, duration_s=DURATION, image_size=SIZE, format=fmt, seed=3))
