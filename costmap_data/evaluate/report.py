@@ -50,6 +50,10 @@ def report_markdown(scores: dict[str, Any], figures: Sequence[Path]) -> str:
     lines += _table("speed", scores.get("by_speed", {}))
     lines += _table("curvature", scores.get("by_curvature", {}))
     lines += _table("distance ahead (top-down frame)", td.get("by_distance_ahead", {}))
+    if "evidence" in scores:
+        from costmap_data.evaluate.metrics_report import evidence_markdown
+
+        lines += evidence_markdown(scores["evidence"])
     if "ablation" in scores:
         lines += ["## Ablation (occlusion by a dataset-mean box)", "",
                   "| frame | box | base error | largest error increase |", "|---|---|---|---|"]

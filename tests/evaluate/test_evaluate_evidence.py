@@ -55,3 +55,13 @@ def test_evidence_is_complete_and_the_constant_is_independently_right(
         assert set(ev["own_frame"][family]) == set(result.scores[family])
     assert set(td["by_distance_ahead"]) == set(result.scores["topdown_frame"]["by_distance_ahead"])
     assert (tmp_path / "baselines.npz").is_file()
+
+
+def test_report_has_the_evidence_tables(tiny_labelled: Path, tiny_runs: dict[str, Path], tmp_path: Path,
+                                        one_torch_thread: None) -> None:
+    evaluate(tiny_runs["topdown"], tiny_labelled, EvaluateConfig(device="cpu", bootstrap_reps=50), out_dir=tmp_path)
+    md = (tmp_path / "report.md").read_text()
+    assert "## Evidence on the own frame" in md and "**Skill** = (score − baseline)" in md
+    assert "| own frame | frames | score [95 %] | constant | per-pixel | skill [95 %] | ceiling |" in md
+    assert "| beyond camera FOV |" in md and "crash threshold 0.65" in md
+    assert "<h2>Evidence on the same top-down map in front of the car</h2>" in (tmp_path / "report.html").read_text()
