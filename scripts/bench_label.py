@@ -8,7 +8,8 @@ benchmark's own poses. Also shown: the same with ``cv2.remap`` for the image pla
 Measured: (a) the target builder (both targets, known masks, homographies), (b) the score + loss masks of both
 targets, (c) the whole ``label_run`` as the stage calls it (rig and survey loaded once by the stage; targets,
 masks, JPEG bytes passed through from the raw shards, HDF5 labelled shards written and hashed), all frames/s and
-as ratios to the floor. Prints a Markdown table for BENCHMARKS.md.
+as ratios to the floor. Every rate is CPU time of this process (``time.process_time``, all its threads), so a
+shared machine slows the floor and the measured steps alike. Prints a Markdown table for BENCHMARKS.md.
 
     .venv/bin/python scripts/bench_label.py [--frames 400] [--repeat 3]
 """
@@ -106,9 +107,9 @@ def main() -> None:
     fps = dict.fromkeys(steps, 0.0)
     for _ in range(args.repeat):
         for name, fn in steps.items():
-            t0 = time.perf_counter()
+            t0 = time.process_time()
             fn()
-            fps[name] = max(fps[name], len(poses) / (time.perf_counter() - t0))
+            fps[name] = max(fps[name], len(poses) / (time.process_time() - t0))
     floor, floor_remap, targets, masks_only = fps["floor"], fps["floor_remap"], fps["targets"], fps["masks"]
 
     with tempfile.TemporaryDirectory() as tmp:
@@ -123,9 +124,9 @@ def main() -> None:
         whole = 0.0
         for r in range(max(1, args.repeat - 1)):
             out = root / f"out{r}"
-            t0 = time.perf_counter()
+            t0 = time.process_time()
             label_run(plan, LabelInputs(data, None, cam_yaml, ext_yaml), cfg, out, rig=rig, survey=survey)
-            whole = max(whole, len(poses) / (time.perf_counter() - t0))
+            whole = max(whole, len(poses) / (time.process_time() - t0))
         size = sum(p.stat().st_size for p in out.glob("*.h5"))
 
     print(f"machine: {platform.processor() or platform.machine()}, {platform.python_version()}, "

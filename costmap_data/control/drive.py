@@ -27,6 +27,7 @@ from pydantic import Field
 from costmap_data.config import StageConfig
 from costmap_data.control.config import MPPIConfig
 from costmap_data.errors import ControlError
+from costmap_data.track.direction import Direction
 
 Progress = Callable[[int, int, float], None]
 """(laps done, laps wanted, simulated seconds)."""
@@ -37,13 +38,6 @@ class CostmapSource(str, Enum):
 
     truth = "truth"
     model = "model"
-
-
-class Direction(str, Enum):
-    """Direction of travel around the track."""
-
-    ccw = "ccw"
-    cw = "cw"
 
 
 class DriveConfig(StageConfig):

@@ -338,11 +338,12 @@ class ShardSetWriter:
             ds = cur.h5[name]
             ds.resize(b, axis=0)
             write_rows(ds, a, col, values)
-            # hashlib releases the GIL: hashing on a helper thread overlaps the HDF5 write (one thread, so the
-            # blocks of each dataset are fed in order)
-            cur.hashing = (cur.hashing or []) + [
-                self._hasher().submit(dg.update_digest, cur.digests[name], col.kind, values)
-            ]
+            if self.digest_algorithm == dg.BLAKE3:  # ~5 GB/s: inline costs less than a thread hand-off
+                dg.update_digest(cur.digests[name], col.kind, values)
+            else:  # sha256 releases the GIL: a helper thread overlaps the HDF5 write (one thread: blocks in order)
+                cur.hashing = (cur.hashing or []) + [
+                    self._hasher().submit(dg.update_digest, cur.digests[name], col.kind, values)
+                ]
             cur.nbytes[name] += dg.payload_bytes(col.kind, values)
         cur.written = b
         self._pending, self._pending_bytes = [], 0

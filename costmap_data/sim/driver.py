@@ -24,6 +24,7 @@ from scipy.spatial import cKDTree
 from costmap_data.config import StageConfig
 from costmap_data.errors import ConfigError
 from costmap_data.sim.vehicle import VehicleParams
+from costmap_data.track.direction import Direction
 
 
 class TrackLike(Protocol):
@@ -121,19 +122,22 @@ def _densify(points: np.ndarray, spacing: float) -> np.ndarray:
 
 
 class HumanDriver:
-    """Drive one run around ``track`` in ``direction`` ("ccw" or "cw") at about ``target_speed`` m/s."""
+    """Drive one run around ``track`` in ``direction`` (:class:`Direction`, or its value) at about ``target_speed``
+    m/s."""
 
     def __init__(
         self,
         track: TrackLike,
-        direction: str,
+        direction: Direction | str,
         target_speed: float,
         rng: np.random.Generator,
         config: DriverConfig | None = None,
         vehicle: VehicleParams | None = None,
     ) -> None:
-        if direction not in ("ccw", "cw"):
-            raise ConfigError(f"driver direction must be 'ccw' or 'cw', got {direction!r}")
+        try:
+            direction = Direction(direction)
+        except ValueError as err:
+            raise ConfigError(f"driver direction must be 'ccw' or 'cw', got {direction!r}") from err
         if not (0.5 <= target_speed <= 15.0):
             raise ConfigError(f"driver target speed {target_speed} m/s is outside 0.5–15 m/s")
         self.cfg = config or DriverConfig()
@@ -147,7 +151,7 @@ class HumanDriver:
         area2 = np.sum(centre[:, 0] * np.roll(centre[:, 1], -1) - np.roll(centre[:, 0], -1) * centre[:, 1])
         if area2 < 0:  # make it counter-clockwise whatever the track returned
             centre = centre[::-1].copy()
-        if direction == "cw":
+        if direction is Direction.cw:
             centre = centre[::-1].copy()
         self.centre = centre
         n = len(centre)
