@@ -305,11 +305,13 @@ def _summarise(topics: dict[str, Any], roles: dict[str, Any], sink: Any, collect
                 out.warnings.append(sink.chooser.warning)
             for why, detail in sink.first_error.items():
                 out.warnings.append(f"{topic}: {sink.dropped[why]} frame(s) dropped as {why} (first: {detail})")
+            _dropped_warnings(out.warnings, topic, sink.dropped, skip={*sink.first_error, "duplicate_stamp"})
             _order_warnings(out.warnings, topic, sink.out_of_order, sink.duplicates)
         else:
             col = collectors[topic]
             arrays, attrs, order = col.finish()
             reasons.update(col.dropped)
+            _dropped_warnings(out.warnings, topic, col.dropped, skip={"duplicate_stamp"})
             if order.duplicates:
                 reasons["duplicate_stamp"] += order.duplicates
             entry["extracted"] = int(order.keep.size)
@@ -340,6 +342,13 @@ def _summarise(topics: dict[str, Any], roles: dict[str, Any], sink: Any, collect
     if not any(m.count for m in topics.values()):
         out.warnings.append("the log holds no messages")
     return out
+
+
+def _dropped_warnings(warnings: list[str], topic: str, dropped: Counter[str], skip: set[str]) -> None:
+    """A warning for every drop reason not already explained by another warning (nothing is dropped silently)."""
+    for why, n in sorted(dropped.items()):
+        if n and why not in skip:
+            warnings.append(f"{topic}: {n} message(s) dropped as {why}")
 
 
 def _order_warnings(warnings: list[str], topic: str, out_of_order: int, duplicates: int) -> None:

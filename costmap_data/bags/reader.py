@@ -19,6 +19,7 @@ from __future__ import annotations
 import functools
 import heapq
 import shutil
+import struct
 import tempfile
 from collections.abc import Callable, Collection, Iterator
 from contextlib import ExitStack, contextmanager
@@ -109,6 +110,10 @@ def explain(source: BagSource, err: BaseException) -> BagReadError:
     elif "index looks damaged" in low or "header could not be read" in low or "unexpected end" in low:
         msg = f"the bag is truncated or its index is damaged ({text})"
         hint = "copy the file again, or repair a copy with `rosbag reindex` (ROS1) / `ros2 bag reindex` (ROS2)"
+    elif isinstance(err, AssertionError | struct.error | KeyError | IndexError) and source.kind is BagKind.ros1:
+        detail = f"{type(err).__name__}: {text}" if err.args else type(err).__name__
+        msg = f"the bag's index is damaged: one of its records does not parse ({detail})"
+        hint = "copy the file again, or repair a copy with `rosbag reindex` (it rebuilds the index from the chunks)"
     elif "magic is invalid" in low and source.kind is BagKind.ros1:
         msg = "not a ROS1 bag: the file does not start with '#ROSBAG V2.0' (garbage, or another format named .bag)"
         hint = "copy the file again; a .bag must be a ROS1 bag written by rosbag record"
