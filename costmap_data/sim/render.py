@@ -56,6 +56,10 @@ EDGE_STEPS = 10
 """Segments per landmark edge: straight 3-D edges bend under lens distortion, so outlines are densified."""
 CLOUD_SUB = 4
 """Clouds are computed every CLOUD_SUB pixels and upsampled (they are smooth)."""
+TERRAIN_SUB = 8
+"""The terrain's texel shift is computed every TERRAIN_SUB pixels and interpolated (it is smooth)."""
+TERRAIN_RANGE = 120.0
+"""Beyond this distance (m) the ground is drawn on the plane z = 0."""
 NEAR_Z = 0.3
 """Near clipping plane for landmarks (m, optical z)."""
 
@@ -97,7 +101,7 @@ class Renderer:
 
     def __init__(
         self, rig: Rig, track: Any, costmap: Any, world: World, image_size: tuple[int, int] | None = None,
-        ground_resolution: float = 0.02, grain_subsample: int | None = None,
+        ground_resolution: float = 0.02, grain_subsample: int | None = None, terrain: Any = None,
     ) -> None:
         cam = rig.camera
         w, h = image_size if image_size is not None else cam.size
@@ -105,6 +109,8 @@ class Renderer:
         self.camera = cam if (self.width, self.height) == cam.size else cam.scaled(self.width, self.height)
         self.base_T_camera = np.asarray(rig.base_T_camera, dtype=np.float64)
         self.world = world
+        self.terrain = terrain if terrain is not None and not terrain.is_flat else None
+        """:class:`costmap_data.sim.harder.Terrain` the ground follows (None: the plane z = 0)."""
         self.grain_subsample = int(grain_subsample) if grain_subsample else (2 if self.width > 800 else 1)
         """The grain (fine ground texture) is computed every ``grain_subsample`` pixels and upsampled: at
         1280x1024 the default 2 gives the grain detail of a 640x512 frame (the network's input) at a quarter of
@@ -207,6 +213,7 @@ class Renderer:
             raise GeometryError(f"map_T_base must be 4x4, got shape {T.shape}")
         st = self._prepare(appearance)
         map_T_cam = T @ self.base_T_camera
+        st["map_T_cam"] = map_T_cam
         R, c = map_T_cam[:3, :3], map_T_cam[:3, 3]
         H, W = self.height, self.width
         out = np.empty((H, W, 3), np.uint8)
@@ -256,6 +263,8 @@ class Renderer:
             view = hb[: r_sky - r0, :, 2]
             np.maximum(view, np.float32(thr), out=view)  # keep the texel coordinates of sky pixels bounded
         coords = cv2.convertPointsFromHomogeneous(hb.reshape(-1, 1, 3)).reshape(len(hb), W, 2)
+        if self.terrain is not None:
+            coords += self._terrain_shift(st["map_T_cam"], r0)
         # footprint per row (level-0 texels) from the row and column steps at a few columns: the albedo level
         # follows the finer of the two (keeps thin pipes and marks crossing the view), the grain level their
         # geometric mean (the grain is noise; blurring it more avoids shimmer)
@@ -306,6 +315,26 @@ class Renderer:
             haze = np.empty_like(part)
             haze[:] = np.clip(st["haze"], 0, 255).astype(np.uint8)
             part[:] = cv2.blendLinear(part, haze, f, np.float32(1.0) - f)
+
+    def _terrain_shift(self, map_T_cam: NDArray[np.float64], r0: int) -> F32:
+        """Texel shift ``(H - r0, W, 2)`` from the plane z = 0 hit of each pixel's ray to its terrain hit.
+
+        The terrain is smooth (tens of metres), so the shift is computed every TERRAIN_SUB pixels and
+        interpolated; rays whose plane hit lies beyond TERRAIN_RANGE m keep the plane (the far ground is haze).
+        """
+        R, c = map_T_cam[:3, :3], map_T_cam[:3, 3]
+        rays = self._rays[r0::TERRAIN_SUB, ::TERRAIN_SUB].astype(np.float64)
+        d = rays @ R.T
+        dz = d[..., 2]
+        down = dz < -1e-6
+        t0 = np.where(down, -c[2] / np.where(down, dz, -1.0), np.inf)
+        assert self.terrain is not None
+        p, ok = self.terrain.intersect(c, d, iterations=4)
+        shift = (p[..., :2] - (c[:2] + t0[..., None] * d[..., :2])) / self.ground.resolution
+        keep = ok & down & (t0 < TERRAIN_RANGE) & np.all(np.isfinite(shift), axis=-1)
+        shift[~keep] = 0.0
+        return np.asarray(cv2.resize(shift.astype(np.float32), (self.width, self.height - r0),
+                                     interpolation=cv2.INTER_LINEAR), np.float32)
 
     def _grain_trilinear(self, cm: F32, lod: NDArray[np.float64], lg: int, n_g: int) -> U8:
         """Grain at texel coordinates ``cm`` (rows, cols, 2): level ``lg`` blended towards ``lg + 1`` by each

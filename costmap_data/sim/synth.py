@@ -103,6 +103,9 @@ class SynthConfig(StageConfig):
         default=(50.0, 300.0), description="Random tracks: centreline lap range (m).")
     track_width_range: tuple[float, float] = Field(
         default=(2.0, 6.0), description="Random tracks: width range along the lap (m).")
+    terrain_rms_m: tuple[float, float] = Field(
+        default=(0.01, 0.12), description="Harder worlds: RMS ground undulation drawn log-uniform in this range "
+        "(m; wavelengths 15-60 m; (0, 0): flat).")
     harder: bool | None = Field(
         default=None, description="Varied surfaces, boundaries, scenery; cast shadows, motion blur, lens dirt, "
         "exposure/white-balance drift, JPEG 55-95; survey error. None: on with tracks random.")
@@ -228,6 +231,8 @@ class World:
     survey: Any = None
     visible: Any = None
     """``(track, costmap)`` the renderer draws when it differs from the survey (survey error), else None."""
+    geometry: Any = None
+    """:class:`costmap_data.sim.harder.HarderGeometry` of a harder world (true mount, terrain, ...), else None."""
     _renderer: Any = None
 
     def renderer(self) -> Any:
@@ -236,7 +241,9 @@ class World:
             from costmap_data.sim.render import Renderer
 
             track, costmap = self.visible if self.visible is not None else (self.track, self.costmap)
-            self._renderer = Renderer(self.rig, track, costmap, self.scene)
+            g = self.geometry
+            self._renderer = Renderer(self.rig if g is None else g.render_rig, track, costmap, self.scene,
+                                      terrain=None if g is None else g.terrain)
         return self._renderer
 
 
@@ -336,7 +343,16 @@ def _build_world(config: SynthConfig, index: int | None = None) -> World:
         rig = rig.scaled(w, h)
     scene = Scene.generate(survey.track, scene_seed(config.seed, index if config.random_tracks else None),
                            varied=config.harder_world)
-    return World(track=survey.track, costmap=survey.costmap, rig=rig, scene=scene, datum=datum, survey=survey)
+    world = World(track=survey.track, costmap=survey.costmap, rig=rig, scene=scene, datum=datum, survey=survey)
+    if config.harder_world:
+        from costmap_data.sim.harder import draw_geometry
+        from costmap_data.track import rasterize_track
+
+        g = draw_geometry(rig, survey.track, _run_rng(config.seed, index or 0, _HARDER, 1),
+                          terrain_rms_m=config.terrain_rms_m)
+        cm = rasterize_track(g.visible_track, config.costmap_pixels_per_meter, config.costmap_margin_m)
+        world.geometry, world.visible = g, (g.visible_track, cm)
+    return world
 
 
 def write_survey_and_rig(out: Path, world: World, survey: bool = True) -> list[Path]:
@@ -367,11 +383,18 @@ def drive(world: World, config: SynthConfig, index: int, direction: str, speed: 
     from costmap_data.sim.truth import simulate_drive
 
     start = config.start_time_ns + index * max(RUN_SPACING_NS, int(math.ceil(config.duration_s + 60)) * NS)
+    g = world.geometry
     try:
-        return simulate_drive(world.track, direction, speed, _run_rng(config.seed, index, _DRIVER),
-                              duration_s=config.duration_s, start_ns=start, hz=SIM_HZ)
+        traj = simulate_drive(world.track, direction, speed, _run_rng(config.seed, index, _DRIVER),
+                              duration_s=config.duration_s, start_ns=start, hz=SIM_HZ,
+                              pitch_per_accel=0.0 if g is None else g.pitch_per_accel)
     except FloatingPointError as err:
         raise ConfigError(f"run {index}: {err}") from err
+    if g is None:
+        return traj
+    from costmap_data.sim.harder import ride_trajectory
+
+    return ride_trajectory(traj, g.terrain, SIM_HZ)
 
 
 def measure(world: World, config: SynthConfig, index: int, traj: Trajectory) -> SensorLog:
@@ -463,8 +486,16 @@ def synth_run(out: Path, world: World | None, config: SynthConfig, index: int, r
 
     truth_path = out / "truth" / f"{name}.h5"
     jump = config.camera_time_jump
+    g = world.geometry
+    extra: dict[str, Any] = {}
+    if g is not None:  # what the flat-ground labels get wrong in this world (sim/harder.py)
+        from costmap_data.sim.harder import label_errors
+
+        err = label_errors(world.rig.camera, world.rig.base_T_camera, g.render_rig.base_T_camera, map_T_base,
+                           g.terrain)
+        extra = {"label_error_m": err[:, :2], "label_error_px": err[:, 2:]}
     write_truth(
-        truth_path, traj=traj, camera=cam_truth, timing=cam, config=config.content(),
+        truth_path, traj=traj, camera=cam_truth, timing=cam, config=config.content(), camera_extra=extra,
         inputs=[config.track] if config.track is not None else [],
         attrs={
             "camera_offset_ns": int(round(config.camera_offset_ms * 1e6)), "seed": int(config.seed),
@@ -475,6 +506,7 @@ def synth_run(out: Path, world: World | None, config: SynthConfig, index: int, r
             "datum": json.dumps(world.datum.to_dict()), "image_size": list(config.image_size),
             "bag": str(path.relative_to(out)), "start_ns": int(traj.t_ns[0]),
             "survey": "survey" if survey_dir is None else str(survey_dir.relative_to(out)),
+            **({} if g is None else g.attrs()),
         },
     )
     v = np.linalg.norm(traj.velocity_map[:, :2], axis=1)

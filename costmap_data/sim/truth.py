@@ -33,7 +33,7 @@ GROUP_FIELDS = ("stamp_ns", "position", "quaternion", "rpy", "velocity_body", "a
 
 def simulate_drive(
     track: Any, direction: str, speed: float, rng: np.random.Generator, *, duration_s: float, start_ns: int,
-    hz: int = 200,
+    hz: int = 200, pitch_per_accel: float = 0.0, suspension_hz: float = 2.5,
 ) -> Trajectory:
     """Drive ``track`` with the human-like driver and the dynamic bicycle at ``hz`` for ``duration_s`` seconds.
 
@@ -41,6 +41,10 @@ def simulate_drive(
     roll state, pitch 0 on the flat track) with stamps ``start_ns + k / hz``. Controls are held over each step; the
     accelerations and rates are the model's derivatives at each sample. Raises ``FloatingPointError`` if the
     simulation diverges.
+
+    ``pitch_per_accel`` (rad per m/s², > 0) gives the body a suspension pitch: the steady pitch is
+    ``-pitch_per_accel * a_x`` (nose up when accelerating, down when braking; ROS pitch > 0 is nose down), reached
+    through a critically damped second-order response of natural frequency ``suspension_hz``. 0: pitch stays 0.
     """
     from costmap_data.sim.driver import HumanDriver
     from costmap_data.sim.sensors import NS, body_rates
@@ -64,17 +68,38 @@ def simulate_drive(
     yaw, roll, vx, vy = states[:, 2], states[:, 3], states[:, 4], states[:, 5]
     cy, sy = np.cos(yaw), np.sin(yaw)
     zeros = np.zeros(n + 1)
-    rpy = np.stack([roll, zeros, np.angle(np.exp(1j * yaw))], axis=-1)
+    pitch, pitch_rate = suspension_pitch(ax, dt, pitch_per_accel, suspension_hz)
+    rpy = np.stack([roll, pitch, np.angle(np.exp(1j * yaw))], axis=-1)
     return Trajectory(
         t_ns=start_ns + np.round(np.arange(n + 1) * (NS / hz)).astype(np.int64),
         position=np.stack([states[:, 0], states[:, 1], zeros], axis=-1),
         rpy=rpy,
         velocity_map=np.stack([vx * cy - vy * sy, vx * sy + vy * cy, zeros], axis=-1),
         acceleration_map=np.stack([ax * cy - ay * sy, ax * sy + ay * cy, zeros], axis=-1),
-        angular_velocity_body=body_rates(rpy, np.stack([deriv[:, 3], zeros, states[:, 6]], axis=-1)),
+        angular_velocity_body=body_rates(rpy, np.stack([deriv[:, 3], pitch_rate, states[:, 6]], axis=-1)),
         steering=controls[:, 0].copy(),
         throttle=controls[:, 1].copy(),
     )
+
+
+def suspension_pitch(ax: np.ndarray, dt: float, gain: float, hz: float) -> tuple[np.ndarray, np.ndarray]:
+    """``(pitch, pitch rate)`` of a critically damped suspension driven by ``-gain * ax`` (see
+    :func:`simulate_drive`); exact discretisation of the second-order system, starting at rest."""
+    n = len(ax)
+    if gain == 0.0:
+        return np.zeros(n), np.zeros(n)
+    w = 2.0 * np.pi * hz
+    target = -gain * np.asarray(ax, dtype=np.float64)
+    # state (p, q = dp/dt): p'' = w^2 (u - p) - 2 w p'; matrix exponential of [[0, 1], [-w^2, -2w]] over dt
+    e = np.exp(-w * dt)
+    a = np.array([[(1 + w * dt) * e, dt * e], [-w * w * dt * e, (1 - w * dt) * e]])
+    b = np.array([1.0 - (1 + w * dt) * e, w * w * dt * e])
+    p, q = target[0], 0.0
+    out = np.empty((n, 2))
+    for k in range(n):
+        out[k] = (p, q)
+        p, q = a[0, 0] * p + a[0, 1] * q + b[0] * target[k], a[1, 0] * p + a[1, 1] * q + b[1] * target[k]
+    return out[:, 0], out[:, 1]
 
 
 def group_of(traj: Trajectory) -> dict[str, np.ndarray]:
@@ -93,15 +118,19 @@ def group_of(traj: Trajectory) -> dict[str, np.ndarray]:
 
 def write_truth(
     path: Path, *, traj: Trajectory, camera: Trajectory, timing: CameraTiming, config: Any, inputs: list[Path],
-    attrs: dict[str, Any],
+    attrs: dict[str, Any], camera_extra: dict[str, np.ndarray] | None = None,
 ) -> Path:
-    """Write ``truth/<run>.h5`` atomically through the shard writer; ``attrs`` become root attributes."""
+    """Write ``truth/<run>.h5`` atomically through the shard writer; ``attrs`` become root attributes;
+    ``camera_extra`` more per-frame datasets of the camera group (harder worlds: ``label_error_m`` and
+    ``label_error_px`` (N, 2), median and 90th percentile of the flat-ground label's error, see
+    :func:`costmap_data.sim.harder.label_errors`)."""
     from costmap_data.shards.layout import TRUTH_SCHEMA
     from costmap_data.shards.writer import write_file
 
     cam = group_of(camera)
     cam["header_stamp_ns"] = np.asarray(timing.stamp_ns, dtype=np.int64)
     cam["log_time_ns"] = np.asarray(timing.log_time_ns, dtype=np.int64)
+    cam.update(camera_extra or {})
     return write_file(
         path, TRUTH_SCHEMA, config=config, inputs=inputs, groups={"camera": cam, "imu": group_of(traj)},
         attrs=attrs, created_ns=int(traj.t_ns[0]),  # the run's own start: same seed, same bytes
