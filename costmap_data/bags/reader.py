@@ -101,6 +101,14 @@ class BagReader:
         return self.decode(data, msgtype)
 
 
+_PARSE_ERRORS = (AssertionError, OverflowError, struct.error, KeyError, IndexError, ValueError, UnicodeDecodeError)
+"""What a parser raises on damaged bytes (a length field of garbage, a record cut short)."""
+
+
+def _holds_mcap(source: BagSource) -> bool:
+    return any(p.suffix == ".mcap" or (p.is_dir() and any(p.glob("*.mcap"))) for p in source.paths)
+
+
 def explain(source: BagSource, err: BaseException) -> BagReadError:
     """Turn a library error into one clear sentence about ``source`` with what to do."""
     text = " ".join(str(a) for a in err.args) if err.args else type(err).__name__
@@ -110,14 +118,15 @@ def explain(source: BagSource, err: BaseException) -> BagReadError:
     elif "index looks damaged" in low or "header could not be read" in low or "unexpected end" in low:
         msg = f"the bag is truncated or its index is damaged ({text})"
         hint = "copy the file again, or repair a copy with `rosbag reindex` (ROS1) / `ros2 bag reindex` (ROS2)"
-    elif isinstance(err, AssertionError | struct.error | KeyError | IndexError) and source.kind is BagKind.ros1:
+    elif isinstance(err, _PARSE_ERRORS) and source.kind is BagKind.ros1:
         detail = f"{type(err).__name__}: {text}" if err.args else type(err).__name__
         msg = f"the bag's index is damaged: one of its records does not parse ({detail})"
         hint = "copy the file again, or repair a copy with `rosbag reindex` (it rebuilds the index from the chunks)"
     elif "magic is invalid" in low and source.kind is BagKind.ros1:
         msg = "not a ROS1 bag: the file does not start with '#ROSBAG V2.0' (garbage, or another format named .bag)"
         hint = "copy the file again; a .bag must be a ROS1 bag written by rosbag record"
-    elif "end magic" in low or "magic is invalid" in low or type(err).__module__.startswith("mcap"):
+    elif ("end magic" in low or "magic is invalid" in low or type(err).__module__.startswith("mcap")
+          or (isinstance(err, _PARSE_ERRORS) and _holds_mcap(source))):
         msg = f"the MCAP file is truncated or corrupt ({type(err).__name__}: {text})"
         hint = "copy it again; `mcap recover` (the MCAP CLI) can salvage the messages of a cut-off recording"
     elif "hash mismatch" in low:

@@ -111,3 +111,39 @@ def sha256_tree(root: Path, skip: tuple[str, ...] = ()) -> dict[str, str]:
     """relative path -> sha256 of every file under ``root`` (names in ``skip`` left out)."""
     return {str(p.relative_to(root)): hashlib.sha256(p.read_bytes()).hexdigest()
             for p in sorted(root.rglob("*")) if p.is_file() and p.name not in skip}
+
+
+def frame_digests(run_dir: Path) -> list[str]:
+    """sha256 of every kept image of one extracted run, in order."""
+    from costmap_data.shards.reader import open_shard
+
+    out = []
+    for path in sorted(run_dir.glob("frames-*.h5")):
+        with open_shard(path) as shard:
+            out += [hashlib.sha256(bytes(shard.read("image", i))).hexdigest() for i in range(len(shard))]
+    return out
+
+
+@dataclass(frozen=True)
+class Clean:
+    """The undamaged log's extraction: its frames' digests and the messages extracted per topic."""
+
+    frames: frozenset[str]
+    extracted: dict[str, int]
+
+
+def extract_clean(logs: dict[str, Path], out: Path) -> dict[str, Clean]:
+    """Extract the undamaged logs once (the reference every damaged copy is compared with)."""
+    import json
+
+    from costmap_data.bags.config import ExtractConfig
+    from costmap_data.bags.extract import extract
+
+    result = extract(list(logs.values()), out, ExtractConfig(), workers=1)
+    assert not result.failed, result.failed
+    clean = {}
+    for fmt, run in zip(logs, result.runs, strict=True):
+        report = json.loads((Path(run.out_dir) / "extract_report.json").read_text())
+        clean[fmt] = Clean(frozenset(frame_digests(Path(run.out_dir))),
+                           {t: e["extracted"] for t, e in report["topics"].items()})
+    return clean

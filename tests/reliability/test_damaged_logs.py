@@ -3,7 +3,6 @@ JPEG is never kept, and the good log beside a bad one is always extracted."""
 
 from __future__ import annotations
 
-import hashlib
 import json
 from pathlib import Path
 
@@ -12,30 +11,10 @@ import pytest
 
 from costmap_data.bags.config import ExtractConfig
 from costmap_data.bags.extract import extract
-from tests.reliability.damage import Case, damage
+from tests.reliability.damage import Case, Clean, damage, frame_digests
 
 
-def frame_digests(run_dir: Path) -> list[str]:
-    """sha256 of every kept image of one extracted run."""
-    from costmap_data.shards.reader import open_shard
-
-    out = []
-    for path in sorted(run_dir.glob("frames-*.h5")):
-        with open_shard(path) as shard:
-            out += [hashlib.sha256(bytes(shard.read("image", i))).hexdigest() for i in range(len(shard))]
-    return out
-
-
-@pytest.fixture(scope="module")
-def originals(tiny_logs: dict[str, Path], tmp_path_factory: pytest.TempPathFactory) -> dict[str, set[str]]:
-    """format -> sha256 of the undamaged log's frames."""
-    out = tmp_path_factory.mktemp("clean")
-    result = extract(list(tiny_logs.values()), out, ExtractConfig(), workers=1)
-    assert not result.failed
-    return {fmt: set(frame_digests(Path(r.out_dir))) for fmt, r in zip(tiny_logs, result.runs, strict=True)}
-
-
-def test_damaged_ros1_chunk_costs_only_its_messages(tiny_logs: dict[str, Path], originals: dict[str, set[str]],
+def test_damaged_ros1_chunk_costs_only_its_messages(tiny_logs: dict[str, Path], clean: dict[str, Clean],
                                                     tmp_path: Path) -> None:
     from rosbags.rosbag1 import Reader
 
@@ -63,8 +42,8 @@ def test_damaged_ros1_chunk_costs_only_its_messages(tiny_logs: dict[str, Path], 
         assert entry["messages"] == entry["extracted"] + entry["dropped"]
         assert entry["reasons"].get("damaged_chunk", 0) == hit["messages"].get(topic, 0)
     kept = frame_digests(Path(run.out_dir))
-    assert set(kept) <= originals["ros1"]
-    assert len(kept) == len(originals["ros1"]) - hit["messages"].get("/left_camera/image_color/compressed", 0)
+    assert set(kept) <= clean["ros1"].frames
+    assert len(kept) == len(clean["ros1"].frames) - hit["messages"].get("/left_camera/image_color/compressed", 0)
 
 
 @pytest.mark.parametrize("workers", [1, 2])
