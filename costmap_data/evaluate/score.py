@@ -15,12 +15,12 @@ import numpy as np
 
 def frame_errors(pred: np.ndarray, truth: np.ndarray, mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Per-frame sum of |clip(pred) − truth| and count over the mask. Inputs (N, H, W); outputs (N,), (N,)."""
-    pred = np.clip(np.asarray(pred, np.float32), 0.0, 1.0)
-    truth = np.clip(np.asarray(truth, np.float32), 0.0, 1.0)
-    m = np.asarray(mask).astype(bool)
+    from costmap_data.paper_score import masked_abs_error
+
+    pred, truth, m = np.asarray(pred, np.float32), np.asarray(truth, np.float32), np.asarray(mask)
     if pred.shape != truth.shape or truth.shape != m.shape:
         raise ValueError(f"shapes differ: prediction {pred.shape}, truth {truth.shape}, mask {m.shape}")
-    err = np.where(m, np.abs(pred - truth), 0.0)
+    err, m = masked_abs_error(pred, truth, m)
     axes = tuple(range(1, err.ndim))
     return err.sum(axis=axes, dtype=np.float64), m.sum(axis=axes)
 

@@ -108,9 +108,12 @@ def masked_l1(pred: torch.Tensor, target: torch.Tensor, mask: torch.Tensor) -> t
 
 
 def score_sums(pred: torch.Tensor, target: torch.Tensor, mask: torch.Tensor) -> tuple[float, float]:
-    """(sum of |clip(pred, 0, 1) - target| over mask, number of mask pixels): the paper's score = 1 - a/b."""
-    err = ((pred.clamp(0.0, 1.0) - target).abs() * (mask > 0)).sum()
-    return float(err), float((mask > 0).sum())
+    """(sum of |clip(pred, 0, 1) - clip(target, 0, 1)| over mask, number of mask pixels): the paper's score is
+    1 - a/b (:mod:`costmap_data.paper_score`, shared with evaluate)."""
+    from costmap_data.paper_score import masked_abs_error
+
+    err, on = masked_abs_error(pred, target, mask)
+    return float(err.sum()), float(on.sum())
 
 
 class StepBatchSampler(Sampler[list[tuple[int, int]]]):
