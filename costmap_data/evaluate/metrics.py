@@ -14,7 +14,7 @@ Pure numpy. Definitions (the score is the paper's: 1 − mean |clip(pred, 0, 1) 
 - **Ceiling**: the truth passed through the representation the network must use (any target down-sampled to the
   network's native output by area averaging and back up bilinearly, as the model upsamples; image-plane truth
   reprojected to the top-down map), scored like a prediction. ``share_of_ceiling`` = (score − baseline) /
-  (ceiling − baseline).
+  (ceiling − baseline); ``gap_to_ceiling`` = ceiling − score (what perception leaves on the table).
 - **False track** at the controller's crash threshold (``MPPIConfig.crash_threshold``): a pixel is drivable when
   its cost is below it. Over known pixels 0–8 m ahead: IoU of predicted and true drivable, and the
   false-drivable rate (share of truly non-drivable pixels predicted drivable: track that is not there).
@@ -246,6 +246,14 @@ class EvidenceAccumulator:
                 out["ceiling_skill"] = skill(score[ceiling], score[base])
                 gain = score[ceiling] - score[base]
                 out["share_of_ceiling"] = (score[network] - score[base]) / gain if gain > 0 else None
+                with np.errstate(divide="ignore", invalid="ignore"):
+                    boot_gain = boot_score[ceiling] - boot_score[base]
+                    out["share_of_ceiling_interval"] = _interval(np.where(
+                        boot_gain > 0, (boot_score[network] - boot_score[base]) / boot_gain, np.nan)) \
+                        if gain > 0 else None
+        if ceiling in score and network in score:
+            out["gap_to_ceiling"] = score[ceiling] - score[network]
+            out["gap_to_ceiling_interval"] = _interval(boot_score[ceiling] - boot_score[network])
         if s.track:
             out["false_track"] = self._false_track(s, network, per_pixel, ceiling)
         return out

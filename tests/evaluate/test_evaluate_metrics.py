@@ -81,6 +81,7 @@ def test_truth_scores_one_with_skill_one_and_iou_one() -> None:
     assert s is not None
     assert s["score"] == 1.0 and s["skill"] == 1.0 and s["ceiling"] == 1.0 and s["share_of_ceiling"] == 1.0
     assert s["interval"] == [1.0, 1.0] and s["skill_interval"] == [1.0, 1.0]
+    assert s["gap_to_ceiling"] == 0.0 and s["gap_to_ceiling_interval"] == [0.0, 0.0]
     assert s["false_track"]["iou"] == 1.0 and s["false_track"]["false_drivable"] == 0.0
     # Uniform targets: the constant scores 1 − E|U − 1/2| = 0.75.
     assert s["constant"] == pytest.approx(0.75, abs=0.02) and s["frames"] == 12 and s["blocks"] == 6

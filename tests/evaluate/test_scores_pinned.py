@@ -16,8 +16,8 @@ from costmap_data.evaluate.evaluate import EvaluateConfig, evaluate
 
 PIN_DIR = os.environ.get("COSTMAP_PIN_DIR", "")
 PINNED = {
-    "topdown": "c3b5e5aefff50b2b2866dd146db6d03c4486f4da1c1cf10558e5a321778fa5cc",
-    "imageplane": "f9d37f411d4ae803d0eeac5511f0355015e3d8784b79ecbe7dc5e531146cb354",
+    "topdown": "696510c9b3194176f6830febb64d2705773ff99ddd59b41317ccc7bebb521511",
+    "imageplane": "f01bfe4d1c82454bd386c65fd31c3ff411dc300327bed7a57159bf66b0068157",
 }
 
 
