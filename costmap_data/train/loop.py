@@ -45,7 +45,7 @@ from costmap_data.train.checkpoint import (
     save_checkpoint,
     set_rng_state,
 )
-from costmap_data.train.config import Device, ResolvedTrainConfig, Schedule, TrainConfig
+from costmap_data.train.config import ResolvedTrainConfig, Schedule, TrainConfig
 from costmap_data.train.data import LabeledDataset, Split, read_manifest, seed_worker
 from costmap_data.train.models import NetConfig, build_model, net_config
 
@@ -185,9 +185,10 @@ def cpu_threads(workers: int) -> int:
 
 
 def _device(cfg: TrainConfig, dist: DistInfo) -> torch.device:
-    if cfg.device is Device.cuda and not torch.cuda.is_available():
-        raise ConfigError("--device cuda but no CUDA device is available", hint="use --device cpu or auto")
-    if cfg.device is Device.cuda or (cfg.device is Device.auto and torch.cuda.is_available()):
+    """The package's device resolver (:func:`costmap_data.inference.resolve_device`); CUDA: this rank's GPU."""
+    from costmap_data.inference import resolve_device
+
+    if resolve_device(cfg.device.value) == "cuda":
         return torch.device("cuda", dist.local_rank)
     return torch.device("cpu")
 
