@@ -16,7 +16,7 @@ SYNTH_ARGS ?= --camera-hz 40 --image-size 640x512 --format ros1 --seed 0 --worke
 DRIVE_ARGS ?= --rollouts 768 --horizon 60
 TRAIN_ARGS ?=
 
-.PHONY: install test lint demo reproduce table1 clean
+.PHONY: install test lint demo reproduce table1 generalize clean
 
 $(BIN)/costmap-data: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -78,5 +78,42 @@ table1: install
 		--laps $(TABLE_LAPS) $(DRIVE_ARGS) --out $(REPRO_OUT)/drive/imageplane
 	$(CLI) table1 $(REPRO_OUT)/drive --out $(REPRO_OUT)/table1.md
 
+# Generalisation: both networks trained on randomised worlds (a procedural track, scenery and harder camera per run),
+# scored and driven on surveys no training world used (AutoRally's Marietta and Gazebo, plus GENERALIZE_SURVEY).
+# Sized for 2 cores (see BENCHMARKS.md "generalize"): 24 worlds x 40 s at 10 Hz = 9,600 training frames.
+GENERALIZE_OUT ?= generalize-out
+GENERALIZE_RUNS ?= 24
+GENERALIZE_SECONDS ?= 40
+GENERALIZE_HZ ?= 10
+GENERALIZE_HELDOUT_RUNS ?= 4
+GENERALIZE_HELDOUT_SECONDS ?= 30
+REAL ?= ../shared/real
+GENERALIZE_SURVEYS ?= $(REAL)/autorally/marietta/track_boundaries.npz $(REAL)/autorally/gazebo/track_boundaries.npz
+GENERALIZE_SURVEY ?=
+GENERALIZE_LAPS ?= 10
+GENERALIZE_SPEED ?= 6
+GENERALIZE_TRAIN_ARGS ?= $(TRAIN_ARGS)
+generalize: install
+	$(CLI) synth $(GENERALIZE_OUT)/world --config scripts/generalize/train-world.yaml --runs $(GENERALIZE_RUNS) \
+		--duration $(GENERALIZE_SECONDS) --camera-hz $(GENERALIZE_HZ) --image-size 640x512 --format ros1 --seed 0 \
+		--workers 2
+	$(CLI) extract $(GENERALIZE_OUT)/world/bags --out $(GENERALIZE_OUT)/data
+	$(CLI) sync $(GENERALIZE_OUT)/data --survey $(GENERALIZE_OUT)/world/survey \
+		--extrinsics $(GENERALIZE_OUT)/world/rig/extrinsics.yaml
+	$(CLI) label $(GENERALIZE_OUT)/data --homography --survey $(GENERALIZE_OUT)/world/survey \
+		--camera $(GENERALIZE_OUT)/world/rig/camera.yaml --extrinsics $(GENERALIZE_OUT)/world/rig/extrinsics.yaml
+	$(MAKE) --no-print-directory -j2 generalize-train-topdown generalize-train-imageplane
+	$(CLI) evaluate $(GENERALIZE_OUT)/runs/topdown --data $(GENERALIZE_OUT)/data
+	$(CLI) evaluate $(GENERALIZE_OUT)/runs/imageplane --data $(GENERALIZE_OUT)/data
+	DRIVE_ARGS="$(DRIVE_ARGS)" $(BIN)/python scripts/generalize.py heldout --out $(GENERALIZE_OUT) \
+		$(foreach s,$(GENERALIZE_SURVEYS) $(GENERALIZE_SURVEY),--survey $(s)) --runs $(GENERALIZE_HELDOUT_RUNS) \
+		--seconds $(GENERALIZE_HELDOUT_SECONDS) --hz $(GENERALIZE_HZ) --laps $(GENERALIZE_LAPS) \
+		--speed $(GENERALIZE_SPEED)
+	$(BIN)/python scripts/generalize.py report --out $(GENERALIZE_OUT)
+
+generalize-train-%: install
+	$(CLI) train $(GENERALIZE_OUT)/data --target $* --preset demo --out $(GENERALIZE_OUT)/runs/$* \
+		$(GENERALIZE_TRAIN_ARGS)
+
 clean:
-	rm -rf $(VENV) $(DEMO_OUT) $(REPRO_OUT) .pytest_cache .mypy_cache .ruff_cache
+	rm -rf $(VENV) $(DEMO_OUT) $(REPRO_OUT) $(GENERALIZE_OUT) .pytest_cache .mypy_cache .ruff_cache
