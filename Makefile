@@ -57,14 +57,18 @@ reproduce: install
 		--extrinsics $(REPRO_OUT)/world/rig/extrinsics.yaml
 	$(CLI) label $(REPRO_OUT)/data --homography --survey $(REPRO_OUT)/world/survey/track.geojson \
 		--camera $(REPRO_OUT)/world/rig/camera.yaml --extrinsics $(REPRO_OUT)/world/rig/extrinsics.yaml
-	$(MAKE) --no-print-directory -j2 reproduce-train-topdown reproduce-train-imageplane
-	$(CLI) evaluate $(REPRO_OUT)/runs/topdown --data $(REPRO_OUT)/data
-	$(CLI) evaluate $(REPRO_OUT)/runs/imageplane --data $(REPRO_OUT)/data
-	$(CLI) compare $(REPRO_OUT)/runs/topdown $(REPRO_OUT)/runs/imageplane --out $(REPRO_OUT)/compare.md
+	$(MAKE) --no-print-directory -j2 $(addprefix reproduce-train-,$(REPRO_NETS))
+	for r in $(REPRO_NETS); do $(CLI) evaluate $(REPRO_OUT)/runs/$$r --data $(REPRO_OUT)/data || exit 1; done
+	$(CLI) compare $(addprefix $(REPRO_OUT)/runs/,$(REPRO_NETS)) --out $(REPRO_OUT)/compare.md
 
 # The two networks train side by side, one torch thread each (a train run uses cores minus its loader workers).
+# SEEDS=N > 1 adds runs/<target>-seed1 .. -seed<N-1> (training seed k); compare then reports mean ± sd across seeds.
+SEEDS ?= 1
+REPRO_NETS := topdown imageplane $(foreach s,$(shell seq 1 $$(( $(SEEDS) - 1 ))),topdown-seed$(s) imageplane-seed$(s))
 reproduce-train-%: install
-	$(CLI) train $(REPRO_OUT)/data --target $* --preset demo --out $(REPRO_OUT)/runs/$* $(TRAIN_ARGS)
+	@mkdir -p $(REPRO_OUT)/seeds && printf 'seed: %s\n' $(or $(word 2,$(subst -seed, ,$*)),0) > $(REPRO_OUT)/seeds/$*.yaml
+	$(CLI) train $(REPRO_OUT)/data --target $(firstword $(subst -seed, ,$*)) --preset demo --out $(REPRO_OUT)/runs/$* \
+		--config $(REPRO_OUT)/seeds/$*.yaml $(TRAIN_ARGS)
 
 # The paper's Table 1 on the reproduce networks: ground truth, top-down and image-plane maps, both directions.
 TABLE_SPEEDS ?= 5,6,7,8
