@@ -37,7 +37,8 @@ class MPPIConfig(StageConfig):
     """Model predictive path integral control (paper eq. 1-2; AutoRally's defaults)."""
 
     dt: float = Field(default=0.02, gt=0.0, le=0.2, description="Rollout time step (s); AutoRally plans at 50 Hz.")
-    horizon: int = Field(default=100, ge=2, le=2000, description="Rollout length in steps (T).")
+    horizon: int = Field(default=75, ge=2, le=2000,
+                         description="Rollout length in steps (T); 75 x 0.02 s = 1.5 s as the paper (AutoRally: 100).")
     rollouts: int = Field(
         default=1920, ge=2, le=1_000_000, description="Sampled control sequences per iteration (K)."
     )

@@ -1,12 +1,12 @@
-"""Closed-loop driving: MPPI on the ground-truth map or on a network's cost maps, in the synthetic world.
+"""Closed-loop driving: MPPI on the ground-truth map, a network's maps or an oracle's, in the synthetic world.
 
-The true car lives in the simulator (``sim.vehicle`` at ``sim_dt``). Every camera period the renderer draws the
-frame from the true pose; the network predicts its cost map at its own rate (top-down: used directly in the body
-frame; image-plane: projected onto the ground through the frame's homography, white beyond the camera's field
-of view). MPPI plans at 1 / ``mppi.dt`` (50 Hz) on the newest map. With a learned map the controller never sees
-the absolute position: its state is the pose relative to where the newest image was taken, forward-propagated
-from the (noisy) state estimate's velocities and yaw rate, plus the estimated roll and body velocities, as the
-paper does. With the ground-truth map it uses the (noisy) global pose, as AutoRally does with GPS.
+``drive()`` reads as setup -> loop -> outputs. The true car lives in the simulator (the dynamic bicycle of
+``sim.vehicle`` at ``sim_dt``): the plant. The controller plans with its own model (``controller_model``: by
+default a network fitted to logged synthetic driving, see :mod:`costmap_data.control.models`), on the newest map
+its :class:`~costmap_data.control.sources.MapSource` has delivered: the survey's map with a GPS-like position
+(truth), or maps in the body frame of their camera frame, late by the inference latency, with the pose
+dead-reckoned from the noisy state estimate over the map's age (networks and oracles; see
+:mod:`costmap_data.control.sources`).
 
 A failure is leaving the track (the car's reference point past the surveyed boundary, true cost >= 1) or making
 no progress for ``max_lap_time_s``: as with the real car it needs an intervention, so the lap is counted as
@@ -26,6 +26,7 @@ from pydantic import Field
 
 from costmap_data.config import StageConfig
 from costmap_data.control.config import MPPIConfig
+from costmap_data.control.models import ControllerModel
 from costmap_data.errors import ControlError
 from costmap_data.track.direction import Direction
 
@@ -38,6 +39,8 @@ class CostmapSource(str, Enum):
 
     truth = "truth"
     model = "model"
+    oracle_topdown = "oracle-topdown"
+    oracle_imageplane = "oracle-imageplane"
 
 
 class DriveConfig(StageConfig):
@@ -61,7 +64,16 @@ class DriveConfig(StageConfig):
     roll_noise: float = Field(0.005, ge=0, description="std of the estimate's roll (rad)")
     position_noise: float = Field(0.02, ge=0, description="std of the GPS-like global position (truth map; m)")
     device: str = Field("auto", description="torch device for MPPI and the network: auto, cpu or cuda")
-    mppi: MPPIConfig = Field(default_factory=MPPIConfig, description="controller settings (AutoRally defaults)")
+    controller_model: ControllerModel = Field(ControllerModel.nn, description="model MPPI plans with: nn (fitted "
+                                              "to synthetic logs), bicycle-mismatch or bicycle-nominal")
+    dynamics_model: Path | None = Field(None, description="npz for controller_model nn (None: the shipped one)")
+    map_latency_ms: float | None = Field(None, ge=0, description="age of a map when it arrives (None: measured "
+                                         "inference time for a network, 0 for an oracle)")
+    jpeg_quality: int = Field(90, ge=10, le=100, description="JPEG quality of the network's frames (synth's)")
+    camera_size: tuple[int, int] | None = Field(None, description="rendered frame (w, h) (None: 4x the network "
+                                                "input, the synth 640x512 decoded at 1/4)")
+    mppi: MPPIConfig = Field(default_factory=MPPIConfig,
+                             description="controller settings (1920 rollouts, 75 x 0.02 s = 1.5 s as the paper)")
 
 
 @dataclass
@@ -88,71 +100,73 @@ class DriveResult:
     failures_xy: list[tuple[float, float]] = field(default_factory=list)
 
 
-class _MapSource:
-    """The cost map MPPI plans on and the state it needs, updated per camera frame and per control step."""
+@dataclass
+class _Setup:
+    """Everything one experiment needs, built once: world, map source, controller, random streams."""
 
-    def __init__(self, config: DriveConfig, world: Any, predictor: Any, device: str) -> None:
-        from costmap_data.control.costs import MapCostSampler
+    config: DriveConfig
+    mppi_cfg: MPPIConfig
+    world: Any
+    source: Any
+    controller: Any
+    controller_info: dict[str, Any]
+    plant: Any
+    rng: np.random.Generator
+    appearance: Any
+    render_rng: np.random.Generator
+    run_dir: Path | None
 
-        self.cfg = config
-        self.device = device
-        self.predictor = predictor
-        self.truth = MapCostSampler.from_costmap(world.costmap, device=device) if predictor is None else None
-        self.sampler: Any = self.truth
-        self.local = np.zeros(3)  # pose relative to the newest map's frame: x, y, yaw
-        self.frames = 0
-        if predictor is not None:
-            from costmap_data.geometry.reproject import Reprojector
-            from costmap_data.geometry.topdown import TopdownGrid
-            from costmap_data.sim.render import Renderer
 
-            size = predictor.input_size
-            self.renderer = Renderer(world.rig, world.track, world.costmap, world.scene, image_size=size)
-            self.grid = TopdownGrid()
-            rate = config.inference_hz or (40.0 if predictor.target == "topdown" else 10.0)
-            self.every = max(int(round(config.camera_hz / rate)), 1)
-            cam = world.rig.camera.scaled(*size)
-            self.K = cam.K
-            self.base_T_camera = world.rig.base_T_camera
-            self.reprojector = Reprojector(self.grid, cam.K, cam.D, size, (self.grid.width, self.grid.height))
+def _map_source(config: DriveConfig, world: Any, run_dir: Path | None, device: str) -> Any:
+    """The map source of ``config.costmap``: truth, a network (from ``run_dir``) or an oracle."""
+    from costmap_data.control import sources
 
-    def on_camera(self, true_state: np.ndarray, est_roll: float, appearance: Any, rng: np.random.Generator) -> None:
-        """A camera frame: predict a new map when the network's period has come."""
-        if self.predictor is None:
-            return
-        self.frames += 1
-        if (self.frames - 1) % self.every:
-            return
-        from costmap_data.control.costs import BodyFrameCostSampler
-        from costmap_data.geometry.homography import img_H_map
-        from costmap_data.geometry.rotations import invert_se3, pose_matrix
+    latency = None if config.map_latency_ms is None else config.map_latency_ms / 1000.0
+    if config.costmap is CostmapSource.truth:
+        return sources.TruthMapSource(world, config.position_noise, device)
+    if config.costmap is CostmapSource.model:
+        from costmap_data.inference import Predictor
 
-        x, y, yaw, roll = true_state[:4]
-        image = self.renderer.render(pose_matrix(np.array([x, y, 0.0]), np.array([roll, 0.0, yaw])),
-                                     appearance, rng)
-        pred = self.predictor.forward_normalised(self.predictor.norm.apply(image[None]))[0]
-        if self.predictor.target == "imageplane":
-            # The frame's homography in the frame where the image was taken (absolute position is not used).
-            local_T_base = pose_matrix(np.zeros(3), np.array([est_roll, 0.0, 0.0]))
-            h = img_H_map(self.K, invert_se3(local_T_base @ self.base_T_camera))
-            pred, _ = self.reprojector.project(pred, h, local_T_base)
-        self.sampler = BodyFrameCostSampler(pred, (0.0, 0.0, 0.0), self.grid.resolution, device=self.device)
-        self.local[:] = 0.0
+        assert run_dir is not None
+        predictor = Predictor.load(run_dir, device)
+        rate = config.inference_hz or (40.0 if predictor.target == "topdown" else 10.0)
+        w, h = predictor.input_size
+        size = config.camera_size or (4 * w, 4 * h)
+        return sources.NetworkMapSource(world, predictor, every=_every(config, rate), latency_s=latency,
+                                        camera_size=size, jpeg_quality=config.jpeg_quality, device=device)
+    representation = "topdown" if config.costmap is CostmapSource.oracle_topdown else "imageplane"
+    rate = config.inference_hz or (40.0 if representation == "topdown" else 10.0)
+    return sources.OracleMapSource(world, representation, every=_every(config, rate), latency_s=latency or 0.0,
+                                   device=device)
 
-    def controller_state(self, true_state: np.ndarray, est: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-        """MPPI's state: (x, y, yaw) global (truth map) or relative to the newest map, then the estimate."""
-        if self.predictor is None:
-            xy = true_state[:2] + rng.normal(0, self.cfg.position_noise, 2)
-            return np.concatenate([xy, [true_state[2]], est])
-        return np.concatenate([self.local, est])
 
-    def propagate(self, est: np.ndarray, dt: float) -> None:
-        """Forward-propagate the pose relative to the newest map from the estimate (roll, vx, vy, yaw rate)."""
-        if self.predictor is None:
-            return
-        _, vx, vy, r = est
-        c, s = np.cos(self.local[2]), np.sin(self.local[2])
-        self.local += np.array([(vx * c - vy * s) * dt, (vx * s + vy * c) * dt, r * dt])
+def _every(config: DriveConfig, rate: float) -> int:
+    return max(int(round(config.camera_hz / rate)), 1)
+
+
+def _setup(config: DriveConfig, run_dir: Path | None) -> _Setup:
+    from costmap_data.control.models import controller_dynamics
+    from costmap_data.control.mppi import MPPI
+    from costmap_data.inference import resolve_device
+    from costmap_data.sim.render import Appearance
+    from costmap_data.sim.synth import SynthConfig, build_world
+    from costmap_data.sim.vehicle import VehicleParams
+
+    if config.costmap is CostmapSource.model and run_dir is None:
+        raise ControlError("--costmap model needs a training RUN folder", hint="costmap-data drive RUN --costmap model")
+    device = resolve_device(config.device)
+    world = build_world(SynthConfig(seed=config.world_seed, track=config.track))
+    source = _map_source(config, world, run_dir if config.costmap is CostmapSource.model else None, device)
+    mppi_cfg = config.mppi.model_copy(update={"desired_speed": config.target_speed, "seed": config.seed})
+    dynamics, info = controller_dynamics(config.controller_model, config.seed, config.dynamics_model)
+    return _Setup(
+        config=config, mppi_cfg=mppi_cfg, world=world, source=source,
+        controller=MPPI(mppi_cfg, dynamics, device), controller_info=info, plant=VehicleParams(),
+        rng=np.random.default_rng(np.random.SeedSequence([config.seed, 0xD81E])),
+        appearance=Appearance.sample(np.random.default_rng(np.random.SeedSequence([config.seed, 0xA99]))),
+        render_rng=np.random.default_rng(np.random.SeedSequence([config.seed, 0x4E4D])),
+        run_dir=run_dir if config.costmap is CostmapSource.model else None,
+    )
 
 
 def _start_state(track: Any, s: float, direction: Direction, speed: float) -> np.ndarray:
@@ -161,118 +175,162 @@ def _start_state(track: Any, s: float, direction: Direction, speed: float) -> np
     return np.array([point[0], point[1], heading, 0.0, speed, 0.0, 0.0])
 
 
-def drive(config: DriveConfig, run_dir: Path | None = None, progress: Progress | None = None) -> DriveResult:
-    """Drive ``config.laps`` laps; ``run_dir`` is the training run for ``costmap=model``."""
-    import torch
+class _Loop:
+    """The closed loop: camera frames, MPPI commands, the plant, lap bookkeeping and interventions."""
 
-    from costmap_data.control.dynamics import BicycleDynamics
-    from costmap_data.control.mppi import MPPI
-    from costmap_data.inference import Predictor, resolve_device
-    from costmap_data.sim.render import Appearance
-    from costmap_data.sim.synth import SynthConfig, build_world
-    from costmap_data.sim.vehicle import VehicleParams, step
+    def __init__(self, setup: _Setup) -> None:
+        self.s = setup
+        cfg = setup.config
+        self.track = setup.world.track
+        self.length = float(self.track.length)
+        self.sign = 1.0 if cfg.direction is Direction.ccw else -1.0
+        self.dt = setup.mppi_cfg.dt
+        self.substeps = max(int(round(self.dt / cfg.sim_dt)), 1)
+        self.state = _start_state(self.track, 0.0, cfg.direction, cfg.restart_speed)
+        self.odom = self.state[:3].copy()  # dead-reckoned from the estimate; only relative poses are used
+        self.s_prev = float(self.track.nearest(self.state[None, :2]).s[0])
+        self.progress_m = self.lap_start_t = self.t = self.next_camera = 0.0
+        self.lap_speeds: list[float] = []
+        self.lap_costs: list[float] = []
+        self.trajectory: list[tuple[float, float, float]] = []
+        self.result = DriveResult()
+        self.command_s = 0.0
+        self.commands = 0
 
-    if config.costmap is CostmapSource.model and run_dir is None:
-        raise ControlError("--costmap model needs a training RUN folder", hint="costmap-data drive RUN --costmap model")
-    if config.costmap is CostmapSource.truth:
-        run_dir = None
-    device = resolve_device(config.device)
-    world = build_world(SynthConfig(seed=config.world_seed, track=config.track))
-    track = world.track
-    predictor = Predictor.load(run_dir, device) if run_dir is not None else None
-    source = _MapSource(config, world, predictor, device)
-    mppi_cfg = config.mppi.model_copy(update={"desired_speed": config.target_speed, "seed": config.seed})
-    params = VehicleParams()
-    controller = MPPI(mppi_cfg, BicycleDynamics(params), device)
-    rng = np.random.default_rng(np.random.SeedSequence([config.seed, 0xD81E]))
-    appearance = Appearance.sample(np.random.default_rng(np.random.SeedSequence([config.seed, 0xA99])))
-    render_rng = np.random.default_rng(np.random.SeedSequence([config.seed, 0x4E4D]))
-    sign = 1.0 if config.direction is Direction.ccw else -1.0
-    length = float(track.length)
+    def estimate(self) -> np.ndarray:
+        """The state estimate MPPI gets: (roll, vx, vy, yaw rate) with noise."""
+        cfg, rng, st = self.s.config, self.s.rng, self.state
+        return np.array([st[3] + rng.normal(0, cfg.roll_noise), st[4] + rng.normal(0, cfg.velocity_noise),
+                         st[5] + rng.normal(0, cfg.velocity_noise), st[6] + rng.normal(0, cfg.yaw_rate_noise)])
 
-    dt = mppi_cfg.dt
-    substeps = max(int(round(dt / config.sim_dt)), 1)
-    camera_period = 1.0 / config.camera_hz
-    state = _start_state(track, 0.0, config.direction, config.restart_speed)
-    s_prev = float(track.nearest(state[None, :2]).s[0])
-    progress_m, lap_start_t, t, next_camera = 0.0, 0.0, 0.0, 0.0
-    lap_speeds: list[float] = []
-    lap_costs: list[float] = []
-    result = DriveResult()
-    trajectory: list[tuple[float, float, float]] = []
-    true_cost = world.costmap.sample
+    def step(self) -> None:
+        """One control period: maybe a camera frame, one MPPI command, the plant over ``dt``, lap bookkeeping."""
+        import time
 
-    def finish_lap(failure: str) -> None:
-        result.laps.append(Lap(len(result.laps) + 1, t - lap_start_t, max(lap_speeds, default=0.0),
-                               min(lap_costs, default=float("nan")), max(lap_costs, default=float("nan")),
-                               failure))
-        lap_speeds.clear()
-        lap_costs.clear()
+        from costmap_data.control.sources import Frame
+        from costmap_data.sim.vehicle import step
 
-    with torch.no_grad():
-        while len(result.laps) < config.laps:
-            if t >= next_camera - 1e-9:
-                est_roll = state[3] + rng.normal(0, config.roll_noise)
-                source.on_camera(state, est_roll, appearance, render_rng)
-                next_camera += camera_period
-            est = np.array([state[3] + rng.normal(0, config.roll_noise),
-                            state[4] + rng.normal(0, config.velocity_noise),
-                            state[5] + rng.normal(0, config.velocity_noise),
-                            state[6] + rng.normal(0, config.yaw_rate_noise)])
-            u = controller.command(source.controller_state(state, est, rng), source.sampler)
-            for _ in range(substeps):
-                state = np.asarray(step(state, u, params, config.sim_dt), np.float64)
-            source.propagate(est, dt)
-            t += dt
-            if not np.all(np.isfinite(state)):
-                raise ControlError(f"the simulated car's state became non-finite at t={t:.2f} s: {state.tolist()}")
-            speed = float(np.hypot(state[4], state[5]))
-            cost = float(true_cost(np.array([state[0]]), np.array([state[1]]))[0])
-            lap_speeds.append(speed)
-            lap_costs.append(cost)
-            trajectory.append((state[0], state[1], speed))
-            s_now = float(track.nearest(state[None, :2]).s[0])
-            ds = (s_now - s_prev + length / 2) % length - length / 2
-            progress_m += sign * ds
-            s_prev = s_now
-            failure = "left_track" if cost >= 1.0 else "stalled" if t - lap_start_t > config.max_lap_time_s else ""
-            if failure:
-                result.failures_xy.append((float(state[0]), float(state[1])))
-                finish_lap(failure)
-                s_new = s_now + sign * config.restart_ahead_m
-                state = _start_state(track, s_new % length, config.direction, config.restart_speed)
-                s_prev = float(track.nearest(state[None, :2]).s[0])
-                controller.reset()
-                source.sampler = source.truth if predictor is None else source.sampler
-                progress_m, lap_start_t = 0.0, t
-                next_camera = t  # a fresh image at once
-            elif progress_m >= length:
-                finish_lap("")
-                progress_m -= length
-                lap_start_t = t
-            if progress is not None and len(trajectory) % 50 == 0:
-                progress(len(result.laps), config.laps, t)
+        cfg, source = self.s.config, self.s.source
+        if self.t >= self.next_camera - 1e-9:
+            est_roll = float(self.state[3] + self.s.rng.normal(0, cfg.roll_noise))
+            source.on_camera(Frame(self.t, self.state.copy(), est_roll, self.odom.copy()), self.s.appearance,
+                             self.s.render_rng)
+            self.next_camera += 1.0 / cfg.camera_hz
+        est = self.estimate()
+        t0 = time.perf_counter()
+        u = self.s.controller.command(source.controller_state(self.state, est, self.odom, self.s.rng),
+                                      source.sampler(self.t))
+        self.command_s += time.perf_counter() - t0
+        self.commands += 1
+        for _ in range(self.substeps):
+            self.state = np.asarray(step(self.state, u, self.s.plant, cfg.sim_dt), np.float64)
+        _, vx, vy, r = est
+        c, sn = np.cos(self.odom[2]), np.sin(self.odom[2])
+        self.odom += np.array([(vx * c - vy * sn) * self.dt, (vx * sn + vy * c) * self.dt, r * self.dt])
+        self.t += self.dt
+        if not np.all(np.isfinite(self.state)):
+            raise ControlError(f"the simulated car's state became non-finite at t={self.t:.2f} s: "
+                               f"{self.state.tolist()}")
+        self.bookkeeping()
 
-    done = [lap for lap in result.laps if not lap.failure]
-    result.trajectory = np.array(trajectory)
-    result.summary = {
-        "costmap": config.costmap.value,
-        "target": predictor.target if predictor is not None else "truth",
-        "run": str(run_dir) if run_dir is not None else None,
-        "target_speed": config.target_speed,
-        "direction": config.direction.value,
-        "laps_attempted": len(result.laps),
+    def bookkeeping(self) -> None:
+        """Speed, true cost and progress; a failure puts the car back, a full length completes the lap."""
+        cfg, st = self.s.config, self.state
+        speed = float(np.hypot(st[4], st[5]))
+        cost = float(self.s.world.costmap.sample(np.array([st[0]]), np.array([st[1]]))[0])
+        self.lap_speeds.append(speed)
+        self.lap_costs.append(cost)
+        self.trajectory.append((st[0], st[1], speed))
+        s_now = float(self.track.nearest(st[None, :2]).s[0])
+        ds = (s_now - self.s_prev + self.length / 2) % self.length - self.length / 2
+        self.progress_m += self.sign * ds
+        self.s_prev = s_now
+        stalled = self.t - self.lap_start_t > cfg.max_lap_time_s
+        failure = "left_track" if cost >= 1.0 else "stalled" if stalled else ""
+        if failure:
+            self.result.failures_xy.append((float(st[0]), float(st[1])))
+            self.finish_lap(failure)
+            self.restart(s_now)
+        elif self.progress_m >= self.length:
+            self.finish_lap("")
+            self.progress_m -= self.length
+            self.lap_start_t = self.t
+
+    def finish_lap(self, failure: str) -> None:
+        r = self.result
+        r.laps.append(Lap(len(r.laps) + 1, self.t - self.lap_start_t, max(self.lap_speeds, default=0.0),
+                          min(self.lap_costs, default=float("nan")), max(self.lap_costs, default=float("nan")),
+                          failure))
+        self.lap_speeds.clear()
+        self.lap_costs.clear()
+
+    def restart(self, s_now: float) -> None:
+        """The intervention: back on the centreline ``restart_ahead_m`` further on, controller and maps reset."""
+        cfg = self.s.config
+        s_new = s_now + self.sign * cfg.restart_ahead_m
+        self.state = _start_state(self.track, s_new % self.length, cfg.direction, cfg.restart_speed)
+        self.s_prev = float(self.track.nearest(self.state[None, :2]).s[0])
+        self.s.controller.reset()
+        self.s.source.reset()
+        self.progress_m, self.lap_start_t = 0.0, self.t
+        self.next_camera = self.t  # a fresh image at once
+
+    def run(self, progress: Progress | None) -> None:
+        import torch
+
+        with torch.no_grad():
+            while len(self.result.laps) < self.s.config.laps:
+                self.step()
+                if progress is not None and len(self.trajectory) % 50 == 0:
+                    progress(len(self.result.laps), self.s.config.laps, self.t)
+
+
+def _summary(setup: _Setup, loop: _Loop, wall_s: float) -> dict[str, Any]:
+    cfg, laps = setup.config, loop.result.laps
+    done = [lap for lap in laps if not lap.failure]
+    source = setup.source
+    measured = getattr(source, "inference_s", [])
+    return {
+        "costmap": cfg.costmap.value,
+        "target": getattr(source, "name", "truth"),
+        "run": str(setup.run_dir) if setup.run_dir is not None else None,
+        "target_speed": cfg.target_speed,
+        "direction": cfg.direction.value,
+        "seed": cfg.seed,
+        "laps_attempted": len(laps),
         "laps_completed": len(done),
-        "failures": len(result.laps) - len(done),
-        "failure_reasons": sorted({lap.failure for lap in result.laps if lap.failure}),
+        "failures": len(laps) - len(done),
+        "failure_reasons": sorted({lap.failure for lap in laps if lap.failure}),
+        "lap_times_s": [lap.time_s for lap in done],
         "avg_lap_s": float(np.mean([lap.time_s for lap in done])) if done else None,
         "best_lap_s": float(min(lap.time_s for lap in done)) if done else None,
-        "top_speed_mps": float(max((lap.top_speed_mps for lap in result.laps), default=0.0)),
-        "simulated_s": t,
-        "mppi": {"rollouts": mppi_cfg.rollouts, "horizon": mppi_cfg.horizon, "dt": mppi_cfg.dt},
+        "top_speed_mps": float(max((lap.top_speed_mps for lap in laps), default=0.0)),
+        "simulated_s": loop.t,
+        "wall_s": wall_s,
+        "real_time_factor": wall_s / loop.t if loop.t > 0 else None,
+        "controller": setup.controller_info,
+        "map_latency_ms": 1000.0 * source.latency_s,
+        "map_latency": "configured" if cfg.map_latency_ms is not None or cfg.costmap is CostmapSource.truth
+        else ("measured" if cfg.costmap is CostmapSource.model else "none (oracle)"),
+        "inference_ms_median": 1000.0 * float(np.median(measured)) if measured else None,
+        "mppi": {"rollouts": setup.mppi_cfg.rollouts, "horizon": setup.mppi_cfg.horizon, "dt": setup.mppi_cfg.dt,
+                 "horizon_s": setup.mppi_cfg.horizon * setup.mppi_cfg.dt,
+                 "command_ms_mean": 1000.0 * loop.command_s / max(loop.commands, 1)},
     }
-    return result
 
+
+def drive(config: DriveConfig, run_dir: Path | None = None, progress: Progress | None = None) -> DriveResult:
+    """Drive ``config.laps`` laps; ``run_dir`` is the training run for ``costmap=model``."""
+    import time
+
+    setup = _setup(config, run_dir)
+    loop = _Loop(setup)
+    started = time.perf_counter()
+    loop.run(progress)
+    result = loop.result
+    result.trajectory = np.array(loop.trajectory)
+    result.summary = _summary(setup, loop, time.perf_counter() - started)
+    return result
 
 def run_drive(config: DriveConfig, run_dir: Path | None, out_dir: Path,
               progress: Progress | None = None) -> tuple[DriveResult | None, dict[str, Any]]:
@@ -292,8 +350,12 @@ def run_drive(config: DriveConfig, run_dir: Path | None, out_dir: Path,
     if run_dir is not None and not (Path(run_dir) / "checkpoints").is_dir():
         raise ControlError("no checkpoints/ in the run folder: not a training run", path=run_dir,
                            hint="pass the --out folder of `costmap-data train`")
-    checkpoints = sorted((Path(run_dir) / "checkpoints").glob("*.pt")) if run_dir is not None else []
-    record = StageRun(out_dir, "drive", config, checkpoints)
+    from costmap_data.control.models import SHIPPED_NNET, ControllerModel
+
+    inputs = sorted((Path(run_dir) / "checkpoints").glob("*.pt")) if run_dir is not None else []
+    if config.controller_model is ControllerModel.nn:
+        inputs.append(Path(config.dynamics_model) if config.dynamics_model is not None else SHIPPED_NNET)
+    record = StageRun(out_dir, "drive", config, inputs)
     if record.up_to_date and (Path(out_dir) / "summary.json").is_file():
         return None, json.loads((Path(out_dir) / "summary.json").read_text(encoding="utf-8"))
     record.begin()

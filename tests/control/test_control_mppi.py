@@ -150,7 +150,7 @@ def test_config_loads_from_yaml_with_overrides(tmp_path):
     cfg = build_config(MPPIConfig, toml)
     assert cfg.horizon_reduce.value == "mean" and cfg.steering_std == 0.2
     default = MPPIConfig()
-    assert (default.dt, default.horizon, default.rollouts) == (0.02, 100, 1920)
+    assert (default.dt, default.horizon, default.rollouts) == (0.02, 75, 1920)  # the paper's 1.5 s
     assert (default.track_weight, default.speed_weight, default.crash_weight, default.slip_weight) == (
         100.0, 4.25, 10000.0, 1.75)
     assert default.temperature == pytest.approx(1 / 0.15)
