@@ -19,9 +19,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
-_SOF_MARKERS = frozenset({0xC0, 0xC1, 0xC2, 0xC3, 0xC5, 0xC6, 0xC7, 0xC9, 0xCA, 0xCB, 0xCD, 0xCE, 0xCF})
-_STANDALONE = frozenset({0x01, *range(0xD0, 0xD8)})
+from costmap_data.imaging import ImageHeaderError, image_format, jpeg_size, png_size
 
 BAYER_TO_CV2: dict[str, int] = {
     "bayer_rggb8": cv2.COLOR_BayerBG2BGR,
@@ -59,74 +57,19 @@ class FrameInfo:
     height: int
 
 
-def jpeg_size(data: bytes | memoryview) -> tuple[int, int]:
-    """(width, height) from a JPEG's SOF marker; checks SOI, marker structure, a scan (SOS) and EOI."""
-    buf = bytes(data[:2])
-    if buf != b"\xff\xd8":
-        raise FrameError("corrupt_image", "JPEG does not start with the SOI marker")
-    mv = memoryview(data)
-    n = len(mv)
-    pos = 2
-    size: tuple[int, int] | None = None
-    while pos + 4 <= n:
-        if mv[pos] != 0xFF:
-            raise FrameError("corrupt_image", f"JPEG marker expected at byte {pos}")
-        marker = mv[pos + 1]
-        if marker == 0xFF:  # fill byte
-            pos += 1
-            continue
-        if marker in _STANDALONE:
-            pos += 2
-            continue
-        length = (mv[pos + 2] << 8) | mv[pos + 3]
-        if length < 2 or pos + 2 + length > n:
-            raise FrameError("corrupt_image", f"JPEG segment at byte {pos} runs past the end")
-        if marker in _SOF_MARKERS:
-            if length < 8:
-                raise FrameError("corrupt_image", "JPEG frame header is too short")
-            height = (mv[pos + 5] << 8) | mv[pos + 6]
-            width = (mv[pos + 7] << 8) | mv[pos + 8]
-            size = (width, height)
-        if marker == 0xDA:  # start of scan: entropy-coded data follows
-            if size is None or size[0] == 0 or size[1] == 0:
-                raise FrameError("corrupt_image", "JPEG has no frame size before its scan")
-            # EOI near the end (a few padding bytes after it are tolerated). 0xFF 0xD9 cannot occur inside
-            # entropy-coded data (a 0xFF there is always followed by 0x00 or a restart marker).
-            if b"\xff\xd9" not in bytes(mv[max(pos, n - 64):]):
-                raise FrameError("corrupt_image", "JPEG is truncated (no EOI marker at the end)")
-            return size
-        pos += 2 + length
-    raise FrameError("corrupt_image", "JPEG ends before its image data")
-
-
-def png_size(data: bytes | memoryview) -> tuple[int, int]:
-    """(width, height) from a PNG's IHDR chunk; checks the signature and the final IEND chunk."""
-    head = bytes(data[:24])
-    if len(head) < 24 or head[:8] != PNG_SIGNATURE or head[12:16] != b"IHDR":
-        raise FrameError("corrupt_image", "PNG signature or IHDR chunk missing")
-    width = int.from_bytes(head[16:20], "big")
-    height = int.from_bytes(head[20:24], "big")
-    if width == 0 or height == 0:
-        raise FrameError("corrupt_image", "PNG has a zero size")
-    if bytes(data[-12:])[4:8] != b"IEND":
-        raise FrameError("corrupt_image", "PNG is truncated (no IEND chunk at the end)")
-    return width, height
-
-
 def inspect_compressed(data: bytes | memoryview, *, decode: bool = True) -> FrameInfo:
     """Format and size of CompressedImage bytes (JPEG or PNG, recognised by their magic, not the format field).
 
     With ``decode`` the bytes are also decoded once, strictly (:func:`check_decodes`).
     """
-    head = bytes(data[:8])
-    if head[:2] == b"\xff\xd8":
-        width, height = jpeg_size(data)
-        info = FrameInfo("jpeg", width, height)
-    elif head == PNG_SIGNATURE:
-        width, height = png_size(data)
-        info = FrameInfo("png", width, height)
-    else:
+    fmt = image_format(data)
+    if fmt is None:
         raise FrameError("unsupported_format", "bytes are neither JPEG nor PNG (e.g. compressedDepth or raw)")
+    try:
+        width, height = jpeg_size(data) if fmt == "jpeg" else png_size(data)
+    except ImageHeaderError as err:
+        raise FrameError("corrupt_image", str(err)) from err
+    info = FrameInfo(fmt, width, height)
     if decode:
         check_decodes(data, info)
     return info
