@@ -66,53 +66,23 @@ def report_markdown(scores: dict[str, Any], figures: Sequence[Path]) -> str:
     return "\n".join(lines) + "\n"
 
 
+STYLE = ("body{font-family:sans-serif;max-width:1100px;margin:2em auto}table{border-collapse:collapse;"
+         "margin:1em 0}td,th{border:1px solid #bbb;padding:3px 8px}img{max-width:100%}")
+
+
 def _md_to_html(md: str, figures: Sequence[Path]) -> str:
-    """A small Markdown subset (headings, bullets, tables, images) to HTML with embedded images."""
-    embedded = {f.name: base64.b64encode(f.read_bytes()).decode() for f in figures if f.is_file()}
-    out: list[str] = []
-    in_table = False
-    for line in md.splitlines():
-        if line.startswith("|"):
-            cells = [c.strip() for c in line.strip("|").split("|")]
-            if set("".join(cells)) <= set("-"):
-                continue
-            if not in_table:
-                out.append("<table>")
-                in_table = True
-                out.append("<tr>" + "".join(f"<th>{html.escape(c)}</th>" for c in cells) + "</tr>")
-            else:
-                out.append("<tr>" + "".join(f"<td>{html.escape(c)}</td>" for c in cells) + "</tr>")
-            continue
-        if in_table:
-            out.append("</table>")
-            in_table = False
-        if line.startswith("!["):
-            name = line[line.index("(") + 1:-1]
-            if name in embedded:
-                out.append(f'<figure><img src="data:image/png;base64,{embedded[name]}" alt="{name}">'
-                           f"<figcaption>{html.escape(name)}</figcaption></figure>")
-        elif line.startswith("## "):
-            out.append(f"<h2>{html.escape(line[3:])}</h2>")
-        elif line.startswith("# "):
-            out.append(f"<h1>{html.escape(line[2:])}</h1>")
-        elif line.startswith("- "):
-            out.append(f"<li>{_inline(line[2:])}</li>")
-        elif line:
-            out.append(f"<p>{_inline(line)}</p>")
-    if in_table:
-        out.append("</table>")
-    style = ("body{font-family:sans-serif;max-width:1100px;margin:2em auto}table{border-collapse:collapse;"
-             "margin:1em 0}td,th{border:1px solid #bbb;padding:3px 8px}img{max-width:100%}")
-    return f"<!doctype html><html><head><meta charset='utf-8'><style>{style}</style></head><body>" \
-           + "\n".join(out) + "</body></html>\n"
+    """The report as one self-contained HTML page (``markdown`` with tables; figures embedded as base64 PNG)."""
+    import markdown
 
-
-def _inline(text: str) -> str:
-    t = html.escape(text)
-    parts = t.split("**")
-    t = "".join(f"<b>{p}</b>" if i % 2 else p for i, p in enumerate(parts))
-    parts = t.split("`")
-    return "".join(f"<code>{p}</code>" if i % 2 else p for i, p in enumerate(parts))
+    for f in figures:
+        if f.is_file():
+            uri = "data:image/png;base64," + base64.b64encode(f.read_bytes()).decode()
+            md = md.replace(f"]({f.name})", f"]({uri})")
+    heading = next((line[2:] for line in md.splitlines() if line.startswith("# ")), "Evaluation")
+    title = html.escape(heading.replace("`", ""))
+    body = markdown.markdown(md, extensions=["tables"], output_format="html")
+    return (f"<!doctype html>\n<html lang=\"en\"><head><meta charset=\"utf-8\"><title>{title}</title>"
+            f"<style>{STYLE}</style></head>\n<body>\n{body}\n</body></html>\n")
 
 
 def write_report(out_dir: Path, scores: dict[str, Any], figures: Sequence[Path]) -> tuple[Path, Path]:
