@@ -119,6 +119,25 @@ def _row(where: str, target: str, family: str, f: dict[str, Any] | None) -> str:
             f"{f.get('frames', '–')} |")
 
 
+def label_error(world: Path) -> dict[str, float] | None:
+    """Mean over the frames of the truth's per-frame label error (harder worlds), or None without it."""
+    import numpy as np
+
+    from costmap_data.sim.truth import read_truth
+
+    med, p90, px = [], [], []
+    for path in sorted((world / "truth").glob("*.h5")):
+        cam = read_truth(path).camera
+        if "label_error_m" in cam:
+            med.append(cam["label_error_m"][:, 0])
+            p90.append(cam["label_error_m"][:, 1])
+            px.append(cam["label_error_px"][:, 0])
+    if not med:
+        return None
+    return {"median_m": float(np.nanmean(np.concatenate(med))), "p90_m": float(np.nanmean(np.concatenate(p90))),
+            "median_px": float(np.nanmean(np.concatenate(px)))}
+
+
 def report(args: argparse.Namespace) -> None:
     out = Path(args.out)
     rows: list[str] = []
@@ -130,6 +149,11 @@ def report(args: argparse.Namespace) -> None:
             doc["same_track_distribution"].setdefault(target, {})[family] = f
             rows.append(_row("randomised test worlds (same distribution)", target, family, f))
     drives: list[str] = []
+    errors: list[str] = []
+    train_err = label_error(out / "world")
+    if train_err is not None:
+        errors.append(f"| training worlds | {train_err['median_m']:.3f} | {train_err['p90_m']:.3f} | "
+                      f"{train_err['median_px']:.2f} |")
     for base in sorted((out / "heldout").glob("*")) if (out / "heldout").is_dir() else []:
         name = base.name
         entry: dict[str, Any] = {}
@@ -147,6 +171,10 @@ def report(args: argparse.Namespace) -> None:
             drives.append(f"| {name} | {s.get('target_speed')} | {s.get('laps_completed')} / "
                           f"{s.get('laps_attempted')} | {s.get('failures')} {s.get('failure_reasons') or ''} | "
                           f"{_fmt(s.get('avg_lap_s'), 2)} | {_fmt(s.get('wall_s'), 0)} |")
+        err = label_error(base / "world")
+        if err is not None:
+            entry["label_error"] = err
+            errors.append(f"| {name} | {err['median_m']:.3f} | {err['p90_m']:.3f} | {err['median_px']:.2f} |")
         times = base / "times.json"
         if times.is_file():
             entry["times_s"] = json.loads(times.read_text(encoding="utf-8"))
@@ -165,6 +193,10 @@ def report(args: argparse.Namespace) -> None:
         lines += ["## Top-down network driving the unseen tracks (MPPI on its maps)", "",
                   "| survey | target m/s | laps completed / attempted | failures | avg lap (s) | wall (s) |",
                   "|---|---:|---|---|---:|---:|", *drives, ""]
+    if errors:
+        lines += ["## What the flat-ground labels get wrong in these worlds (truth, per frame, averaged)", "",
+                  "| world | median error (m) | 90th percentile (m) | median error (full-res px) |",
+                  "|---|---:|---:|---:|", *errors, ""]
     (out / "report.md").write_text("\n".join(lines), encoding="utf-8")
     (out / "report.json").write_text(json.dumps(doc, indent=1) + "\n", encoding="utf-8")
     print("\n".join(lines))
