@@ -13,10 +13,10 @@ DEMO_SECONDS ?= 30
 REPRO_RUNS ?= 6
 REPRO_SECONDS ?= 40
 SYNTH_ARGS ?= --camera-hz 40 --image-size 640x512 --format ros1 --seed 0 --workers 2
-DRIVE_ARGS ?= --rollouts 768 --horizon 60
+DRIVE_ARGS ?= --rollouts 1920 --horizon 75
 TRAIN_ARGS ?=
 
-.PHONY: install test lint demo reproduce table1 generalize clean
+.PHONY: install test lint demo reproduce table1 table1-quick generalize clean
 
 $(BIN)/costmap-data: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -70,17 +70,29 @@ reproduce-train-%: install
 	$(CLI) train $(REPRO_OUT)/data --target $(firstword $(subst -seed, ,$*)) --preset demo --out $(REPRO_OUT)/runs/$* \
 		--config $(REPRO_OUT)/seeds/$*.yaml $(TRAIN_ARGS)
 
-# The paper's Table 1 on the reproduce networks: ground truth, top-down and image-plane maps, both directions.
+# The paper's Table 1 protocol on the reproduce networks: ground truth, top-down and image-plane networks and the
+# two oracles (the truth label in each representation), both directions, TABLE_SEEDS seeds (world noise and
+# controller), TABLE_LAPS laps per setting; two settings drive at once (make -j2), one torch thread each.
 TABLE_SPEEDS ?= 5,6,7,8
 TABLE_LAPS ?= 10
+TABLE_SEEDS ?= 0,1,2
+TABLE_OUT ?= $(REPRO_OUT)/table1
+TABLE_RUNS ?= $(REPRO_OUT)/runs
+TABLE_DRIVE = --sweep $(TABLE_SPEEDS) --directions ccw,cw --laps $(TABLE_LAPS) --seeds $(TABLE_SEEDS) $(DRIVE_ARGS) -q
+TABLE_MAPS = truth topdown imageplane oracle-topdown oracle-imageplane
 table1: install
-	$(CLI) drive --costmap truth --sweep $(TABLE_SPEEDS) --directions ccw,cw --laps $(TABLE_LAPS) $(DRIVE_ARGS) \
-		--out $(REPRO_OUT)/drive/truth
-	$(CLI) drive $(REPRO_OUT)/runs/topdown --costmap model --sweep $(TABLE_SPEEDS) --directions ccw,cw \
-		--laps $(TABLE_LAPS) $(DRIVE_ARGS) --out $(REPRO_OUT)/drive/topdown
-	$(CLI) drive $(REPRO_OUT)/runs/imageplane --costmap model --sweep $(TABLE_SPEEDS) --directions ccw,cw \
-		--laps $(TABLE_LAPS) $(DRIVE_ARGS) --out $(REPRO_OUT)/drive/imageplane
-	$(CLI) table1 $(REPRO_OUT)/drive --out $(REPRO_OUT)/table1.md
+	$(MAKE) --no-print-directory -j2 $(addprefix table1-map-,$(TABLE_MAPS))
+	$(CLI) table1 $(TABLE_OUT) --out $(TABLE_OUT)/table1.md
+
+# The same on 1 seed, 6 and 8 m/s, 3 laps (about 20 min on 2 cores).
+table1-quick: install
+	$(MAKE) --no-print-directory table1 TABLE_SPEEDS=6,8 TABLE_LAPS=3 TABLE_SEEDS=0 TABLE_OUT=$(REPRO_OUT)/table1-quick
+
+table1-map-truth table1-map-oracle-topdown table1-map-oracle-imageplane: table1-map-%: install
+	OMP_NUM_THREADS=1 $(CLI) drive --costmap $* $(TABLE_DRIVE) --out $(TABLE_OUT)/$*
+
+table1-map-topdown table1-map-imageplane: table1-map-%: install
+	OMP_NUM_THREADS=1 $(CLI) drive $(TABLE_RUNS)/$* --costmap model $(TABLE_DRIVE) --out $(TABLE_OUT)/$*
 
 # Generalisation: both networks trained on randomised worlds (a procedural track, scenery and harder camera per run),
 # scored and driven on surveys no training world used (AutoRally's Marietta and Gazebo, plus GENERALIZE_SURVEY).

@@ -9,6 +9,7 @@ from __future__ import annotations
 import csv
 import io
 from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -76,42 +77,105 @@ def plot_trajectory(path: Path, result: Any, track: Any) -> Path:
     return path
 
 
-def _cell(s: Mapping[str, Any] | None) -> tuple[str, str]:
-    if s is None:
-        return "–", "–"
-    if s.get("failures", 0) or not s.get("laps_completed"):
-        done = f"{s.get('laps_completed', 0)}/{s.get('laps_attempted', 0)}"
-        return f"failure ({done} laps)", f"{s['top_speed_mps']:.2f}"
-    return f"{s['avg_lap_s']:.2f}", f"{s['top_speed_mps']:.2f}"
+T95 = (12.71, 4.30, 3.18, 2.78, 2.57, 2.45, 2.36, 2.31, 2.26, 2.23, 2.20, 2.18, 2.16, 2.14, 2.13, 2.12, 2.11, 2.10,
+       2.09, 2.09, 2.08, 2.07, 2.07, 2.06, 2.06, 2.06, 2.05, 2.05, 2.05, 2.04)
+"""Two-sided 95 % Student t quantiles for 1..30 degrees of freedom (1.96 beyond)."""
+
+METHODS = {"truth": "ground truth", "topdown": "TD", "imageplane": "IP", "oracle-topdown": "oracle TD",
+           "oracle-imageplane": "oracle IP"}
+ORDER = {"ground truth": 0, "oracle TD": 1, "TD": 2, "oracle IP": 3, "IP": 4}
+
+
+@dataclass
+class Cell:
+    """The laps of one method, target speed and direction, pooled over seeds."""
+
+    laps: list[float]
+    attempted: int
+    failures: int
+    top_speed: float
+
+    @property
+    def mean(self) -> float | None:
+        return float(np.mean(self.laps)) if self.laps else None
+
+    @property
+    def half_width(self) -> float | None:
+        """Half width of the 95 % confidence interval of the mean lap time (t distribution)."""
+        n = len(self.laps)
+        if n < 2:
+            return None
+        t = T95[n - 2] if n - 1 <= len(T95) else 1.96
+        return float(t * np.std(self.laps, ddof=1) / np.sqrt(n))
+
+    @property
+    def failures_per_10(self) -> float:
+        return 10.0 * self.failures / self.attempted if self.attempted else float("nan")
+
+
+def pool(summaries: Sequence[Mapping[str, Any]]) -> dict[tuple[str, float, str], Cell]:
+    """(method, target speed, direction) -> :class:`Cell`, all seeds together."""
+    cells: dict[tuple[str, float, str], Cell] = {}
+    for s in summaries:
+        key = (METHODS.get(str(s["target"]), str(s["target"])), float(s["target_speed"]), str(s["direction"]))
+        laps = s.get("lap_times_s")
+        if laps is None:  # summaries written before lap times were recorded: the average stands for each lap
+            laps = [s["avg_lap_s"]] * int(s.get("laps_completed", 0)) if s.get("avg_lap_s") else []
+        cell = cells.setdefault(key, Cell([], 0, 0, 0.0))
+        cell.laps += [float(v) for v in laps]
+        cell.attempted += int(s.get("laps_attempted", 0))
+        cell.failures += int(s.get("failures", 0))
+        cell.top_speed = max(cell.top_speed, float(s.get("top_speed_mps", 0.0)))
+    return cells
+
+
+def _fmt(cell: Cell | None, truth: Cell | None) -> list[str]:
+    if cell is None:
+        return ["–"] * 4
+    if cell.mean is None:
+        lap = "failure (0 laps)"
+    else:
+        hw = cell.half_width
+        lap = f"{cell.mean:.2f}" + (f" ± {hw:.2f}" if hw is not None else "") + f" (n={len(cell.laps)})"
+    vs = "–"
+    if truth is not None and truth.mean and cell.mean is not None and cell is not truth:
+        vs = f"{100 * (cell.mean / truth.mean - 1):+.1f} %"
+    return [lap, f"{cell.top_speed:.2f}", f"{cell.failures_per_10:.1f}", vs]
+
+
+def _setup_line(summaries: Sequence[Mapping[str, Any]]) -> str:
+    def values(get: Any) -> str:
+        return ", ".join(sorted({str(get(s)) for s in summaries}))
+
+    return ("Controller model: " + values(lambda s: (s.get("controller") or {}).get("model", "bicycle-nominal"))
+            + "; rollouts x horizon: " + values(lambda s: f"{s['mppi']['rollouts']} x {s['mppi']['horizon']}")
+            + "; seeds: " + values(lambda s: s.get("seed", 0))
+            + "; map latency (ms): " + values(lambda s: f"{s.get('map_latency_ms', 0.0):.0f}")
+            + "; real-time factor: " + values(lambda s: f"{s['real_time_factor']:.1f}" if s.get("real_time_factor")
+                                               else "?") + ".")
 
 
 def table1(summaries: Sequence[Mapping[str, Any]]) -> str:
-    """The paper's Table 1 as Markdown from drive summaries (method = truth / TD / IP), with the paper's values."""
-    names = {"truth": "ground truth", "topdown": "TD", "imageplane": "IP"}
-    rows: dict[tuple[str, float], dict[str, Mapping[str, Any]]] = {}
-    for s in summaries:
-        rows.setdefault((names.get(str(s["target"]), str(s["target"])), float(s["target_speed"])), {})[
-            str(s["direction"])] = s
-    lines = ["| method | target speed | CCW avg lap (s) | CCW top speed (m/s) | CW avg lap (s) | CW top speed (m/s) |"
-             " paper CCW | paper CW |", "|---|---|---|---|---|---|---|---|"]
-    order = {"ground truth": 0, "TD": 1, "IP": 2}
-    for (method, speed), by_dir in sorted(rows.items(), key=lambda kv: (order.get(kv[0][0], 9), kv[0][1])):
-        ccw, cw = _cell(by_dir.get("ccw")), _cell(by_dir.get("cw"))
+    """The paper's Table 1 as Markdown from drive summaries, pooled over seeds, with the paper's values.
+
+    Per method, target speed and direction: mean lap time ± the 95 % interval of the mean (n completed laps), top
+    speed, failures (interventions) per 10 laps, lap time against ground truth at the same speed and direction.
+    """
+    cells = pool(summaries)
+    head = ("| method | target speed | CCW lap (s) | CCW top (m/s) | CCW fail/10 | CCW vs truth | CW lap (s) "
+            "| CW top (m/s) | CW fail/10 | CW vs truth | paper CCW | paper CW |")
+    lines = [head, "|" + "---|" * 12]
+    rows = sorted({(m, v) for m, v, _ in cells}, key=lambda mv: (ORDER.get(mv[0], 9), mv[1]))
+    for method, speed in rows:
+        parts = []
+        for d in ("ccw", "cw"):
+            parts += _fmt(cells.get((method, speed, d)), cells.get(("ground truth", speed, d)))
         paper = PAPER_TABLE1.get((method, speed))
         pc = "–" if paper is None else f"{paper[0][0]:.2f} / {paper[0][1]:.2f}"
         pw = "–" if paper is None else ("failure" if paper[1] is None else f"{paper[1][0]:.2f} / {paper[1][1]:.2f}")
-        lines.append(f"| {method} | {speed:g} m/s | {ccw[0]} | {ccw[1]} | {cw[0]} | {cw[1]} | {pc} | {pw} |")
-    # Lap time lost against ground truth at the same speed and direction (the paper: TD 17 %, IP 29 %).
-    losses = []
-    for (method, speed), by_dir in rows.items():
-        truth = rows.get(("ground truth", speed), {})
-        for d, s in by_dir.items():
-            t = truth.get(d)
-            if method != "ground truth" and t and t.get("avg_lap_s") and s.get("avg_lap_s"):
-                losses.append(f"{method} {speed:g} m/s {d}: {100 * (s['avg_lap_s'] / t['avg_lap_s'] - 1):+.0f} %")
-    if losses:
-        lines += ["", "Lap time relative to ground truth (paper: top-down +17 %, image-plane +29 % at best): "
-                  + "; ".join(sorted(losses)) + "."]
+        lines.append(f"| {method} | {speed:g} m/s | " + " | ".join(parts) + f" | {pc} | {pw} |")
+    lines += ["", _setup_line(summaries),
+              "Paper (real car): lap time against the GPS/map controller +17 % top-down, +29 % image-plane."]
     return "\n".join(lines) + "\n"
 
 

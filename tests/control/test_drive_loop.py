@@ -55,17 +55,24 @@ def test_learned_map_path_runs(tiny_runs: dict[str, Path]) -> None:
 
 
 def test_table1_markdown() -> None:
-    def s(target: str, speed: float, d: str, avg: float | None, fails: int = 0) -> dict:
-        return {"target": target, "target_speed": speed, "direction": d, "avg_lap_s": avg, "top_speed_mps": 6.0,
-                "failures": fails, "laps_completed": 10 - fails, "laps_attempted": 10}
+    def s(target: str, speed: float, d: str, laps: list[float], fails: int = 0, seed: int = 0) -> dict:
+        return {"target": target, "target_speed": speed, "direction": d, "lap_times_s": laps,
+                "avg_lap_s": float(np.mean(laps)) if laps else None, "top_speed_mps": 6.0, "failures": fails,
+                "laps_completed": len(laps), "laps_attempted": len(laps) + fails, "seed": seed,
+                "controller": {"model": "nn"}, "map_latency_ms": 12.0, "real_time_factor": 2.0,
+                "mppi": {"rollouts": 1920, "horizon": 75}}
 
-    md = table1([s("truth", 6, "ccw", 10.0), s("topdown", 6, "ccw", 11.7), s("topdown", 6, "cw", 12.0, fails=2),
-                 s("imageplane", 6, "ccw", 13.0)])
+    md = table1([s("truth", 6, "ccw", [10.0, 10.2]), s("truth", 6, "ccw", [9.8], seed=1),
+                 s("topdown", 6, "ccw", [11.7]), s("topdown", 6, "cw", [12.0] * 8, fails=2),
+                 s("imageplane", 6, "ccw", [13.0]), s("oracle-topdown", 6, "ccw", [10.5])])
     lines = md.splitlines()
-    assert lines[2].startswith("| ground truth | 6 m/s | 10.00 |")
-    assert "| TD | 6 m/s | 11.70 | 6.00 | failure (8/10 laps) |" in md
+    # Truth pooled over two seeds: mean 10.0, 95 % interval t(2) * sd / sqrt(3) = 4.30 * 0.2 / 1.732.
+    assert lines[2].startswith("| ground truth | 6 m/s | 10.00 ± 0.50 (n=3) | 6.00 | 0.0 | – |")
+    assert lines[3].startswith("| oracle TD | 6 m/s | 10.50 (n=1) | 6.00 | 0.0 | +5.0 % |")
+    assert "| TD | 6 m/s | 11.70 (n=1) | 6.00 | 0.0 | +17.0 % | 12.00 ± 0.00 (n=8) | 6.00 | 2.0 | – |" in md
     assert "12.19 / 6.38" in md  # the paper's TD 6 m/s CCW figures beside ours
-    assert "TD 6 m/s ccw: +17 %" in md and "IP 6 m/s ccw: +30 %" in md
+    assert "| IP | 6 m/s | 13.00 (n=1) | 6.00 | 0.0 | +30.0 % |" in md
+    assert "Controller model: nn; rollouts x horizon: 1920 x 75; seeds: 0, 1; map latency (ms): 12" in md
 
 
 def test_drive_cli_errors(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
