@@ -20,6 +20,7 @@ from pydantic import Field
 
 from costmap_data.config import StageConfig
 from costmap_data.errors import EvaluateError
+from costmap_data.shards.verify import verify_shards
 
 log = logging.getLogger(__name__)
 
@@ -167,6 +168,7 @@ def evaluate(run_dir: Path, data_dir: Path, config: EvaluateConfig, out_dir: Pat
     record = StageRun(out, "evaluate", config, [*checkpoints, Path(data_dir) / "manifest.json", *shards])
     if record.up_to_date and (out / "scores.json").is_file():
         return EvaluateResult(out, load_scores(out / "scores.json"), sorted(out.glob("*.png")), skipped=True)
+    verify_shards(shards, EvaluateError)  # once per run: a corrupt shard stops it, named
     record.begin()
 
     evidence = evidence_pass(predictor, Path(data_dir), out, config) if config.evidence else None

@@ -36,6 +36,7 @@ from torch.utils.data import DataLoader, Sampler
 from costmap_data.errors import ConfigError, TrainError
 from costmap_data.io import atomic_write_json, atomic_write_text, sha256_file
 from costmap_data.label.manifest import Manifest
+from costmap_data.shards.verify import verify_shards
 from costmap_data.train.checkpoint import (
     BEST,
     CHECKPOINTS,
@@ -514,6 +515,7 @@ def _train(data_dir: Path, run_dir: Path, cfg: ResolvedTrainConfig, resume: bool
                            ckpt.get("best_step"), None, dist.world_size, skipped=True)
     netcfg = NetConfig.model_validate(ckpt["model_config"]) if ckpt else (net or net_config(cfg.preset, cfg.target))
     data = _open_data(data_dir, cfg, netcfg, dist, manifest.path)
+    verify_shards([*data[0].paths, *data[1].paths], TrainError)  # once per run: a corrupt shard stops it, named
     run = _Run(run_dir, cfg, netcfg, ckpt, data, data_sha, dist, device)
     loader = run.loader()
     t0 = time.perf_counter()
