@@ -103,3 +103,17 @@ def test_drive_cli_writes_outputs_and_a_repeat_is_a_no_op(tmp_path: Path) -> Non
                                                               "drive_config.json", "stage.json"}
     res = runner.invoke(app, args)
     assert res.exit_code == 0 and "nothing to do" in res.output
+
+
+@pytest.mark.parametrize("costmap", ["oracle-topdown", "oracle-imageplane"])
+def test_oracle_maps_drive_with_late_maps_and_record_the_setup(costmap: str) -> None:
+    cfg = DriveConfig(costmap=costmap, laps=1, target_speed=4.0, max_lap_time_s=0.5, mppi=SMALL_MPPI, device="cpu",
+                      map_latency_ms=40.0, controller_model="bicycle-mismatch", seed=2)
+    result = drive(cfg)
+    s = result.summary
+    assert s["target"] == costmap and s["map_latency_ms"] == pytest.approx(40.0)
+    assert s["controller"]["model"] == "bicycle-mismatch" and set(s["controller"]["factors"]) == {
+        "mu", "tyre_b", "mass", "max_steer_rad"}
+    assert s["mppi"]["rollouts"] == 64 and s["mppi"]["horizon"] == 25 and s["real_time_factor"] > 0
+    # Stalled by the time limit, but it drove forward along the track on the oracle's late maps.
+    assert result.trajectory[-1, 2] > 2.0 and builtin_track().contains(result.trajectory[:, :2]).all()
