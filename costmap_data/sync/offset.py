@@ -194,8 +194,6 @@ def estimate_offset(
     ``pose_lateral_velocity`` (N,) m/s; when given it is a second regressor, because sideways motion (slip)
     also moves the nearby ground in the image, and slip lags or leads yaw rate in a turn.
     """
-    from costmap_data.sync.interp import finite_difference
-
     frame_ns = np.asarray(frame_ns, dtype=np.int64)
     shift_px = np.asarray(shift_px, dtype=np.float64)
     if step < 1 or len(shift_px) != len(frame_ns) - step:
@@ -203,80 +201,118 @@ def estimate_offset(
                         f"{len(shift_px)} shifts")
     base = int(pose_ns[0])
     tp = ((np.asarray(pose_ns, dtype=np.int64) - base) * 1e-9).astype(np.float64)
-    signals: list[tuple[F64, F64]] = []
+    signals = _pose_signals(pose_ns, pose_yaw, pose_yaw_rate, pose_lateral, pose_lateral_velocity)
+    tf = ((frame_ns - base) * 1e-9).astype(np.float64)
+    ta, tb = tf[:-step], tf[step:]
+    search = search_ms * 1e-3
+    ok = _usable_pairs(ta, tb, tp, shift_px, search)
+    if ok.sum() < 20:
+        raise OffsetError(f"only {int(ok.sum())} frame pairs lie within the pose track's range "
+                          f"(±{search_ms:g} ms search); need at least 20",
+                          hint="use a longer run or a smaller offset search range")
+    reg = _Regression(tp, signals, ta, tb, shift_px,
+                      np.arange(-search, search + 0.5 * step_ms * 1e-3, step_ms * 1e-3))
+    best, r2, coef, keep = reg.robust_fit(ok)
+    if r2[best] < min_r2:
+        raise OffsetError(f"image motion does not follow the pose yaw (best r² = {r2[best]:.2f} < {min_r2:g}): "
+                          "the camera offset cannot be estimated from these frames",
+                          hint="give --camera-offset-ms instead, or use a run with turning")
+    if best == 0 or best == len(reg.taus) - 1:
+        raise OffsetError(f"the offset estimate lies at the edge of the ±{search_ms:g} ms search range",
+                          hint="widen the search range (offset_search_ms) or check the camera stamps")
+    tau, sigma = reg.refine(best, r2, coef[best], keep, step_ms, step)
+    return OffsetEstimate(
+        offset_ns=int(round(tau * 1e9)),
+        sigma_ns=sigma * 1e9,
+        r2=float(r2[best]),
+        scale=float(coef[best][0]),
+        pairs=int(keep.sum()),
+        curve_ns=np.round(reg.taus * 1e9).astype(np.int64),
+        curve_r2=r2,
+    )
+
+
+def _pose_signals(pose_ns: I64, pose_yaw: F64, pose_yaw_rate: F64 | None, pose_lateral: F64 | None,
+                  pose_lateral_velocity: F64 | None) -> list[tuple[F64, F64]]:
+    """(value, rate) of each regressor: the yaw, and the sideways motion when given."""
+    from costmap_data.sync.interp import finite_difference
+
     yaw = np.asarray(pose_yaw, dtype=np.float64)
     rate = finite_difference(pose_ns, yaw[:, None])[:, 0] if pose_yaw_rate is None else np.asarray(pose_yaw_rate)
-    signals.append((yaw, rate))
+    signals: list[tuple[F64, F64]] = [(yaw, rate)]
     if pose_lateral is not None:
         lat = np.asarray(pose_lateral, dtype=np.float64)
         lat_v = (finite_difference(pose_ns, lat[:, None])[:, 0] if pose_lateral_velocity is None
                  else np.asarray(pose_lateral_velocity, dtype=np.float64))
         signals.append((lat, lat_v))
-    tf = ((frame_ns - base) * 1e-9).astype(np.float64)
-    ta, tb = tf[:-step], tf[step:]
+    return signals
+
+
+def _usable_pairs(ta: F64, tb: F64, tp: F64, shift_px: F64, search: float) -> NDArray[np.bool_]:
+    """Frame pairs of a regular spacing, with a finite shift, whose whole search window lies in the pose track."""
     dt = tb - ta
     med = float(np.median(dt)) if len(dt) else 0.0
-    search = search_ms * 1e-3
     ok = (dt > 0.5 * med) & (dt < 1.5 * med) & np.isfinite(shift_px)
     ok &= (ta - search >= tp[0]) & (tb + search <= tp[-1])
-    if ok.sum() < 20:
-        raise OffsetError(f"only {int(ok.sum())} frame pairs lie within the pose track's range "
-                          f"(±{search_ms:g} ms search); need at least 20",
-                          hint="use a longer run or a smaller offset search range")
-    taus = np.arange(-search, search + 0.5 * step_ms * 1e-3, step_ms * 1e-3)
+    return ok
 
-    def deltas(t0: F64, t1: F64) -> tuple[list[F64], list[F64]]:
+
+@dataclass
+class _Regression:
+    """Image shifts against pose-signal changes over each frame pair, for every candidate offset ``taus`` (s)."""
+
+    tp: F64
+    signals: list[tuple[F64, F64]]
+    ta: F64
+    tb: F64
+    shift_px: F64
+    taus: F64
+
+    def deltas(self, t0: F64, t1: F64) -> tuple[list[F64], list[F64]]:
         vals, ders = [], []
-        for y, dy in signals:
-            v0, d0 = _hermite(tp, y, dy, t0)
-            v1, d1 = _hermite(tp, y, dy, t1)
+        for y, dy in self.signals:
+            v0, d0 = _hermite(self.tp, y, dy, t0)
+            v1, d1 = _hermite(self.tp, y, dy, t1)
             vals.append(v1 - v0)
             ders.append(d1 - d0)
         return vals, ders
 
-    def fit(mask: NDArray[np.bool_]) -> tuple[int, F64, F64, F64]:
-        xs, _ = deltas(ta[mask][None, :] - taus[:, None], tb[mask][None, :] - taus[:, None])
-        r2, coef, icpt = _r2_multi(xs, shift_px[mask])
+    def fit(self, mask: NDArray[np.bool_]) -> tuple[int, F64, F64, F64]:
+        taus = self.taus
+        xs, _ = self.deltas(self.ta[mask][None, :] - taus[:, None], self.tb[mask][None, :] - taus[:, None])
+        r2, coef, icpt = _r2_multi(xs, self.shift_px[mask])
         return int(np.argmax(r2)), r2, coef, icpt
 
-    best, r2, coef, icpt = fit(ok)
-    # one outlier pass at the coarse optimum
-    xs, _ = deltas(ta - taus[best], tb - taus[best])
-    res = shift_px - (sum(c * x for c, x in zip(coef[best], xs, strict=True)) + icpt[best])
-    mad = float(np.median(np.abs(res[ok] - np.median(res[ok])))) * 1.4826
-    keep = ok & (np.abs(res) <= 3.5 * max(mad, 1e-9))
-    if keep.sum() >= 20:
-        best, r2, coef, icpt = fit(keep)
-    else:
-        keep = ok
-    if r2[best] < min_r2:
-        raise OffsetError(f"image motion does not follow the pose yaw (best r² = {r2[best]:.2f} < {min_r2:g}): "
-                          "the camera offset cannot be estimated from these frames",
-                          hint="give --camera-offset-ms instead, or use a run with turning")
-    if best == 0 or best == len(taus) - 1:
-        raise OffsetError(f"the offset estimate lies at the edge of the ±{search_ms:g} ms search range",
-                          hint="widen the search range (offset_search_ms) or check the camera stamps")
-    # parabola through the SSE ∝ (1 − r²) at the three grid points around the minimum
-    e0, e1, e2 = 1 - r2[best - 1], 1 - r2[best], 1 - r2[best + 1]
-    curv = e0 - 2 * e1 + e2
-    frac = 0.5 * (e0 - e2) / curv if curv > 0 else 0.0
-    tau = float(taus[best] + np.clip(frac, -1.0, 1.0) * step_ms * 1e-3)
-    # Gauss-Newton standard error at the refined optimum
-    xs, ders = deltas(ta[keep] - tau, tb[keep] - tau)
-    c = coef[best]
-    model = sum(cj * x for cj, x in zip(c, xs, strict=True))
-    resid = shift_px[keep] - model - float(np.mean(shift_px[keep] - model))
-    dof = max(len(resid) - 2 - len(signals), 1)
-    jac = -sum(cj * d for cj, d in zip(c, ders, strict=True))
-    jac = jac - jac.mean()  # the intercept absorbs the mean
-    # pairs (k, k+step) overlap, so neighbouring residuals share image noise: count ~1/step independent pairs
-    sigma = float(np.sqrt(np.sum(resid**2) / dof / max(np.sum(jac**2), 1e-300) * step))
-    return OffsetEstimate(
-        offset_ns=int(round(tau * 1e9)),
-        sigma_ns=sigma * 1e9,
-        r2=float(r2[best]),
-        scale=float(c[0]),
-        pairs=int(keep.sum()),
-        curve_ns=np.round(taus * 1e9).astype(np.int64),
-        curve_r2=r2,
-    )
+    def robust_fit(self, ok: NDArray[np.bool_]) -> tuple[int, F64, F64, NDArray[np.bool_]]:
+        """(best offset index, r² per offset, coefficients per offset, pairs kept) after one outlier pass."""
+        best, r2, coef, icpt = self.fit(ok)
+        # one outlier pass at the coarse optimum
+        xs, _ = self.deltas(self.ta - self.taus[best], self.tb - self.taus[best])
+        res = self.shift_px - (sum(c * x for c, x in zip(coef[best], xs, strict=True)) + icpt[best])
+        mad = float(np.median(np.abs(res[ok] - np.median(res[ok])))) * 1.4826
+        keep = ok & (np.abs(res) <= 3.5 * max(mad, 1e-9))
+        if keep.sum() >= 20:
+            best, r2, coef, icpt = self.fit(keep)
+        else:
+            keep = ok
+        return best, r2, coef, keep
+
+    def refine(self, best: int, r2: F64, c: F64, keep: NDArray[np.bool_], step_ms: float,
+               step: int) -> tuple[float, float]:
+        """(offset s, its standard error s): a parabola around the best grid point, then Gauss-Newton."""
+        taus, shift_px = self.taus, self.shift_px
+        # parabola through the SSE ∝ (1 − r²) at the three grid points around the minimum
+        e0, e1, e2 = 1 - r2[best - 1], 1 - r2[best], 1 - r2[best + 1]
+        curv = e0 - 2 * e1 + e2
+        frac = 0.5 * (e0 - e2) / curv if curv > 0 else 0.0
+        tau = float(taus[best] + np.clip(frac, -1.0, 1.0) * step_ms * 1e-3)
+        # Gauss-Newton standard error at the refined optimum
+        xs, ders = self.deltas(self.ta[keep] - tau, self.tb[keep] - tau)
+        model = sum(cj * x for cj, x in zip(c, xs, strict=True))
+        resid = shift_px[keep] - model - float(np.mean(shift_px[keep] - model))
+        dof = max(len(resid) - 2 - len(self.signals), 1)
+        jac = -sum(cj * d for cj, d in zip(c, ders, strict=True))
+        jac = jac - jac.mean()  # the intercept absorbs the mean
+        # pairs (k, k+step) overlap, so neighbouring residuals share image noise: count ~1/step independent pairs
+        sigma = float(np.sqrt(np.sum(resid**2) / dof / max(np.sum(jac**2), 1e-300) * step))
+        return tau, sigma
