@@ -10,6 +10,8 @@ Writes a synthetic ROS1 bag (rosbags' writer) with ``--frames`` camera frames of
 - extract with ``--image-check header`` (JPEG pass-through, structure parsed) and ``decode`` (default), 1 worker;
 - two copies of the bag with ``--workers 1`` and ``--workers 2`` (speed-up of the process pool).
 
+Single-process figures are CPU time of this process and its threads (``time.process_time``), so load from other
+jobs on a shared machine slows the floor and extract alike; the 2-worker speed-up is wall time.
 Prints ratios (extract / floor; 2 workers / 1 worker). Usage: ``python scripts/bench_extract.py [--frames N]``.
 """
 
@@ -21,6 +23,7 @@ import shutil
 import tempfile
 import time
 from pathlib import Path
+from typing import Any
 
 import cv2
 import numpy as np
@@ -77,37 +80,37 @@ def floor(path: Path) -> float:
     """Seconds to iterate every message of ``path`` with rosbags (raw bytes)."""
     from rosbags.highlevel import AnyReader
 
-    t = time.perf_counter()
+    t = time.process_time()
     n = 0
     with AnyReader([path]) as r:
         for _conn, _t, data in r.messages():
             n += len(data)
-    return time.perf_counter() - t
+    return time.process_time() - t
 
 
 def deserialize_floor(path: Path) -> float:
     """Seconds to iterate ``path`` and deserialise every message (the usual rosbags loop)."""
     from rosbags.highlevel import AnyReader
 
-    t = time.perf_counter()
+    t = time.process_time()
     with AnyReader([path]) as r:
         for conn, _t, data in r.messages():
             r.deserialize(data, conn.msgtype)
-    return time.perf_counter() - t
+    return time.process_time() - t
 
 
 def write_floor(path: Path, out: Path) -> float:
     """Seconds to iterate ``path`` with rosbags and write every camera payload to one file, then fsync."""
     from rosbags.highlevel import AnyReader
 
-    t = time.perf_counter()
+    t = time.process_time()
     with AnyReader([path]) as r, open(out, "wb") as fh:
         cams = [c for c in r.connections if c.msgtype.endswith("CompressedImage")]
         for _conn, _t, data in r.messages(connections=cams):
             fh.write(data)
         fh.flush()
         os.fsync(fh.fileno())
-    took = time.perf_counter() - t
+    took = time.process_time() - t
     out.unlink()
     return took
 
@@ -116,9 +119,9 @@ def hash_floor(path: Path) -> float:
     """Seconds to sha256 the bag once (every shard records its inputs' sha256)."""
     from costmap_data.io import sha256_file
 
-    t = time.perf_counter()
+    t = time.process_time()
     sha256_file(path)
-    return time.perf_counter() - t
+    return time.process_time() - t
 
 
 def run_extract(bags: list[Path], out: Path, check: str, workers: int) -> float:
@@ -128,12 +131,18 @@ def run_extract(bags: list[Path], out: Path, check: str, workers: int) -> float:
     shutil.rmtree(out, ignore_errors=True)
     for bag in bags:  # a new mtime: no cached input hash from an earlier timing in this process
         os.utime(bag, ns=(time.time_ns(), time.time_ns()))
-    t = time.perf_counter()
+    t = time.process_time()
     result = extract(bags, out, ExtractConfig(image_check=check), workers=workers)
-    took = time.perf_counter() - t
+    took = time.process_time() - t
     if result.failed:
         raise SystemExit(f"extract failed: {result.failed}")
     return took
+
+
+def _wall(fn: Any) -> float:
+    t = time.perf_counter()
+    fn()
+    return time.perf_counter() - t
 
 
 def main() -> None:
@@ -170,8 +179,8 @@ def main() -> None:
             print(f"{name:8s} {s:6.2f} s  {args.frames / s:7.0f} frames/s  {mb / s:7.0f} MB/s{ratio}")
         second = tmp / "bags" / "b.bag"
         shutil.copyfile(bag, second)
-        one = run_extract([bag, second], tmp / "out2", "header", 1)
-        two = run_extract([bag, second], tmp / "out2", "header", 2)
+        one = _wall(lambda: run_extract([bag, second], tmp / "out2", "header", 1))
+        two = _wall(lambda: run_extract([bag, second], tmp / "out2", "header", 2))
         print(f"2 bags, header check: 1 worker {one:.2f} s, 2 workers {two:.2f} s, speed-up {one / two:.2f}x")
 
 

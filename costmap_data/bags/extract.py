@@ -369,8 +369,12 @@ def _worker(source: BagSource, raw_dir: Path, config_json: str, queue: Any) -> R
 
 
 def extract(inputs: Sequence[Path], out: Path, config: ExtractConfig, *, workers: int = 1,
-            progress: ProgressFn | None = None, sources: Sequence[BagSource] | None = None) -> ExtractResult:
+            progress: ProgressFn | None = None, sources: Sequence[BagSource] | None = None,
+            executor: Any = None) -> ExtractResult:
     """Extract every log found in ``inputs`` into ``out/raw/<run>/``; returns one result per log.
+
+    ``executor`` (:mod:`costmap_data.executor`, e.g. Ray) runs one task per log instead of the local pool;
+    progress is then reported per finished log.
 
     Raises :class:`~costmap_data.errors.InputError` when an input does not exist (before any work); logs that
     fail are reported in the result (``ExtractResult.failed``), the others are written.
@@ -380,6 +384,8 @@ def extract(inputs: Sequence[Path], out: Path, config: ExtractConfig, *, workers
     sources = list(sources) if sources is not None else discover(inputs)
     raw_dir = Path(out) / "raw"
     with output_lock(raw_dir, STAGE):  # a second extract into the same folder is refused
+        if executor is not None:
+            return _extract_on(executor, sources, raw_dir, config, progress)
         if workers <= 1 or len(sources) <= 1:
             return ExtractResult([extract_bag(s, raw_dir, config, progress) for s in sources])
         return _extract_pool(sources, raw_dir, config, workers, progress)
@@ -404,6 +410,24 @@ def _extract_pool(sources: list[BagSource], raw_dir: Path, config: ExtractConfig
             if pump is not None:
                 pump.join()
     return ExtractResult(results)
+
+
+def _task(args: tuple[BagSource, Path, str]) -> RunResult:
+    """One log as an executor task (module level: it runs in another process or on another machine)."""
+    return _worker(args[0], args[1], args[2], None)
+
+
+def _extract_on(executor: Any, sources: list[BagSource], raw_dir: Path, config: ExtractConfig,
+                progress: ProgressFn | None) -> ExtractResult:
+    results: dict[int, RunResult] = {}
+    for i, outcome in executor.run(_task, [(s, raw_dir, config.to_json()) for s in sources]):
+        s = sources[i]
+        if isinstance(outcome, BaseException):  # e.g. a node lost more often than the retries allow
+            outcome = RunResult(s.run_id, s.label, "failed", error=unexpected_failure(s.label, outcome))
+        results[i] = outcome
+        if progress is not None:
+            progress(s.run_id, 1, 1)
+    return ExtractResult([results[i] for i in range(len(sources))])
 
 
 def _result(future: Future[RunResult], source: BagSource) -> RunResult:

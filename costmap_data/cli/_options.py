@@ -77,3 +77,27 @@ def emit_json(doc: Any) -> None:
 def emit_text(text: str) -> None:
     """Write ``text`` (Markdown tables) on stdout exactly as given: never wrapped, whatever the width or pipe."""
     typer.echo(text.rstrip("\n"))
+
+
+EXECUTOR_HELP = ("Where the per-run (and per-chunk) work runs: local (this machine's process pool) or ray (a Ray "
+                 "cluster; every node must see the input and output paths). " + shown_default("local"))
+RAY_ADDRESS_HELP = ("Ray cluster to use with --executor ray: auto (the cluster this machine joined with `ray start`), "
+                    "HOST:PORT of the head, or unset (RAY_ADDRESS, else a private cluster on this machine).")
+ExecutorKind = Annotated[str | None, typer.Option("--executor", help=EXECUTOR_HELP)]
+RayAddress = Annotated[str | None, typer.Option("--ray-address", help=RAY_ADDRESS_HELP)]
+
+
+def stage_executor(kind: str | None, address: str | None, workers: int | None = None) -> Any:
+    """The executor the stage gets: ``None`` for ``local`` (the stage's own process pool), a Ray executor else."""
+    from costmap_data.errors import ConfigError
+
+    kind = kind or "local"
+    if kind not in ("local", "ray"):
+        raise ConfigError(f"--executor must be local or ray, not {kind!r}")
+    if kind == "local":
+        if address:
+            raise ConfigError("--ray-address needs --executor ray")
+        return None
+    from costmap_data.executor import make_executor
+
+    return make_executor("ray", workers or 0, address)

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import typer
 
-from costmap_data.cli._options import Quiet
+from costmap_data.cli._options import ExecutorKind, Quiet, RayAddress, stage_executor
 from costmap_data.cli._topics import (
     CameraInfoTopic,
     CameraTopic,
@@ -51,6 +51,8 @@ def register(app: typer.Typer) -> None:
             help="Exit 0 even if some logs failed. Without it every log is still tried and the good ones are "
             "written, but the exit code is 9 when any failed.",
         ),
+        executor: ExecutorKind = None,
+        ray_address: RayAddress = None,
         quiet: Quiet = False,
     ) -> None:
         """Extract camera frames (JPEG bytes kept as logged) and IMU/GPS/odometry/chassis/camera_info series."""
@@ -75,7 +77,8 @@ def register(app: typer.Typer) -> None:
         sources = discover(bags)
         console.print(f"extract: {len(sources)} log(s) -> {out / 'raw'} with {n_workers} worker(s)", soft_wrap=True)
         with StageProgress(console, "extract", "msgs") as bar:
-            result = run_extract(bags, out, config, workers=n_workers, progress=bar.update, sources=sources)
+            result = run_extract(bags, out, config, workers=n_workers, progress=bar.update, sources=sources,
+                                 executor=stage_executor(executor, ray_address, workers))
             for run in result.runs:
                 if run.status != "done":
                     bar.update(run.run_id, 1, 1)

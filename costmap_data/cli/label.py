@@ -6,7 +6,16 @@ from pathlib import Path
 
 import typer
 
-from costmap_data.cli._options import Json, Quiet, cfg_option, emit_json, shown_default
+from costmap_data.cli._options import (
+    ExecutorKind,
+    Json,
+    Quiet,
+    RayAddress,
+    cfg_option,
+    emit_json,
+    shown_default,
+    stage_executor,
+)
 from costmap_data.cli.common import command, console, parse_size
 from costmap_data.progress import StageProgress
 
@@ -37,6 +46,8 @@ def label_command(
     allow_missing: bool = typer.Option(False, "--allow-missing",
                                        help="Label the synced runs even if some extracted runs have no complete "
                                        "synced output (they are listed in a warning)."),
+    executor: ExecutorKind = None,
+    ray_address: RayAddress = None,
     as_json: Json = False,
     quiet: Quiet = False,
 ) -> None:
@@ -65,7 +76,8 @@ def label_command(
         raise ConfigError("data folder not found", path=data, hint="pass the folder given to extract --out")
 
     with StageProgress(console, "label", "frames") as bar:
-        result = label(LabelInputs(data, survey, camera, extrinsics), cfg, bar.update, allow_missing=allow_missing)
+        result = label(LabelInputs(data, survey, camera, extrinsics), cfg, bar.update, allow_missing=allow_missing,
+                       executor=stage_executor(executor, ray_address, cfg.workers))
     if as_json:
         emit_json({"manifest": result.manifest, "labelled": result.labelled, "skipped_frames": result.skipped_frames,
                    "up_to_date": result.up_to_date, "no_op": result.no_op})

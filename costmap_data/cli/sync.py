@@ -6,7 +6,7 @@ from pathlib import Path
 
 import typer
 
-from costmap_data.cli._options import Json, Quiet, cfg_option, emit_json
+from costmap_data.cli._options import ExecutorKind, Json, Quiet, RayAddress, cfg_option, emit_json, stage_executor
 from costmap_data.cli.common import command, console
 from costmap_data.progress import StageProgress
 
@@ -29,6 +29,8 @@ def sync_command(
         None, "--extrinsics", help="Rig extrinsics YAML: T_base_gps (antenna lever arm) and T_base_imu."),
     workers: int | None = cfg_option(M, "workers", "1", "--workers", help="Parallel processes across runs."),
     config: Path | None = typer.Option(None, "--config", help="YAML/TOML/JSON file with sync settings."),
+    executor: ExecutorKind = None,
+    ray_address: RayAddress = None,
     as_json: Json = False,
     quiet: Quiet = False,
 ) -> None:
@@ -50,7 +52,8 @@ def sync_command(
                        max_gap_ms=max_gap_ms, estimate_offset=estimate_offset or None, workers=workers)
 
     with StageProgress(console, "sync", "runs") as bar:
-        result = sync(data, cfg, lambda run, done, total: bar.update("", done, total, extra=run))
+        result = sync(data, cfg, lambda run, done, total: bar.update("", done, total, extra=run),
+                      executor=stage_executor(executor, ray_address, cfg.workers))
     if as_json:
         emit_json({"out_dir": result.out_dir, "no_op": result.no_op, "failed": result.failed,
                    "runs": [dataclasses.asdict(r) for r in result.runs]})

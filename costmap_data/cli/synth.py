@@ -7,7 +7,16 @@ from typing import Any
 
 import typer
 
-from costmap_data.cli._options import REQUIRED, Quiet, cfg_option, out_folder, shown_default
+from costmap_data.cli._options import (
+    REQUIRED,
+    ExecutorKind,
+    Quiet,
+    RayAddress,
+    cfg_option,
+    out_folder,
+    shown_default,
+    stage_executor,
+)
 from costmap_data.cli.common import command, console, parse_size
 
 M = "costmap_data.sim.synth:SynthConfig"
@@ -35,6 +44,8 @@ def synth_command(
                                                 help="Inject a camera - IMU clock offset (ms)."),
     jpeg_quality: int | None = cfg_option(M, "jpeg_quality", "90", "--jpeg-quality", help="JPEG quality 10-100."),
     config: Path | None = typer.Option(None, "--config", help="YAML/TOML/JSON file with SynthConfig fields."),
+    executor: ExecutorKind = None,
+    ray_address: RayAddress = None,
     quiet: Quiet = False,
 ) -> None:
     """Drive a simulated 1:5 car around a surveyed track and log it as real ROS bags, with the ground truth."""
@@ -72,7 +83,7 @@ def synth_command(
             fps = f"{p.done / elapsed:5.1f} fr/s" if p.phase == "render" and elapsed > 0 and p.done else ""
             bar.update(task, total=max(p.total, 1), completed=p.done, phase=p.phase, fps=fps)
 
-        result = synth(out_dir, cfg, progress=show)
+        result = synth(out_dir, cfg, progress=show, executor=stage_executor(executor, ray_address, cfg.workers))
     if result.skipped:
         console.print(result.message)
         return

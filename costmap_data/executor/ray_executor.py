@@ -8,6 +8,11 @@ from typing import Any
 from costmap_data.errors import ConfigError
 
 
+def _call(fn: Callable[[Any], Any], item: Any) -> Any:
+    """The one Ray task function: ``fn`` may be any picklable callable (a function, a callable object)."""
+    return fn(item)
+
+
 class RayExecutor:
     """Each item is one Ray task (``num_cpus=1``) on the cluster at ``address``; lost workers are retried.
 
@@ -40,8 +45,8 @@ class RayExecutor:
 
     def run(self, fn: Callable[[Any], Any], items: Sequence[Any]) -> Iterator[tuple[int, Any]]:
         ray = self._ray
-        remote = ray.remote(num_cpus=1, max_retries=self.max_retries, retry_exceptions=False)(fn)
-        refs = {remote.remote(item): i for i, item in enumerate(items)}
+        remote = ray.remote(num_cpus=1, max_retries=self.max_retries, retry_exceptions=False)(_call)
+        refs = {remote.remote(fn, item): i for i, item in enumerate(items)}
         while refs:
             done, _ = ray.wait(list(refs), num_returns=1)
             for ref in done:

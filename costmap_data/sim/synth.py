@@ -538,8 +538,24 @@ def _worker_run(index: int) -> RunSummary:
     return synth_run(w["out"], w["world"], w["config"], index, w["renderer"], w["events"].put)
 
 
-def synth(out: Path, config: SynthConfig, progress: ProgressFn | None = None) -> SynthResult:
+def _task(args: tuple[str, str, World | None, int]) -> RunSummary:
+    """One run as an executor task (module level: it runs in another process or on another machine)."""
+    out, config_json, world, index = args
+    _worker_init(out, config_json, world, _NoEvents())
+    return _worker_run(index)
+
+
+class _NoEvents:
+    """Progress events of a remote run are dropped (the caller reports each run when it finishes)."""
+
+    def put(self, _event: Any) -> None:
+        return None
+
+
+def synth(out: Path, config: SynthConfig, progress: ProgressFn | None = None, executor: Any = None) -> SynthResult:
     """Write the synthetic world of ``config`` into ``out`` (see the module docstring); skip finished runs.
+
+    ``executor`` (:mod:`costmap_data.executor`, e.g. Ray) renders one run per task instead of the local pool.
 
     Raises :class:`StageFailed` if some runs failed (the others are written), :class:`ConfigError` for a config
     that cannot be simulated.
@@ -578,7 +594,20 @@ def synth(out: Path, config: SynthConfig, progress: ProgressFn | None = None) ->
         record.mark_item(summary.name, [out / summary.bag, out / summary.truth, *survey])
 
     workers = min(config.workers or _cores(), len(todo))
-    if workers <= 1:
+    if executor is not None and todo:
+        shipped = None if config.random_tracks else world
+        if shipped is not None:
+            shipped.renderer()  # built once here and shipped with the world, as to the local pool
+        tasks = [(str(out), config.model_dump_json(), shipped, i) for i in todo]
+        for k, outcome in executor.run(_task, tasks):
+            if isinstance(outcome, CostmapDataError):
+                failed[plans[todo[k]][0]] = outcome.message
+            elif isinstance(outcome, BaseException):
+                raise outcome
+            else:
+                finished(outcome)
+                report(SynthProgress(outcome.name, outcome.index, outcome.frames, outcome.frames, "done"))
+    elif workers <= 1:
         renderer = world.renderer() if todo and not config.random_tracks else None
         for i in todo:
             try:

@@ -258,7 +258,8 @@ def _run_one(args: tuple[Path, Path, SyncConfig, SurveyInfo, RigInfo], raise_err
     return report
 
 
-def sync(data_dir: Path, config: SyncConfig, progress: ProgressFn | None = None) -> SyncResult:
+def sync(data_dir: Path, config: SyncConfig, progress: ProgressFn | None = None,
+         executor: Any = None) -> SyncResult:
     """Synchronise every run of ``data_dir/raw`` into ``data_dir/synced`` (module docstring).
 
     Raises :class:`InputError` before any work when there is nothing to read, the run's own error (e.g.
@@ -286,14 +287,54 @@ def sync(data_dir: Path, config: SyncConfig, progress: ProgressFn | None = None)
     shared = None if per_run else load_survey_info(config.survey)
     surveys = {p.name: shared or load_survey_info(run_survey_path(Path(config.survey), p.name)) for p in runs}
     rig = load_rig_info(config.extrinsics)
+    if config.extrinsics is None:
+        _warn_no_extrinsics(runs)
     out_root = data_dir / "synced"
     jobs = [(p, out_root / p.name, config, surveys[p.name], rig) for p in runs]
     with output_lock(out_root, STAGE):
-        reports = _run_all(jobs, config, progress)
+        reports = _run_all(jobs, config, progress) if executor is None else _run_on(executor, jobs, progress)
     result = SyncResult(out_root, sorted(reports, key=lambda r: r.run))
     if result.failed:
         raise StageFailed(STAGE, result.failed)
     return result
+
+
+def _run_on(executor: Any, jobs: list[tuple[Path, Path, SyncConfig, SurveyInfo, RigInfo]],
+            progress: ProgressFn | None) -> list[RunReport]:
+    """One task per run on ``executor`` (:mod:`costmap_data.executor`, e.g. Ray); reports in run order."""
+    reports: dict[int, RunReport] = {}
+    for i, outcome in executor.run(_run_one, jobs):
+        run = jobs[i][0].name
+        if isinstance(outcome, BaseException):  # e.g. a node lost more often than the retries allow
+            outcome = RunReport(run=run, status="failed", error=f"{run}: {type(outcome).__name__}: {outcome}")
+        reports[i] = outcome
+        if progress is not None:
+            progress(run, len(reports), len(jobs))
+    return [reports[i] for i in range(len(jobs))]
+
+
+def _warn_no_extrinsics(runs: list[Path]) -> None:
+    """Without extrinsics the GPS antenna is taken to sit at base_link: say so, naming the logs' GPS frames."""
+    import logging
+
+    import h5py
+
+    frames: dict[str, list[str]] = {}
+    for raw in runs:
+        try:
+            with h5py.File(raw / "series.h5", "r") as h5:
+                if "gps" in h5:
+                    frame = h5["gps"].attrs.get("frame_id", "")
+                    frames.setdefault(frame.decode() if isinstance(frame, bytes) else str(frame), []).append(raw.name)
+        except OSError:
+            continue  # the run's own read reports it
+    off = {f: r for f, r in frames.items() if f not in ("", "base_link")}
+    if off:
+        listing = "; ".join(f"frame {f!r}: {', '.join(r)}" for f, r in sorted(off.items()))
+        logging.getLogger(__name__).warning(
+            "sync: no --extrinsics, so the GPS antenna is assumed at base_link, but the logs' GPS fixes are in "
+            "another frame (%s); positions are then off by the lever arm (10 cm RMS, 45 cm in height on synth's "
+            "rig): pass --extrinsics with T_base_gps", listing)
 
 
 def _run_all(jobs: list[tuple[Path, Path, SyncConfig, SurveyInfo, RigInfo]], config: SyncConfig,
