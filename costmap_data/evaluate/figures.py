@@ -16,7 +16,7 @@ def cost_image(cost: np.ndarray, height: int, covered: np.ndarray | None = None)
     img = (np.clip(np.nan_to_num(cost, nan=1.0), 0, 1) * 255).astype(np.uint8)
     img = cv2.cvtColor(img, cv2.COLOR_GRAY2BGR)
     if covered is not None:
-        img[~covered.astype(bool)] = (90, 40, 40)
+        img[~covered.astype(bool)] = UNCOVERED
     scale = height / cost.shape[0]
     return cv2.resize(img, (int(round(cost.shape[1] * scale)), height), interpolation=cv2.INTER_NEAREST)
 
@@ -31,10 +31,35 @@ def error_image(pred: np.ndarray, truth: np.ndarray, mask: np.ndarray, height: i
 
 
 def label(img: np.ndarray, text: str) -> np.ndarray:
-    """Draw a caption in the top-left corner (in place) and return the image."""
-    cv2.putText(img, text, (6, 18), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (0, 0, 0), 3, cv2.LINE_AA)
-    cv2.putText(img, text, (6, 18), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (255, 255, 255), 1, cv2.LINE_AA)
-    return img
+    """Caption ``img`` (in place, a solid bar on top; shrunk or wrapped to fit, never cut) and return it."""
+    from costmap_data.drawing import caption
+
+    return caption(img, text)
+
+
+UNCOVERED = (90, 40, 40)
+"""BGR of top-down pixels outside the camera's field of view in projected maps."""
+
+
+def cost_bar(height: int) -> np.ndarray:
+    """Colour bar of the grey cost panels (0 = track centre, black; 1 = off the track, white)."""
+    from costmap_data.drawing import colorbar
+
+    return colorbar(height, "grey", ["cost", "(0 to 1)"], ((1.0, "1 off"), (0.5, "0.5"), (0.0, "0 centre")))
+
+
+def error_bar(height: int) -> np.ndarray:
+    """Colour bar of the |error| panels (cost units, inferno)."""
+    from costmap_data.drawing import colorbar
+
+    return colorbar(height, "inferno", ["|error|", "(cost)"])
+
+
+def sensitivity_bar(height: int) -> np.ndarray:
+    """Colour bar of the ablation maps (error increase when the box covers a pixel, scaled to the largest)."""
+    from costmap_data.drawing import colorbar
+
+    return colorbar(height, "grey", ["error", "increase"], ((1.0, "max"), (0.5, "half"), (0.0, "none")))
 
 
 def hstack_rows(rows: Sequence[Sequence[np.ndarray]]) -> np.ndarray:

@@ -16,13 +16,18 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from costmap_data.drawing import legend, scale_bar
 from costmap_data.evaluate.figures import (
+    UNCOVERED,
+    cost_bar,
     cost_image,
+    error_bar,
     error_image,
     hstack_rows,
     label,
     overlay_heatmap,
     save_png,
+    sensitivity_bar,
 )
 
 if TYPE_CHECKING:
@@ -53,13 +58,28 @@ def frame_grid(path: Path, predictor: Any, picks: Mapping[str, Any], reprojector
     for name, ref in picks.items():
         d = _frame(ref)
         pred = predictor.predict_encoded([d.image])[0]
+        truth, predicted = cost_image(d.target(t), ROW_HEIGHT), cost_image(pred, ROW_HEIGHT)
+        error = error_image(pred, d.target(t), d.score_mask(t), ROW_HEIGHT)
+        if t == "topdown":  # metric panels: a metre scale
+            for panel in (truth, predicted, error):
+                scale_bar(panel, _metres_per_px(reprojector, panel))
         rows.append([
-            label(_input_panel(predictor, d), f"{name}: {ref.run} #{ref.index} score {ref.score:.3f}"),
-            label(cost_image(d.target(t), ROW_HEIGHT), f"truth ({t})"),
-            label(cost_image(pred, ROW_HEIGHT), "prediction"),
-            label(error_image(pred, d.target(t), d.score_mask(t), ROW_HEIGHT), "|error| on track"),
+            label(_input_panel(predictor, d), f"{name}: {ref.run} #{ref.index}, score {ref.score:.3f}"),
+            label(truth, f"truth ({TARGET_NAMES.get(t, t)})"),
+            label(predicted, "prediction"),
+            label(error, "|error| on track pixels"),
         ])
-    return save_png(path, hstack_rows(rows))
+    grid = hstack_rows(rows)
+    return save_png(path, np.hstack([grid, cost_bar(grid.shape[0]), error_bar(grid.shape[0])]))
+
+
+TARGET_NAMES = {"topdown": "top-down", "imageplane": "image-plane"}
+
+
+def _metres_per_px(reprojector: Any, panel: np.ndarray) -> float:
+    """Metres per pixel of a top-down panel drawn from the reprojector's grid at the panel's size."""
+    grid = reprojector.grid
+    return float(grid.resolution) * grid.height / panel.shape[0]
 
 
 def reprojection_figure(path: Path, predictor: Any, ref: Any, reprojector: Any) -> Path:
@@ -71,20 +91,32 @@ def reprojection_figure(path: Path, predictor: Any, ref: Any, reprojector: Any) 
     else:
         ip, ip_name, td, td_name = d.imageplane, "image-plane truth", pred, "top-down prediction"
     projected, covered = reprojector.project(ip, d.img_H_map, d.map_T_base)
+    ground, top = cost_image(projected, ROW_HEIGHT, covered), cost_image(td, ROW_HEIGHT)
+    for panel in (ground, top):
+        scale_bar(panel, _metres_per_px(reprojector, panel))
+    legend(ground, [(UNCOVERED, "outside the camera's view")], swatch="box")
     row = [
         label(_input_panel(predictor, d), f"{ref.run} #{ref.index}"),
         label(cost_image(ip, ROW_HEIGHT), ip_name),
-        label(cost_image(projected, ROW_HEIGHT, covered), "projected to the ground (FOV)"),
-        label(cost_image(td, ROW_HEIGHT), td_name),
+        label(ground, "projected to the ground"),
+        label(top, td_name),
     ]
-    return save_png(path, hstack_rows([row]))
+    strip = hstack_rows([row])
+    return save_png(path, np.hstack([strip, cost_bar(strip.shape[0])]))
 
 
 def ablation_figure(path: Path, predictor: Any, encoded: np.ndarray, sensitivities: Sequence[Any]) -> Path:
     """Sensitivity maps of one frame, one panel per box size, over the network's input image."""
+    import cv2
+
     img = predictor.decode([encoded])[0]
     h, w = img.shape[:2]
-    panels = [label(img.copy(), "input")]
+    scale = max(1.0, ROW_HEIGHT / h)  # small inputs (demo: 160x128) drawn at least ROW_HEIGHT high, readable
+    size = (int(round(w * scale)), int(round(h * scale)))
+    big = cv2.resize(img, size, interpolation=cv2.INTER_LINEAR)
+    panels = [label(big.copy(), "input")]
     for s in sensitivities:
-        panels.append(label(overlay_heatmap(img, s.heatmap((w, h))), f"box {s.box}px"))
-    return save_png(path, hstack_rows([panels]))
+        heat = cv2.resize(s.heatmap((w, h)), size, interpolation=cv2.INTER_LINEAR)
+        panels.append(label(overlay_heatmap(big, heat), f"box {s.box} px (of {w}x{h} input)"))
+    strip = hstack_rows([panels])
+    return save_png(path, np.hstack([strip, sensitivity_bar(strip.shape[0])]))

@@ -2,7 +2,7 @@
 
 Each sheet: the camera image at the network input size with the surveyed boundaries (red) and centreline
 (green) projected onto it through the frame's pose and the exact camera model; the image-plane target; the
-top-down target with the camera's field of view drawn in (white outline).
+top-down target with the camera's field of view drawn in (orange outline), a legend and a metre scale.
 """
 
 from __future__ import annotations
@@ -48,6 +48,7 @@ def _polylines(img: np.ndarray, uv: np.ndarray, valid: np.ndarray, colour: tuple
 
 def render_sheet(shard: LabeledShard, index: int, track: object | None) -> np.ndarray:
     """One sheet (BGR uint8) for frame ``index`` of an open labelled shard."""
+    from costmap_data.drawing import caption, legend, scale_bar
     from costmap_data.geometry.homography import project_ground
     from costmap_data.geometry.rotations import invert_se3
     from costmap_data.geometry.topdown import TopdownGrid
@@ -64,8 +65,8 @@ def render_sheet(shard: LabeledShard, index: int, track: object | None) -> np.nd
     map_T_base = shard.pose(index)
     camera_T_map = invert_se3(map_T_base @ base_T_camera)
     if track is not None:
-        for line, colour in ((track.inner, (0, 0, 255)), (track.outer, (0, 0, 255)),  # type: ignore[attr-defined]
-                             (track.centerline(0.1), (0, 255, 0))):  # type: ignore[attr-defined]
+        for line, colour in ((track.inner, BOUNDARY), (track.outer, BOUNDARY),  # type: ignore[attr-defined]
+                             (track.centerline(0.1), CENTRE)):  # type: ignore[attr-defined]
             pts = np.vstack([line, line[:1]])
             uv, valid = project_ground(camera, camera_T_map, pts)
             _polylines(image, uv, valid, colour)
@@ -83,14 +84,22 @@ def render_sheet(shard: LabeledShard, index: int, track: object | None) -> np.nd
     fov = cv2.resize(inside.reshape(th, tw).astype(np.uint8), (td.shape[1], td.shape[0]),
                      interpolation=cv2.INTER_NEAREST)
     contours, _ = cv2.findContours(fov, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
-    cv2.drawContours(td, contours, -1, (255, 255, 255), 2)
-    cv2.drawContours(td, contours, -1, (255, 128, 0), 1)
-    sheet = np.hstack([image, ip, td])
-    for x, text in ((8, "camera + projected survey"), (in_w + 8, "image-plane target"),
-                    (2 * in_w + 8, "top-down target + FOV")):
-        cv2.putText(sheet, text, (x, 22), cv2.FONT_HERSHEY_SIMPLEX, 0.6, (0, 0, 0), 3, cv2.LINE_AA)
-        cv2.putText(sheet, text, (x, 22), cv2.FONT_HERSHEY_SIMPLEX, 0.6, (255, 255, 255), 1, cv2.LINE_AA)
-    return sheet
+    cv2.drawContours(td, contours, -1, FOV, 2)
+    scale_bar(td, attrs.td_resolution / scale)
+    legend(td, [(FOV, "camera field of view")])
+    if track is not None:
+        legend(image, [(BOUNDARY, "surveyed boundaries"), (CENTRE, "centreline")])
+    else:
+        legend(image, [((0, 0, 200), "survey not found: no overlay")], swatch="box")
+    caption(image, f"camera + projected survey ({shard.path.parent.name} #{index})")
+    caption(ip, "image-plane target (cost 0 black to 1 white)")
+    caption(td, "top-down target + FOV")
+    return np.hstack([image, ip, td])
+
+
+BOUNDARY = (0, 0, 255)
+CENTRE = (0, 255, 0)
+FOV = (0, 140, 255)
 
 
 def show(data_dir: Path, out_dir: Path, runs: list[str] | None = None, frames: int = 4) -> ShowResult:
