@@ -11,7 +11,7 @@ from rich.console import Console
 
 from costmap_data.errors import CostmapDataError
 
-console = Console(stderr=True, highlight=False)
+console = Console(stderr=True, highlight=False, soft_wrap=True)
 """Progress, tables and messages go to stderr; stdout stays free for machine-readable output."""
 
 out = Console(highlight=False)
@@ -25,7 +25,9 @@ F = TypeVar("F", bound=Callable[..., Any])
 def fail(err: CostmapDataError) -> typer.Exit:
     """Print ``ERROR: …`` for ``err`` and return the Exit to raise with its exit code (also under ``--quiet``)."""
     console.quiet = False
-    console.print(f"[bold red]ERROR:[/bold red] {err.message}", soft_wrap=True)
+    from rich.markup import escape  # "[x, y, z, w]" in a message is text, not markup
+
+    console.print(f"[bold red]ERROR:[/bold red] {escape(err.message)}", soft_wrap=True)
     return typer.Exit(code=err.exit_code)
 
 

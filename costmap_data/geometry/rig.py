@@ -131,8 +131,11 @@ def _parse_transform(value: Any, key: str, path: Path | None) -> F64:
                 raise RigError(f"{key}: give rotation_rpy or rotation_quaternion, not both", path=path)
             if "rotation_quaternion" in value:
                 q = np.asarray(value["rotation_quaternion"], dtype=np.float64)
-                if q.shape != (4,) or not np.linalg.norm(q) > 0:
+                if q.shape != (4,):
                     raise RigError(f"{key}.rotation_quaternion must be [x, y, z, w], got {q.tolist()}", path=path)
+                if not np.linalg.norm(q) > 0:
+                    raise RigError(f"{key}.rotation_quaternion {q.tolist()} has zero length: give a unit quaternion "
+                                   "[x, y, z, w], e.g. [0, 0, 0, 1] for no rotation", path=path)
                 R = rot_from_quat(q)
             else:
                 rpy = np.asarray(value.get("rotation_rpy", [0.0, 0.0, 0.0]), dtype=np.float64)

@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 
 from costmap_data.label.config import LabelConfig
+from costmap_data.shards.layout import LABELED_TARGETS, labeled_target_columns
 
 POSE_COLUMNS = ("stamp_ns", "frame_index", "position", "quaternion", "rpy", "velocity_body", "yaw_rate", "gap_ns",
                 "gps_status")
@@ -90,8 +91,8 @@ def label_chunk(setup: RunSetup, start: int, stop: int, config: LabelConfig, rig
     return len(usable)
 
 
-COLUMN_ORDER = ("stamp_ns", "frame_index", "image", "topdown", "topdown_loss_mask", "topdown_score_mask",
-                "topdown_known", "imageplane", "imageplane_loss_mask", "imageplane_score_mask", "imageplane_known",
+COLUMN_ORDER = ("stamp_ns", "frame_index", "image",
+                *(column for target in LABELED_TARGETS for column in labeled_target_columns(target)),
                 "img_H_map", "img_H_base", "position", "quaternion", "rpy", "velocity_body", "yaw_rate", "gap_ns",
                 "gps_status")
 """Dataset order of a labelled shard (creation order in the file)."""
@@ -118,19 +119,13 @@ def _targets_batch(builder: Any, poses: np.ndarray, config: LabelConfig) -> dict
         t = builder.build(poses[j])
         td[j], td_known[j], ip[j], ip_known[j] = t.topdown, t.topdown_known, t.imageplane, t.imageplane_known
         h_map[j], h_base[j] = t.img_H_map, t.img_H_base
-    td_score, ip_score = score_mask(td, td_known), score_mask(ip, ip_known)
-    return {
-        "topdown": td.astype(np.float16),
-        "topdown_loss_mask": loss_masks(td_score, config.loss_band_px),
-        "topdown_score_mask": td_score,
-        "topdown_known": td_known,
-        "imageplane": ip.astype(np.float16),
-        "imageplane_loss_mask": loss_masks(ip_score, config.loss_band_px),
-        "imageplane_score_mask": ip_score,
-        "imageplane_known": ip_known,
-        "img_H_map": h_map,
-        "img_H_base": h_base,
-    }
+    out: dict[str, np.ndarray] = {}
+    for target, values, known in (("topdown", td, td_known), ("imageplane", ip, ip_known)):
+        score = score_mask(values, known)
+        name, loss_name, score_name, known_name = labeled_target_columns(target)
+        out |= {name: values.astype(np.float16), loss_name: loss_masks(score, config.loss_band_px),
+                score_name: score, known_name: known}
+    return out | {"img_H_map": h_map, "img_H_base": h_base}
 
 
 class RawFrames:

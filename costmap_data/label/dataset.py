@@ -1,5 +1,5 @@
-"""The typed reader of the labelled data set: the one place (with the writer, ``label/label.py``) that spells its
-column names and root attributes.
+"""The typed reader of the labelled data set: the one place (with the writer, ``label/chunks.py``) that reads its
+columns and root attributes (the target and mask column names are ``shards/layout.py``'s).
 
 - :class:`LabeledAttrs`: a shard's root attributes (grid, camera, sizes) as typed values.
 - :class:`LabeledShard`: one open ``costmap-data/labeled`` shard; reads targets, masks, images, poses and
@@ -22,7 +22,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from costmap_data.errors import InputError
-from costmap_data.shards.layout import LABELED
+from costmap_data.shards.layout import LABELED, LABELED_TARGETS, labeled_target_columns
 from costmap_data.types import F64
 
 if TYPE_CHECKING:
@@ -31,7 +31,7 @@ if TYPE_CHECKING:
     from costmap_data.label.manifest import Manifest
     from costmap_data.shards.reader import Shard
 
-TARGETS = ("topdown", "imageplane")
+TARGETS = LABELED_TARGETS
 """The two targets a labelled frame carries (each with loss mask, score mask and known mask)."""
 IMAGE = "image"
 """Encoded camera frame (vlen uint8: the logged JPEG or PNG bytes)."""
@@ -39,17 +39,17 @@ IMAGE = "image"
 
 def loss_mask_column(target: str) -> str:
     """Name of ``target``'s loss mask (the track plus a band: pixels the loss is taken over)."""
-    return f"{_target(target)}_loss_mask"
+    return labeled_target_columns(_target(target))[1]
 
 
 def score_mask_column(target: str) -> str:
     """Name of ``target``'s score mask (track pixels: ground truth not white)."""
-    return f"{_target(target)}_score_mask"
+    return labeled_target_columns(_target(target))[2]
 
 
 def known_column(target: str) -> str:
     """Name of ``target``'s known mask (pixels whose ground point the survey's cost map covers)."""
-    return f"{_target(target)}_known"
+    return labeled_target_columns(_target(target))[3]
 
 
 def _target(target: str) -> str:

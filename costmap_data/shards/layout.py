@@ -46,6 +46,16 @@ SYNCED = "costmap-data/synced"
 LABELED = "costmap-data/labeled"
 TRUTH_SCHEMA = "costmap-data/truth"
 
+LABELED_TARGETS = ("topdown", "imageplane")
+"""The two targets of a labelled frame, each with a loss mask, a score mask and a known mask (the names below
+are the only spelling of those columns: the writer, the reader ``label/dataset.py`` and the schema use them)."""
+
+
+def labeled_target_columns(target: str) -> tuple[str, str, str, str]:
+    """(target, loss mask, score mask, known mask) column names of a labelled ``target``."""
+    return target, f"{target}_loss_mask", f"{target}_score_mask", f"{target}_known"
+
+
 SCHEMAS: dict[str, tuple[int, int]] = {
     RAW_FRAMES: (1, 1),
     RAW_SERIES: (1, 1),
@@ -83,6 +93,11 @@ def parse_version(value: Any) -> tuple[int, int] | None:
     except (TypeError, ValueError):
         return None
     return (parts[0], parts[1]) if len(parts) == 2 else None
+
+
+def pattern_glob(pattern: str) -> str:
+    """The template as a user reads it: ``"shard-{index:05d}.h5"`` -> ``"shard-*.h5"`` (also a glob)."""
+    return re.sub(r"\{index(?::0?\d+d)?\}", "*", pattern)
 
 
 def pattern_regex(pattern: str) -> re.Pattern[str]:

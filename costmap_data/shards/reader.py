@@ -36,6 +36,7 @@ from costmap_data.shards.layout import (
     SCHEMAS,
     format_version,
     parse_version,
+    pattern_glob,
     pattern_regex,
 )
 
@@ -305,8 +306,8 @@ def list_shards(folder: Path | str, pattern: str, *, strict: bool = False) -> li
         counts, ids = {f[2] for f in found}, {f[3] for f in found}
         if len(ids) > 1 or len(counts) > 1 or indices != list(range(len(found))) or counts != {len(found)}:
             raise ShardError(
-                f"shard set {pattern} is not whole: indices {indices}, shard_count {sorted(map(str, counts))}, "
-                f"{len(ids)} write(s); {RERUN}",
+                f"shard set {pattern_glob(pattern)} is not whole: indices {indices}, "
+                f"shard_count {sorted(map(str, counts))}, {len(ids)} write(s); {RERUN}",
                 path=folder,
             )
     return [f[1] for f in found]

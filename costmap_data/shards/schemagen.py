@@ -20,12 +20,14 @@ from typing import Any
 
 from costmap_data.shards.layout import (
     LABELED,
+    LABELED_TARGETS,
     RAW_FRAMES,
     RAW_SERIES,
     SCHEMA_FILES,
     SCHEMAS,
     SYNCED,
     TRUTH_SCHEMA,
+    labeled_target_columns,
 )
 
 INT = ["int8", "int16", "int32", "int64", "uint8", "uint16", "uint32", "uint64"]
@@ -188,14 +190,8 @@ LABELED_DATASETS: Spec = {
     "stamp_ns": (I8, ()),
     "frame_index": (INT, ()),
     "image": (["vlen-uint8"], ()),
-    "topdown": (["float16"], _GRID),
-    "topdown_loss_mask": (MASK, _GRID),
-    "topdown_score_mask": (MASK, _GRID),
-    "topdown_known": (MASK, _GRID),
-    "imageplane": (["float16"], _GRID),
-    "imageplane_loss_mask": (MASK, _GRID),
-    "imageplane_score_mask": (MASK, _GRID),
-    "imageplane_known": (MASK, _GRID),
+    **{column: (dtypes, _GRID) for target in LABELED_TARGETS
+       for column, dtypes in zip(labeled_target_columns(target), (["float16"], MASK, MASK, MASK), strict=True)},
     "img_H_map": (F8, (3, 3)),
     "img_H_base": (F8, (3, 3)),
     "position": (FLOAT, (3,)),

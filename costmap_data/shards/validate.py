@@ -19,7 +19,16 @@ import numpy as np
 from costmap_data.errors import ShardError
 from costmap_data.shards import digest as dg
 from costmap_data.shards.describe import describe_h5
-from costmap_data.shards.layout import FRAMES, LABELED, RAW_FRAMES, SCHEMA_FILES, SHARD, TMP_SUFFIX, pattern_regex
+from costmap_data.shards.layout import (
+    FRAMES,
+    LABELED,
+    RAW_FRAMES,
+    SCHEMA_FILES,
+    SHARD,
+    TMP_SUFFIX,
+    pattern_glob,
+    pattern_regex,
+)
 from costmap_data.shards.reader import RERUN, open_shard, py_value
 
 BLOCK_BYTES = 32 << 20
@@ -193,7 +202,7 @@ def validate_set(folder: Path | str, pattern: str) -> list[str]:
             continue  # reported per file
     if not metas:
         return []
-    where = f"{folder / pattern}"
+    where = f"{folder / pattern_glob(pattern)}"
     ids = {m.get("set_id") for m in metas.values()}
     if len(ids) > 1:
         return [f"{where}: shards of {len(ids)} different writes are mixed (set_id differs); {RERUN}"]
@@ -250,5 +259,5 @@ def validate_path(path: Path | str, *, checksums: bool = True) -> dict[str, list
         for pattern in SET_PATTERNS:
             problems = validate_set(folder, pattern)
             if problems:
-                results[str(folder / pattern)] = problems
+                results[str(folder / pattern_glob(pattern))] = problems
     return results

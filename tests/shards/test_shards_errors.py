@@ -151,5 +151,5 @@ def test_strict_listing_refuses_a_set_that_is_not_whole(tmp_path: Path) -> None:
     assert len(list_shards(tmp_path, SHARD, strict=True)) == 3
     (tmp_path / "shard-00001.h5").unlink()  # e.g. a writer killed between its renames
     assert [p.name for p in list_shards(tmp_path, SHARD)] == ["shard-00000.h5", "shard-00002.h5"]
-    with pytest.raises(ShardError, match=r"shard set shard-\{index:05d\}.h5 is not whole: indices \[0, 2\]"):
+    with pytest.raises(ShardError, match=r"shard set shard-\*.h5 is not whole: indices \[0, 2\]"):
         list_shards(tmp_path, SHARD, strict=True)

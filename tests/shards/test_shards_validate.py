@@ -136,14 +136,14 @@ def test_set_integrity(tmp_path: Path) -> None:
     assert len(paths) == 3 and validate_set(tmp_path / "a", SHARD) == []
     paths[1].unlink()
     assert validate_set(tmp_path / "a", SHARD) == [
-        f"{tmp_path / 'a' / SHARD}: missing shard(s) [1] of 3; re-run the stage that wrote it"
+        f"{tmp_path / 'a' / 'shard-*.h5'}: missing shard(s) [1] of 3; re-run the stage that wrote it"
     ]
     other = fx.labeled(tmp_path / "b", n=5, h=4, w=4, max_frames=2)
     other[1].rename(paths[1])  # a shard from another write slipped in
     problems = validate_set(tmp_path / "a", SHARD)
     assert len(problems) == 1 and "shards of 2 different writes are mixed" in problems[0]
     results = validate_path(tmp_path / "a")
-    assert results[str(tmp_path / "a" / SHARD)] == problems
+    assert results[str(tmp_path / "a" / "shard-*.h5")] == problems
 
 
 def test_missing_path_raises(tmp_path: Path) -> None:

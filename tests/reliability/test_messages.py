@@ -1,0 +1,59 @@
+"""Messages a user reads: no markup eaten, no unfilled template, the right file type named, a warning when sync
+has to assume the GPS antenna at base_link."""
+
+from __future__ import annotations
+
+import logging
+import shutil
+from pathlib import Path
+
+import pytest
+
+
+def test_zero_quaternion_message_keeps_its_brackets(tmp_path: Path) -> None:
+    from costmap_data.cli.common import console, fail
+    from costmap_data.geometry.rig import RigError, load_extrinsics
+
+    ext = tmp_path / "ext.yaml"
+    ext.write_text("T_base_camera: {translation: [0, 0, 0], rotation_quaternion: [0, 0, 0, 0]}\n"
+                   "T_base_imu: {translation: [0, 0, 0]}\nT_base_gps: {translation: [0, 0, 0]}\n")
+    with pytest.raises(RigError) as err:
+        load_extrinsics(ext)
+    with console.capture() as captured:
+        fail(err.value)
+    text = " ".join(captured.get().split())
+    assert "rotation_quaternion [0.0, 0.0, 0.0, 0.0] has zero length: give a unit quaternion [x, y, z, w]" in text
+
+
+def test_set_problems_name_the_files_not_the_template(tmp_path: Path) -> None:
+    from costmap_data.shards.layout import FRAMES, pattern_glob
+
+    assert pattern_glob(FRAMES) == "frames-*.h5"
+
+
+def test_garbage_bag_is_not_called_an_mcap(tmp_path: Path) -> None:
+    from costmap_data.bags.config import ExtractConfig
+    from costmap_data.bags.extract import extract
+
+    (tmp_path / "in").mkdir()
+    (tmp_path / "in" / "junk.bag").write_bytes(b"#NOTABAG\n" + bytes(range(256)) * 8)
+    result = extract([tmp_path / "in"], tmp_path / "out", ExtractConfig(), workers=1)
+    error = result.failed["junk"]
+    assert "not a ROS1 bag" in error and "MCAP" not in error
+
+
+def test_sync_without_extrinsics_warns(tiny_logs: dict[str, Path], clean: object, tmp_path: Path,
+                                       caplog: pytest.LogCaptureFixture) -> None:
+    from costmap_data.bags.config import ExtractConfig
+    from costmap_data.bags.extract import extract
+    from costmap_data.sync.config import SyncConfig
+    from costmap_data.sync.sync import sync
+
+    survey = tiny_logs["ros2"].parents[1] / "survey" / "track.geojson"
+    data = tmp_path / "DATA"
+    extract([tiny_logs["ros1"]], data, ExtractConfig(), workers=1)
+    with caplog.at_level(logging.WARNING):
+        sync(data, SyncConfig(survey=survey, workers=1))
+    assert "no --extrinsics, so the GPS antenna is assumed at base_link" in caplog.text
+    assert "frame 'gps': log" in caplog.text
+    shutil.rmtree(data)
