@@ -8,7 +8,6 @@ pixel distance"); per-frame scores rank frames for the figures.
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -30,25 +29,6 @@ def paper_score(pred: np.ndarray, truth: np.ndarray, mask: np.ndarray) -> float:
     s, n = frame_errors(pred, truth, mask)
     total = n.sum()
     return float(1.0 - s.sum() / total) if total else float("nan")
-
-
-@dataclass
-class ScoreAccumulator:
-    """Accumulates error sums per group so scores of millions of pixels need no big arrays in memory."""
-
-    sums: dict[str, float] = field(default_factory=dict)
-    counts: dict[str, int] = field(default_factory=dict)
-
-    def add(self, group: str, err_sum: float, count: int) -> None:
-        self.sums[group] = self.sums.get(group, 0.0) + float(err_sum)
-        self.counts[group] = self.counts.get(group, 0) + int(count)
-
-    def score(self, group: str) -> float | None:
-        n = self.counts.get(group, 0)
-        return 1.0 - self.sums[group] / n if n else None
-
-    def scores(self, prefix: str = "") -> dict[str, float | None]:
-        return {k[len(prefix):]: self.score(k) for k in sorted(self.sums) if k.startswith(prefix)}
 
 
 SPEED_BINS_MPS = (0.0, 3.0, 5.0, 7.0, np.inf)

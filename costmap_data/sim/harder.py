@@ -27,7 +27,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-F64 = NDArray[np.float64]
+from costmap_data.types import F64
 
 
 @dataclass(frozen=True)

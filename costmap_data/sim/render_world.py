@@ -17,9 +17,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from costmap_data.types import F64
-
-F32 = NDArray[np.float32]
+from costmap_data.types import F32, F64
 
 GRAIN_TILE = 1024
 """Grain tile size (texels); at :data:`GRAIN_RESOLUTION` it repeats every 5.12 m."""

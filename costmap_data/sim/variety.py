@@ -26,7 +26,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-F64 = NDArray[np.float64]
+from costmap_data.types import F64
 
 SURFACES: dict[str, tuple[tuple[float, float, float], tuple[float, float, float]]] = {
     # kind: (track colour, loose edge colour), BGR

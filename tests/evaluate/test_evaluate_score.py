@@ -2,13 +2,13 @@ import numpy as np
 import pytest
 
 from costmap_data.evaluate.score import (
-    ScoreAccumulator,
     curvature_bin,
     distance_rows,
     frame_errors,
     paper_score,
     speed_bin,
 )
+from costmap_data.evaluate.scoring import Breakdown
 
 
 def _truth(rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
@@ -61,12 +61,13 @@ def test_shape_mismatch_is_an_error() -> None:
         paper_score(np.zeros((1, 2, 2)), np.zeros((1, 2, 3)), np.ones((1, 2, 3)))
 
 
-def test_accumulator_and_bins() -> None:
-    acc = ScoreAccumulator()
-    acc.add("speed:3-5 m/s", 10.0, 100)
-    acc.add("speed:3-5 m/s", 0.0, 100)
-    assert acc.score("speed:3-5 m/s") == pytest.approx(0.95)
-    assert acc.scores("speed:") == {"3-5 m/s": pytest.approx(0.95)}
+def test_pools_and_bins() -> None:
+    by_speed = Breakdown()
+    by_speed.add("3-5 m/s", 10.0, 100)
+    by_speed.add("3-5 m/s", 0.0, 100)
+    by_speed.add("0-3 m/s", 0.0, 0)
+    assert by_speed.pools["3-5 m/s"].score == pytest.approx(0.95)
+    assert by_speed.scores() == {"0-3 m/s": None, "3-5 m/s": pytest.approx(0.95)}  # sorted; no pixels: None
     assert speed_bin(4.0) == "3-5 m/s" and speed_bin(9.0) == ">7 m/s"
     assert curvature_bin(6.0, 0.1) == "straight" and curvature_bin(5.0, 1.5) == "corner"
     rows = distance_rows(128, 0.1)
