@@ -98,6 +98,8 @@ class DriveResult:
     trajectory: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
     """(N, 3) true x, y, speed sampled at the control rate."""
     failures_xy: list[tuple[float, float]] = field(default_factory=list)
+    lap_ends: list[int] = field(default_factory=list)
+    """Trajectory row at which each attempted lap ended (for figures that tell the laps apart)."""
 
 
 @dataclass
@@ -258,6 +260,7 @@ class _Loop:
 
     def finish_lap(self, failure: str) -> None:
         r = self.result
+        r.lap_ends.append(len(self.trajectory))
         r.laps.append(Lap(len(r.laps) + 1, self.t - self.lap_start_t, max(self.lap_speeds, default=0.0),
                           min(self.lap_costs, default=float("nan")), max(self.lap_costs, default=float("nan")),
                           failure))

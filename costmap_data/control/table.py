@@ -44,37 +44,68 @@ def write_outputs(result: Any, out_dir: Path, track: Any, config: Any) -> list[P
 
 
 def plot_trajectory(path: Path, result: Any, track: Any) -> Path:
-    """The driven trajectory over the surveyed track, coloured by speed, failures marked."""
+    """Two panels over the surveyed track: the laps told apart (one colour each, the start and the direction of
+    travel marked, failures crossed) and the speed along the trajectory (colour bar in m/s)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(7, 6), dpi=110)
-    for line in (track.inner, track.outer):
-        closed = np.vstack([line, line[:1]])
-        ax.plot(closed[:, 0], closed[:, 1], color="0.2", lw=1.5)
+    fig, (ax_laps, ax_speed) = plt.subplots(1, 2, figsize=(13, 6), dpi=110)
+    for ax in (ax_laps, ax_speed):
+        for line in (track.inner, track.outer):
+            closed = np.vstack([line, line[:1]])
+            ax.plot(closed[:, 0], closed[:, 1], color="0.25", lw=1.2)
+        ax.set_aspect("equal")
+        ax.set_xlabel("x (m)")
+        ax.set_ylabel("y (m)")
     traj = result.trajectory
+    laps = list(getattr(result, "laps", []))
+    ends = list(getattr(result, "lap_ends", [])) or [len(traj)]
     if len(traj):
-        sc = ax.scatter(traj[:, 0], traj[:, 1], c=traj[:, 2], s=1.5, cmap="viridis")
-        fig.colorbar(sc, ax=ax, label="speed (m/s)")
+        colours = plt.get_cmap("tab10")
+        start = 0
+        for k, end in enumerate([*ends, len(traj)] if ends[-1] < len(traj) else ends):
+            seg = traj[start:end]
+            if len(seg) > 1:
+                lap = laps[k] if k < len(laps) else None
+                what = "unfinished" if lap is None else (f"failed ({lap.failure})" if lap.failure
+                                                          else f"{lap.time_s:.2f} s")
+                ax_laps.plot(seg[:, 0], seg[:, 1], color=colours(k % 10), lw=2.2 - 0.3 * (k % 4),
+                             ls=("-", "--", "-.", ":")[k % 4], label=f"lap {k + 1}: {what}")
+            start = end
+        ahead = min(len(traj) - 1, 40)
+        ax_laps.plot(*traj[0, :2], marker="*", ms=16, color="gold", mec="black", ls="none", label="start", zorder=5)
+        ax_laps.annotate("", xy=traj[ahead, :2], xytext=traj[0, :2],
+                         arrowprops={"arrowstyle": "->", "lw": 2, "color": "black"}, zorder=6)
+        sc = ax_speed.scatter(traj[:, 0], traj[:, 1], c=traj[:, 2], s=1.5, cmap="viridis")
+        fig.colorbar(sc, ax=ax_speed, label="speed (m/s)", shrink=0.85)
     if result.failures_xy:
         f = np.array(result.failures_xy)
-        ax.scatter(f[:, 0], f[:, 1], marker="x", color="red", s=60, label="failure (intervention)")
-        ax.legend(loc="upper right")
-    s = result.summary
-    avg = s.get("avg_lap_s")
-    ax.set_title(f"{s.get('costmap')} ({s.get('target')}) {s.get('direction')} @ {s.get('target_speed')} m/s: "
-                 f"{s.get('laps_completed')}/{s.get('laps_attempted')} laps, "
-                 f"avg {avg:.2f} s" if avg else f"{s.get('costmap')} {s.get('direction')}: no lap completed")
-    ax.set_aspect("equal")
-    ax.set_xlabel("x (m)")
-    ax.set_ylabel("y (m)")
+        for ax in (ax_laps, ax_speed):
+            ax.scatter(f[:, 0], f[:, 1], marker="x", color="red", s=70, zorder=7, label="failure (put back)")
+    ax_laps.legend(loc="upper right", fontsize=8, framealpha=0.9, ncol=2 if len(ends) > 6 else 1)
+    ax_laps.set_title("laps")
+    ax_speed.set_title("speed")
+    fig.suptitle(_trajectory_title(result.summary))
     fig.tight_layout()
     with atomic_path(path) as tmp:
         fig.savefig(tmp, format="png")
     plt.close(fig)
     return path
+
+
+def _trajectory_title(s: Mapping[str, Any]) -> str:
+    """E.g. "top-down network map, ccw, target 6 m/s: 3/3 laps, mean lap 12.41 s"."""
+    costmap, target = str(s.get("costmap")), str(s.get("target"))
+    if costmap == "truth" or target == "truth":
+        method = "ground-truth cost map"
+    else:
+        method = f"{target.replace('imageplane', 'image-plane').replace('topdown', 'top-down')} map ({costmap})"
+    avg = s.get("avg_lap_s")
+    laps = f"{s.get('laps_completed')}/{s.get('laps_attempted')} laps"
+    tail = f"{laps}, mean lap {avg:.2f} s" if avg else f"{laps}: no lap completed"
+    return f"{method}, {s.get('direction')}, target {s.get('target_speed')} m/s: {tail}"
 
 
 T95 = (12.71, 4.30, 3.18, 2.78, 2.57, 2.45, 2.36, 2.31, 2.26, 2.23, 2.20, 2.18, 2.16, 2.14, 2.13, 2.12, 2.11, 2.10,
