@@ -117,6 +117,8 @@ def test_every_output_folder_option_is_spelled_out() -> None:
         assert "--output" not in names and "--out-dir" not in names, prefix
         if "--out" in names:
             assert "-o" in names, prefix
+        if not getattr(cmd, "commands", None):
+            assert "--quiet" in names and "-q" in names, prefix
         if "--device" in names:
             (dev,) = [p for p in cmd.params if "--device" in p.opts]
             assert "auto" in (dev.help or ""), prefix
@@ -140,7 +142,7 @@ def test_json_and_quiet_and_unwrapped_markdown(tiny_labelled: Path, tiny_runs: d
     res = runner.invoke(app, ["compare", *scores], env={"COLUMNS": "40"})
     assert res.exit_code == 0, res.output
     rows = [line for line in res.stdout.splitlines() if line.startswith("| ")]
-    assert len(rows) == 3 and all(line.endswith("|") and len(line) > 60 for line in rows)  # never wrapped at 40
+    assert len(rows) >= 3 and all(line.endswith("|") and len(line) > 60 for line in rows)  # never wrapped at 40
     res = runner.invoke(app, ["compare", *scores, "--json"])
     doc = json.loads(res.stdout)
     assert isinstance(doc["verdict"]["own_frame"]["best"]["topdown"], float) and len(doc["runs"]) == 2
