@@ -84,6 +84,7 @@ class _Open:
     digests: dict[str, Any] | None = None
     hashing: list[Future[None]] | None = None
     nbytes: dict[str, int] | None = None
+    datasets: dict[str, Any] | None = None  # open h5py handles: a lookup by name costs ~0.5 ms each time
 
 
 class ShardSetWriter:
@@ -262,7 +263,7 @@ class ShardSetWriter:
                     shard.h5.close()
                 except (OSError, RuntimeError, ValueError):  # the file is being thrown away anyway
                     pass
-                shard.h5 = None
+                shard.h5 = shard.datasets = None
             shard.tmp.unlink(missing_ok=True)
         self._done, self._cur, self._pending = [], None, []
 
@@ -325,17 +326,16 @@ class ShardSetWriter:
                 cur.h5.attrs[key] = value
             cur.h5.attrs["shard_index"] = cur.index
             cur.h5.attrs["frame_offset"] = cur.frame_offset
-            for col in cols.values():
-                create_dataset(cur.h5, col, self.policy, 0)
+            cur.datasets = {name: create_dataset(cur.h5, col, self.policy, 0) for name, col in cols.items()}
             cur.digests = {name: dg.new_hash(self.digest_algorithm) for name in cols}
             cur.nbytes = dict.fromkeys(cols, 0)
-        assert cur.digests is not None and cur.nbytes is not None
+        assert cur.digests is not None and cur.nbytes is not None and cur.datasets is not None
         n = sum(k for _, k in self._pending)
         a, b = cur.written, cur.written + n
         for name, col in cols.items():
             parts = [piece[name] for piece, _ in self._pending]
             values = np.concatenate(parts) if col.kind == dg.FIXED else [v for p in parts for v in p]
-            ds = cur.h5[name]
+            ds = cur.datasets[name]
             ds.resize(b, axis=0)
             write_rows(ds, a, col, values)
             if self.digest_algorithm == dg.BLAKE3:  # ~5 GB/s: inline costs less than a thread hand-off
@@ -363,7 +363,7 @@ class ShardSetWriter:
             cur.h5.close()
         except OSError as err:
             raise _write_error(cur.final, err) from err
-        cur.h5 = None
+        cur.h5 = cur.datasets = None
         self._done.append(cur)
         self._cur = None
 
