@@ -1,4 +1,5 @@
-"""Structure of the package: short functions, no import cycles, control/ does not reach into evaluate/.
+"""Structure of the package: short functions, no import cycles, control/ does not reach into evaluate/, one
+enum-member style.
 
 Measured statically (``ast``), so these tests import nothing heavy and take well under a second.
 """
@@ -117,6 +118,18 @@ def test_no_import_cycle() -> None:
 def test_control_does_not_import_evaluate() -> None:
     bad = sorted((a, b) for a, b in _package_edges(import_graph())
                  if a.startswith("costmap_data.control") and b.startswith("costmap_data.evaluate"))
+    assert bad == []
+
+
+def test_enum_members_are_lower_case() -> None:
+    """One member style across the package: members spelled like their (lower-case) values."""
+    bad = []
+    for name, tree in _modules().items():
+        for node in ast.walk(tree):
+            if isinstance(node, ast.ClassDef) and any(getattr(b, "id", getattr(b, "attr", "")) == "Enum"
+                                                      for b in node.bases):
+                bad += [f"{name}.{node.name}.{t.id}" for st in node.body if isinstance(st, ast.Assign)
+                        for t in st.targets if isinstance(t, ast.Name) and t.id != t.id.lower()]
     assert bad == []
 
 
