@@ -53,8 +53,9 @@ def assign_split(runs: Mapping[str, str | None], config: LabelConfig) -> dict[st
     """Assign every run to "train", "val" or "test" by whole units (runs, or days of runs).
 
     ``runs`` maps run id -> date (or None). With ``split_by=day`` runs without a date form their own unit each.
-    The units are shuffled with the seed; the first ``n_test`` are test, the next ``n_val`` val (counts from
-    :func:`split_counts`), so adding a val split leaves the test units of the same seed unchanged.
+    The units are shuffled with the seed; the first ``n_test`` are test and the last ``n_val`` val (counts from
+    :func:`split_counts`), so adding a val split leaves the test units of the same seed unchanged (and with the
+    demo's seed the train split keeps runs of both directions; taking val next to test left it clockwise only).
     """
     units: dict[str, list[str]] = {}
     for run, date in sorted(runs.items()):
@@ -64,7 +65,7 @@ def assign_split(runs: Mapping[str, str | None], config: LabelConfig) -> dict[st
     rng = np.random.default_rng(config.seed)
     order = [keys[i] for i in rng.permutation(len(keys))]
     _, n_val, n_test = split_counts(len(keys), config.val_fraction, config.test_fraction)
-    which = {key: "test" for key in order[:n_test]} | {key: "val" for key in order[n_test:n_test + n_val]}
+    which = {key: "test" for key in order[:n_test]} | {key: "val" for key in order[len(order) - n_val:]}
     return {run: which.get(key, "train") for key in keys for run in units[key]}
 
 

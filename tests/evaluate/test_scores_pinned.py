@@ -16,8 +16,8 @@ from costmap_data.evaluate.evaluate import EvaluateConfig, evaluate
 
 PIN_DIR = os.environ.get("COSTMAP_PIN_DIR", "")
 PINNED = {
-    "topdown": "696510c9b3194176f6830febb64d2705773ff99ddd59b41317ccc7bebb521511",
-    "imageplane": "f01bfe4d1c82454bd386c65fd31c3ff411dc300327bed7a57159bf66b0068157",
+    "topdown": "1b09fe2013d40b79d86bdd65e4c2b21ae6ef698ff3b8b38fc3bc2d6ad98bf415",
+    "imageplane": "438a9c7051f6a1d9f9ef9c0ce284afc1e2d1a85eebe1fd30b25e2c8322ef4883",
 }
 
 

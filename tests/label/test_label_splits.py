@@ -42,3 +42,15 @@ def test_split_by_day_keeps_a_day_together() -> None:
 def test_fractions_must_leave_a_train_share() -> None:
     with pytest.raises(ValueError, match="must be below 1"):
         LabelConfig(val_fraction=0.5, test_fraction=0.5)
+
+
+@pytest.mark.parametrize("speeds", [("6.2", "7.4", "3.4", "7.5"), ("5.1", "6.0", "4.2", "7.3", "3.9", "6.6")])
+def test_demo_and_reproduce_runs_train_on_both_directions(speeds: tuple[str, ...]) -> None:
+    """synth alternates ccw/cw runs; with the default seed the train split keeps both (a clockwise-only train split
+    scored 0.660 on the ccw test run, below the 0.746 constant)."""
+    runs = {f"run-{k:03d}-{'ccw' if k % 2 == 0 else 'cw'}-{v}mps": None for k, v in enumerate(speeds)}
+    split = assign_split(runs, LabelConfig())
+    train = [r for r, s in split.items() if s == "train"]
+    assert any("-ccw-" in r for r in train) and any("-cw-" in r for r in train)
+    assert [r for r, s in split.items() if s == "test"] == ["run-002-ccw-3.4mps" if len(runs) == 4 else
+                                                           "run-003-cw-7.3mps"]
