@@ -324,7 +324,18 @@ def output_lock(folder: Path | str, stage: str) -> Iterator[None]:
     (with a warning); a clean finish or an exception removes it.
     """
     folder = Path(folder)
+    created = not folder.exists()
     folder.mkdir(parents=True, exist_ok=True)
+    try:
+        with _output_lock(folder, stage):
+            yield
+    finally:
+        if created and folder.is_dir() and not any(folder.iterdir()):
+            folder.rmdir()  # a stage refused before writing anything leaves no empty folder behind
+
+
+@contextmanager
+def _output_lock(folder: Path, stage: str) -> Iterator[None]:
     path = folder / OUTPUT_LOCK
     key = str(path.resolve())
     if key in _HELD:

@@ -153,7 +153,17 @@ def evidence_pass(predictor: Predictor, data_dir: Path, out: Path, config: Evalu
 
 def evaluate(run_dir: Path, data_dir: Path, config: EvaluateConfig, out_dir: Path | None = None,
              progress: Progress | None = None) -> EvaluateResult:
-    """Score the run in ``run_dir`` on ``data_dir``'s split; see the module docstring."""
+    """Score the run in ``run_dir`` on ``data_dir``'s split; see the module docstring. A second evaluation into
+    the same folder while this one runs is refused (:func:`costmap_data.stage.output_lock`)."""
+    from costmap_data.stage import output_lock
+
+    with output_lock(Path(out_dir) if out_dir is not None else Path(run_dir) / "eval", "evaluate"):
+        return _evaluate(run_dir, data_dir, config, out_dir, progress)
+
+
+def _evaluate(run_dir: Path, data_dir: Path, config: EvaluateConfig, out_dir: Path | None,
+              progress: Progress | None) -> EvaluateResult:
+    """:func:`evaluate` under its lock."""
     from costmap_data.evaluate.report import write_report
     from costmap_data.evaluate.scoring import score_frames
     from costmap_data.io import atomic_write_json

@@ -424,8 +424,16 @@ def synth(out: Path, config: SynthConfig, progress: ProgressFn | None = None, ex
     ``executor`` (:mod:`costmap_data.executor`, e.g. Ray) renders one run per task instead of the local pool.
 
     Raises :class:`StageFailed` if some runs failed (the others are written), :class:`ConfigError` for a config
-    that cannot be simulated.
+    that cannot be simulated, :class:`~costmap_data.stage.OutputBusyError` while another synth writes ``out``.
     """
+    from costmap_data.stage import output_lock
+
+    with output_lock(Path(out), STAGE):
+        return _synth(Path(out), config, progress, executor)
+
+
+def _synth(out: Path, config: SynthConfig, progress: ProgressFn | None, executor: Any) -> SynthResult:
+    """:func:`synth` under its lock."""
     from costmap_data.stage import StageRun
 
     out = Path(out)

@@ -18,6 +18,7 @@ rank 0 writes files and reports progress. ``batch_size`` is per process.
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import hashlib
 import math
@@ -37,6 +38,7 @@ from costmap_data.errors import ConfigError, TrainError
 from costmap_data.io import atomic_write_json, atomic_write_text, sha256_file
 from costmap_data.label.manifest import Manifest
 from costmap_data.shards.verify import verify_shards
+from costmap_data.stage import output_lock
 from costmap_data.train.checkpoint import (
     BEST,
     CHECKPOINTS,
@@ -322,7 +324,9 @@ def train(data_dir: Path, run_dir: Path, config: TrainConfig, *, resume: bool = 
             torch.cuda.set_device(device)
         torch.distributed.init_process_group("nccl" if device.type == "cuda" else "gloo")
     try:
-        return _train(data_dir, run_dir, cfg, resume, progress, net, dist, device)
+        lock = output_lock(run_dir, "train") if dist.main else contextlib.nullcontext()  # rank 0 writes the run
+        with lock:
+            return _train(data_dir, run_dir, cfg, resume, progress, net, dist, device)
     finally:
         if dist.world_size > 1 and torch.distributed.is_initialized():
             torch.distributed.destroy_process_group()
