@@ -70,11 +70,6 @@ class Predictor:
                    str(config.get("preset", "?")), dev)
 
     @property
-    def norm(self) -> Normalization:
-        """Alias of :attr:`normalization`."""
-        return self.normalization
-
-    @property
     def input_size(self) -> tuple[int, int]:
         """Network input (width, height) in pixels."""
         w, h = self.model.cfg.input_size
