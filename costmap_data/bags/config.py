@@ -6,10 +6,13 @@ import os
 from enum import Enum
 from pathlib import Path
 
-from pydantic import Field, field_validator
+from pydantic import Field, field_validator, model_validator
 
 from costmap_data.config import StageConfig
 from costmap_data.errors import ConfigError
+
+ABSOLUTE_S = 1e9
+"""A window bound from this many seconds on (2001-09-09) is an absolute UNIX time, below it relative to the log."""
 
 
 class ImageCheck(str, Enum):
@@ -53,6 +56,11 @@ class BagReadConfig(StageConfig):
         "'auto' = ros1_noetic for ROS1, ros2_humble for ROS2.",
     )
     topics: TopicRoles = Field(default_factory=lambda: TopicRoles(), description="Topic-role overrides.")
+    include_topics: list[str] = Field(
+        default_factory=list, description="Only topics matching one of these globs (fnmatch, e.g. '/left_camera/*') "
+        "are auto-detected for a role; empty: every topic. An explicit role override is always used.")
+    exclude_topics: list[str] = Field(
+        default_factory=list, description="Topics matching one of these globs are never auto-detected for a role.")
 
     @field_validator("typestore")
     @classmethod
@@ -78,6 +86,41 @@ class ExtractConfig(BagReadConfig):
     max_shard_bytes: int = Field(
         1 << 30, gt=0, description="Upper bound on the bytes of one frames-*.h5 shard."
     )
+    start: float | None = Field(
+        None, description="Keep messages logged from this time on: seconds after the log's first message, or an "
+        f"absolute UNIX time in seconds (values >= {ABSOLUTE_S:.0e}). None: from the start.")
+    end: float | None = Field(None, description="Keep messages logged up to this time (same units as start).")
+
+    @model_validator(mode="after")
+    def _window(self) -> ExtractConfig:
+        s, e = self.start, self.end
+        if s is not None and e is not None and (s >= ABSOLUTE_S) == (e >= ABSOLUTE_S) and e <= s:
+            raise ValueError(f"end {e} must be after start {s}")
+        if any(v is not None and v < 0 for v in (s, e)):
+            raise ValueError("start and end must not be negative")
+        return self
+
+    def window_ns(self, first_ns: int) -> tuple[int, int] | None:
+        """The kept log-time range ``[lo, hi]`` in ns for a log whose first message is at ``first_ns``; None when
+        no window is set."""
+        if self.start is None and self.end is None:
+            return None
+
+        def ns(value: float | None, default: int) -> int:
+            if value is None:
+                return default
+            return int(round(value * 1e9)) + (0 if value >= ABSOLUTE_S else first_ns)
+
+        return ns(self.start, 0), ns(self.end, 2**63 - 1)
+
+
+def topic_selected(topic: str, include: list[str], exclude: list[str]) -> bool:
+    """Whether ``topic`` passes the include/exclude globs (``fnmatch``; empty ``include`` = everything)."""
+    from fnmatch import fnmatchcase
+
+    if include and not any(fnmatchcase(topic, p) for p in include):
+        return False
+    return not any(fnmatchcase(topic, p) for p in exclude)
 
 
 def default_workers() -> int:

@@ -8,7 +8,7 @@ An override (``--camera-topic`` … or a topic map) must name a topic of the log
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
 from costmap_data.bags.config import TopicRoles
@@ -79,14 +79,21 @@ def _auto(role: str, topics: Mapping[str, TopicMeta], camera: str | None) -> Rol
     return RoleChoice(role, best[0].topic, best[0].msgtype, "auto", tuple(t.topic for t in best))
 
 
-def choose_roles(topics: Mapping[str, TopicMeta], overrides: TopicRoles, *, label: str = "") -> dict[str, RoleChoice]:
-    """Role -> :class:`RoleChoice` for a log with ``topics``; raises :class:`TopicRoleError` for a bad override."""
+def choose_roles(topics: Mapping[str, TopicMeta], overrides: TopicRoles, *, label: str = "",
+                 include: Sequence[str] = (), exclude: Sequence[str] = ()) -> dict[str, RoleChoice]:
+    """Role -> :class:`RoleChoice` for a log with ``topics``; raises :class:`TopicRoleError` for a bad override.
+
+    Auto-detection only considers topics passing the ``include``/``exclude`` globs; an override is always used.
+    """
+    from costmap_data.bags.config import topic_selected
+
+    pool = {k: v for k, v in topics.items() if topic_selected(k, list(include), list(exclude))}
     out: dict[str, RoleChoice] = {}
     for role in ROLES:
         wanted = getattr(overrides, role)
         if wanted is None:
             camera = out["camera"].topic if "camera" in out else None
-            out[role] = _auto(role, topics, camera)
+            out[role] = _auto(role, pool, camera)
             continue
         meta = topics.get(wanted)
         if meta is None:

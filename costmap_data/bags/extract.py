@@ -143,6 +143,7 @@ class _Tally:
     lost: Counter[str] = field(default_factory=Counter)  # in damaged chunks (the reader's ``damage``)
     undecodable: Counter[str] = field(default_factory=Counter)
     first_error: dict[str, str] = field(default_factory=dict)
+    outside: Counter[str] = field(default_factory=Counter)  # outside the --start/--end window
 
 
 @dataclass
@@ -170,14 +171,15 @@ def _extract_into(source: BagSource, out: Path, config: ExtractConfig, progress:
     hashing = hasher.submit(lambda: [InputRecord.of(p) for p in source.paths])
     hasher.shutdown(wait=False)
     with open_bag(source, config.typestore) as reader:
-        roles = choose_roles(reader.topics, config.topics, label=source.label)
+        roles = choose_roles(reader.topics, config.topics, label=source.label, include=config.include_topics,
+                             exclude=config.exclude_topics)
         sink = _frame_sink(roles["camera"], out, config, hashing)
         collectors = {
             c.topic: Collector(role, c.topic, c.msgtype, config.use_log_time, reader.topics[c.topic].count)
             for role in SERIES_ROLES if (c := roles[role]).topic is not None and c.msgtype is not None
         }
         try:
-            tally = _read(reader, source.run_id, sink, collectors, progress)
+            tally = _read(reader, source.run_id, sink, collectors, progress, config)
             for damaged in reader.damage:
                 tally.lost.update(damaged.messages)
             if sink is not None:
@@ -223,7 +225,8 @@ def _frame_sink(cam: Any, out: Path, config: ExtractConfig, hashing: Future[Any]
                      threads=min(4, os.cpu_count() or 1) if heavy else 1, ready=hashing.done)
 
 
-def _read(reader: Any, run_id: str, sink: Any, collectors: dict[str, Any], progress: ProgressFn | None) -> _Tally:
+def _read(reader: Any, run_id: str, sink: Any, collectors: dict[str, Any], progress: ProgressFn | None,
+          config: ExtractConfig | None = None) -> _Tally:
     """Feed every message of the role topics to the frame sink or its series collector.
 
     CompressedImage and Imu messages of the standard layout are read straight from their bytes (no generic
@@ -238,11 +241,17 @@ def _read(reader: Any, run_id: str, sink: Any, collectors: dict[str, Any], progr
     total = sum(reader.topics[t].count for t in wanted)
     fast_camera = sink is not None and sink.msgtype == COMPRESSED
     done = 0
+    window: tuple[int, int] | None = None
     for msg in reader.messages(wanted) if wanted else ():
         tally.read[msg.topic] += 1
         done += 1
         if progress is not None and done % 256 == 0:
             progress(run_id, done, total)
+        if config is not None and (config.start is not None or config.end is not None):
+            window = window or config.window_ns(msg.log_time_ns)  # relative bounds count from the first message
+            if window is not None and not window[0] <= msg.log_time_ns <= window[1]:
+                tally.outside[msg.topic] += 1
+                continue
         to_sink = sink is not None and msg.topic == sink.topic
         if to_sink and fast_camera:
             view = _try(parse_compressed, msg.data, reader.is_ros1)
@@ -322,6 +331,8 @@ def _summarise(topics: dict[str, Any], roles: dict[str, Any], sink: Any, collect
                 out.groups[col.role], out.group_attrs[col.role] = arrays, attrs
                 out.stamps.extend([int(arrays["stamp_ns"][0]), int(arrays["stamp_ns"][-1])])
         read, lost = tally.read[topic], tally.lost[topic]
+        if tally.outside[topic]:
+            reasons["outside_window"] = tally.outside[topic]
         if lost:
             reasons["damaged_chunk"] = lost
         if meta.count > read + lost:

@@ -83,7 +83,8 @@ def bag_info(
     ``progress(done, total)`` is called every few thousand messages.
     """
     with open_bag(source, config.typestore) as reader:
-        choices = choose_roles(reader.topics, config.topics, label=source.label)
+        choices = choose_roles(reader.topics, config.topics, label=source.label, include=config.include_topics,
+                               exclude=config.exclude_topics)
         total = sum(t.count for t in reader.topics.values())
         times: dict[str, list[int]] = {name: [] for name in reader.topics}
         done = 0

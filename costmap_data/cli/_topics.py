@@ -20,6 +20,16 @@ GpsTopic = Annotated[str | None, typer.Option("--gps-topic", help=ROLE_HELP.form
 OdomTopic = Annotated[str | None, typer.Option("--odom-topic", help=ROLE_HELP.format(role="state estimate"))]
 ChassisTopic = Annotated[str | None, typer.Option("--chassis-topic", help=ROLE_HELP.format(role="chassis"))]
 TopicMap = Annotated[Path | None, typer.Option("--topic-map", help="YAML file {role: topic} of overrides.")]
+IncludeTopics = Annotated[str | None, typer.Option(
+    "--topics", help="Comma-separated topic globs: only these are auto-detected for a role, e.g. "
+    "'/left_camera/*,/imu/*' (like rosbag filter). [dim]\\[default: every topic][/dim]")]
+ExcludeTopics = Annotated[str | None, typer.Option(
+    "--exclude-topics", help="Comma-separated topic globs never auto-detected for a role, e.g. '*/thumbnail*'.")]
+
+
+def globs(text: str | None) -> list[str] | None:
+    """``--topics a,b`` -> ``["a", "b"]``; None when not given (the config's value stays)."""
+    return None if text is None else [g.strip() for g in text.split(",") if g.strip()]
 
 
 def topic_roles(config_topics: Any, topic_map: Path | None, **flags: str | None) -> Any:

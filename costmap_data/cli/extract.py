@@ -11,11 +11,14 @@ from costmap_data.cli._topics import (
     CameraInfoTopic,
     CameraTopic,
     ChassisTopic,
+    ExcludeTopics,
     GpsTopic,
     ImuTopic,
+    IncludeTopics,
     OdomTopic,
     OptionalTypestore,
     TopicMap,
+    globs,
     topic_roles,
 )
 from costmap_data.cli.common import command
@@ -46,6 +49,14 @@ def register(app: typer.Typer) -> None:
         odom_topic: OdomTopic = None,
         chassis_topic: ChassisTopic = None,
         topic_map: TopicMap = None,
+        include_topics: IncludeTopics = None,
+        exclude_topics: ExcludeTopics = None,
+        start: float | None = typer.Option(
+            None, "--start", help="Keep messages from this time: seconds after the log's first message, or an "
+            "absolute UNIX time in seconds (>= 1e9). [dim]\\[default: the log's start][/dim]"),
+        end: float | None = typer.Option(
+            None, "--end", help="Keep messages up to this time (units as --start). [dim]\\[default: the log's "
+            "end][/dim]"),
         keep_going: bool = typer.Option(
             False, "--keep-going",
             help="Exit 0 even if some logs failed. Without it every log is still tried and the good ones are "
@@ -70,7 +81,8 @@ def register(app: typer.Typer) -> None:
         roles = topic_roles(base.get("topics"), topic_map, camera=camera_topic, camera_info=camera_info_topic,
                             imu=imu_topic, gps=gps_topic, odom=odom_topic, chassis=chassis_topic)
         config = build_config(ExtractConfig, config_file, typestore=typestore, use_log_time=use_log_time,
-                              image_check=image_check, topics=roles.model_dump())
+                              image_check=image_check, topics=roles.model_dump(), start=start, end=end,
+                              include_topics=globs(include_topics), exclude_topics=globs(exclude_topics))
         n_workers = default_workers() if workers is None else workers
         if n_workers < 1:
             raise ConfigError(f"--workers must be at least 1, got {n_workers}")

@@ -12,11 +12,14 @@ from costmap_data.cli._topics import (
     CameraInfoTopic,
     CameraTopic,
     ChassisTopic,
+    ExcludeTopics,
     GpsTopic,
     ImuTopic,
+    IncludeTopics,
     OdomTopic,
     TopicMap,
     Typestore,
+    globs,
     topic_roles,
 )
 from costmap_data.cli.common import command
@@ -46,6 +49,8 @@ def register(app: typer.Typer) -> None:
         odom_topic: OdomTopic = None,
         chassis_topic: ChassisTopic = None,
         topic_map: TopicMap = None,
+        include_topics: IncludeTopics = None,
+        exclude_topics: ExcludeTopics = None,
         gap_factor: float = typer.Option(5.0, "--gap-factor", help="A gap is a pause > this many median periods."),
         quiet: Quiet = False,
     ) -> None:
@@ -66,7 +71,8 @@ def register(app: typer.Typer) -> None:
         roles = topic_roles(None, topic_map, camera=camera_topic, camera_info=camera_info_topic,
                             imu=imu_topic, gps=gps_topic, odom=odom_topic, chassis=chassis_topic)
         config = build_config(InfoConfig, None, typestore=typestore, gap_factor=gap_factor,
-                              topics=roles.model_dump())
+                              topics=roles.model_dump(), include_topics=globs(include_topics),
+                              exclude_topics=globs(exclude_topics))
         sources = discover(bags)
         infos: list[BagInfo] = []
         failed: dict[str, str] = {}

@@ -66,7 +66,8 @@ def synth_command(
 
     cfg = build_config(
         SynthConfig, config, runs=runs, duration_s=duration, camera_hz=camera_hz, format=fmt, seed=seed,
-        track=track, tracks=tracks, image_size=parse_size(image_size, "--image-size") if image_size else None, workers=workers,
+        track=track, tracks=tracks, image_size=parse_size(image_size, "--image-size") if image_size else None,
+        workers=workers,
         camera_offset_ms=camera_offset_ms, jpeg_quality=jpeg_quality,
     )
     columns = (TextColumn("{task.description:<24}"), TextColumn("{task.fields[phase]:<8}"), BarColumn(),
