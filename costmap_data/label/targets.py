@@ -89,6 +89,7 @@ class TargetBuilder:
         self._rays32 = np.ascontiguousarray(self._rays_cam.reshape(oh, ow, 3).astype(np.float32))
         self._far = np.full((oh, ow, 2), -1e6, np.float32)  # sample point of unseen pixels (outside the raster)
         self._white = np.full((oh, ow), WHITE, np.float32)
+        self._img_H_base: np.ndarray | None = None
 
     def _known(self, coords: np.ndarray) -> np.ndarray:
         """(H, W) uint8 {0, 1}: raster sample points ``coords`` (H, W, 2) (col, row) float32 whose bilinear
@@ -167,8 +168,9 @@ class TargetBuilder:
         """
         k = self.input_camera.K
         camera_T_map = invert_se3(map_T_base @ self.rig.base_T_camera)
-        camera_T_base = invert_se3(self.rig.base_T_camera)
-        return homography_img_H_map(k, camera_T_map), homography_img_H_map(k, camera_T_base)
+        if self._img_H_base is None:  # the same for every pose: computed once
+            self._img_H_base = homography_img_H_map(k, invert_se3(self.rig.base_T_camera))
+        return homography_img_H_map(k, camera_T_map), self._img_H_base.copy()
 
     def build(self, map_T_base: np.ndarray) -> FrameTargets:
         """All targets of one frame for the pose ``map_T_base`` (4, 4)."""
