@@ -20,9 +20,7 @@ from __future__ import annotations
 
 import contextlib
 import csv
-import hashlib
 import math
-import os
 import time
 import warnings
 from collections.abc import Callable, Iterator
@@ -50,6 +48,15 @@ from costmap_data.train.checkpoint import (
 )
 from costmap_data.train.config import ResolvedTrainConfig, Schedule, TrainConfig
 from costmap_data.train.data import LabeledDataset, Split, read_manifest, seed_worker
+from costmap_data.train.distributed import (
+    DistInfo,
+    all_mean,
+    all_sum,
+    cpu_threads,
+    dist_from_env,
+    param_digest,
+    train_device,
+)
 from costmap_data.train.models import NetConfig, build_model, net_config
 
 METRICS = "metrics.csv"
@@ -154,73 +161,6 @@ class StepBatchSampler(Sampler[list[tuple[int, int]]]):
         return self.total_steps - self.start_step
 
 
-# ------------------------------------------------------------------------------------------- distributed
-@dataclass(frozen=True)
-class DistInfo:
-    rank: int = 0
-    world_size: int = 1
-    local_rank: int = 0
-
-    @property
-    def main(self) -> bool:
-        return self.rank == 0
-
-
-def dist_from_env() -> DistInfo:
-    """Rank and world size from torchrun's environment (``RANK``, ``WORLD_SIZE``, ``LOCAL_RANK``)."""
-    if "RANK" in os.environ and int(os.environ.get("WORLD_SIZE", "1")) > 1:
-        return DistInfo(int(os.environ["RANK"]), int(os.environ["WORLD_SIZE"]), int(os.environ.get("LOCAL_RANK", 0)))
-    return DistInfo()
-
-
-def cpu_threads(workers: int) -> int:
-    """Torch threads per training process on a CPU: the cores this process may use, shared among the processes
-    of this machine (torchrun's ``LOCAL_WORLD_SIZE``), minus one per loading worker, at least 1.
-
-    Oversubscribing hurts badly: measured on a busy 2-core machine, 2 threads took 40 s where 1 took 17 s.
-    """
-    try:
-        cores = len(os.sched_getaffinity(0))
-    except AttributeError:  # not on Linux
-        cores = os.cpu_count() or 1
-    local = max(1, int(os.environ.get("LOCAL_WORLD_SIZE", "1")))
-    return max(1, cores // local - workers)
-
-
-def _device(cfg: TrainConfig, dist: DistInfo) -> torch.device:
-    """The package's device resolver (:func:`costmap_data.inference.resolve_device`); CUDA: this rank's GPU."""
-    from costmap_data.inference import resolve_device
-
-    if resolve_device(cfg.device.value) == "cuda":
-        return torch.device("cuda", dist.local_rank)
-    return torch.device("cpu")
-
-
-def _all_mean(values: list[float], dist: DistInfo, device: torch.device) -> list[float]:
-    if dist.world_size == 1:
-        return values
-    t = torch.tensor(values, dtype=torch.float64, device=device)
-    torch.distributed.all_reduce(t)
-    return (t / dist.world_size).tolist()
-
-
-def _all_sum(values: list[float], dist: DistInfo, device: torch.device) -> list[float]:
-    if dist.world_size == 1:
-        return values
-    t = torch.tensor(values, dtype=torch.float64, device=device)
-    torch.distributed.all_reduce(t)
-    return t.tolist()
-
-
-def param_digest(model: torch.nn.Module) -> str:
-    """sha256 over the parameters' bytes in state-dict order."""
-    h = hashlib.sha256()
-    for name, t in model.state_dict().items():
-        h.update(name.encode())
-        h.update(t.detach().cpu().contiguous().numpy().tobytes())
-    return h.hexdigest()
-
-
 # ------------------------------------------------------------------------------------------- run files
 class _Metrics:
     """Append-only metrics.csv (rank 0); on resume, rows after the checkpoint's step are dropped first."""
@@ -265,7 +205,7 @@ def _validate(model: torch.nn.Module, ds: LabeledDataset, cfg: ResolvedTrainConf
             lsum += float(((pred - tgt).abs() * (lm > 0)).sum())
             lcnt += float((lm > 0).sum())
     model.train(was_training)
-    err, cnt, lsum, lcnt = _all_sum([err, cnt, lsum, lcnt], dist, device)
+    err, cnt, lsum, lcnt = all_sum([err, cnt, lsum, lcnt], dist, device)
     return (1.0 - err / cnt if cnt else float("nan")), (lsum / lcnt if lcnt else float("nan"))
 
 
@@ -315,7 +255,7 @@ def train(data_dir: Path, run_dir: Path, config: TrainConfig, *, resume: bool = 
     cfg = config.resolved()
     run_dir = Path(run_dir)
     dist = dist_from_env()
-    device = _device(cfg, dist)
+    device = train_device(cfg, dist)
     threads = cfg.threads or (cpu_threads(cfg.workers) if device.type == "cpu" else None)
     if threads:
         torch.set_num_threads(threads)
@@ -416,7 +356,7 @@ class _Run:
         lm = batch["loss_mask"].to(self.device, non_blocking=True)
         pred = self.ddp(x)  # (B, 1, 128, 160)
         loss = masked_l1(pred, tgt, lm)
-        (self.loss_v,) = _all_mean([float(loss.detach())], self.dist, self.device)
+        (self.loss_v,) = all_mean([float(loss.detach())], self.dist, self.device)
         if not math.isfinite(self.loss_v):
             kept = (f"checkpoints/last.pt (step {self.saved_step}) was left as it was, the last good one"
                     if self.saved_step is not None else "no checkpoint had been written yet")

@@ -11,7 +11,7 @@ import pytest
 import torch
 
 from costmap_data.errors import ConfigError, TrainError
-from costmap_data.train import loop
+from costmap_data.train import distributed, loop
 from costmap_data.train.checkpoint import load_checkpoint
 from costmap_data.train.config import Schedule, TrainConfig
 from costmap_data.train.loop import StepBatchSampler, learning_rate, masked_l1, score_sums, train
@@ -179,14 +179,14 @@ def test_preset_defaults_are_resolved_and_explicit_values_win() -> None:
 
 
 def test_default_cpu_threads_leave_cores_to_the_loaders(monkeypatch: pytest.MonkeyPatch) -> None:
-    monkeypatch.setattr(loop.os, "sched_getaffinity", lambda _pid: set(range(8)), raising=False)
+    monkeypatch.setattr(distributed.os, "sched_getaffinity", lambda _pid: set(range(8)), raising=False)
     monkeypatch.delenv("LOCAL_WORLD_SIZE", raising=False)
-    assert loop.cpu_threads(2) == 6 and loop.cpu_threads(0) == 8
+    assert distributed.cpu_threads(2) == 6 and loop.cpu_threads(0) == 8
     monkeypatch.setenv("LOCAL_WORLD_SIZE", "4")  # 4 torchrun processes on this machine
-    assert loop.cpu_threads(1) == 1 and loop.cpu_threads(3) == 1
-    monkeypatch.setattr(loop.os, "sched_getaffinity", lambda _pid: {0, 1}, raising=False)
+    assert distributed.cpu_threads(1) == 1 and loop.cpu_threads(3) == 1
+    monkeypatch.setattr(distributed.os, "sched_getaffinity", lambda _pid: {0, 1}, raising=False)
     monkeypatch.delenv("LOCAL_WORLD_SIZE")
-    assert loop.cpu_threads(2) == 1  # a 2-core machine with 2 workers: 1 compute thread
+    assert distributed.cpu_threads(2) == 1  # a 2-core machine with 2 workers: 1 compute thread
 
 
 def test_best_checkpoint_is_chosen_on_val_not_test(labeled_data: Path, tmp_path: Path) -> None:
