@@ -34,7 +34,7 @@ DATASET_ATTRS = frozenset({"blake3", "sha256", "nbytes"})
 
 @dataclass(frozen=True)
 class InputRecord:
-    """One input a shard was made from: its path (as given), sha256 of its content and its size in bytes.
+    """One input a shard was made from: its absolute path, sha256 of its content and its size in bytes.
 
     For a folder input (a rosbag2 directory) ``sha256`` is :func:`costmap_data.io.sha256_tree` and ``size`` the
     sum of its files' sizes.
@@ -57,7 +57,9 @@ class InputRecord:
             files = [f for f in p.rglob("*") if f.is_file()]
             size = sum(f.stat().st_size for f in files)
             mtime = max((f.stat().st_mtime_ns for f in files), default=0)
-        return cls(str(path), _hash_cached(str(p.resolve()), size, mtime), size)
+        # recorded absolute: a path relative to the writer's working directory means nothing anywhere else
+        # (label records inputs inside DATA relative to DATA instead: costmap_data/paths.py)
+        return cls(p.absolute().as_posix(), _hash_cached(str(p.resolve()), size, mtime), size)
 
 
 @lru_cache(maxsize=256)
