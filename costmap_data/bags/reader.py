@@ -233,7 +233,12 @@ def _open_rosbags(source: BagSource, typestore: str, stack: ExitStack) -> BagRea
         raise BagReadError("the file is empty (0 bytes)", path=source.root,
                            hint="the recording never started or was not copied; copy it again")
     reader = AnyReader(paths, default_typestore=default)
-    stack.enter_context(reader)
+    try:
+        stack.enter_context(reader)
+    except Exception as err:
+        if not (is_ros1 and len(paths) == 1 and _index_trouble(err)):
+            raise
+        return _open_scanned(source, paths[0], default, err)
     topics: dict[str, TopicMeta] = {}
     for conn in reader.connections:
         prev = topics.get(conn.topic)
@@ -271,6 +276,55 @@ def _open_rosbags(source: BagSource, typestore: str, stack: ExitStack) -> BagRea
     if any(p.name.endswith(".zstd") for p in source.paths):
         warnings.append("storage files are zstd-compressed per file: decompressed to a temporary folder to read")
     return BagReader(source, dict(sorted(topics.items())), is_ros1, iterate, decode, warnings, damage)
+
+
+def _index_trouble(err: BaseException) -> bool:
+    """Whether rosbags refused a ROS1 bag for its index (missing, cut off, damaged) rather than for its content."""
+    low = str(err).lower()
+    if any(k in low for k in ("magic is invalid", "seems to be empty", "hash mismatch", "encryption", "version")):
+        return False
+    return isinstance(err, _PARSE_ERRORS) or "index" in low or "header could not be read" in low or \
+        "not indexed" in low or "unexpected" in low or "could not be" in low
+
+
+def _open_scanned(source: BagSource, path: Path, default: Any, why: BaseException) -> BagReader:
+    """A ROS1 bag whose index cannot be used, read by walking its records (:mod:`costmap_data.bags.ros1scan`)."""
+    from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+
+    from costmap_data.bags.ros1scan import scan_ros1
+
+    try:
+        bag = scan_ros1(path)
+    except (OSError, ValueError):
+        raise why from None
+    if not bag.index:  # not one whole chunk: the original error says it best (truncated / index damaged)
+        raise why
+    own = get_typestore(Stores.EMPTY)
+    for conn in bag.connections.values():
+        if conn.msgdef and conn.msgtype not in own.fielddefs:
+            try:
+                own.register(get_types_from_msg(conn.msgdef, conn.msgtype))
+            except Exception:  # noqa: BLE001, S112 - a damaged definition: the default type store decodes it
+                continue
+    counts = bag.counts()
+    topics: dict[str, TopicMeta] = {}
+    for cid, conn in sorted(bag.connections.items()):
+        prev = topics.get(conn.topic)
+        topics[conn.topic] = TopicMeta(conn.topic, conn.msgtype, counts[cid] + (prev.count if prev else 0))
+
+    def iterate(wanted: Collection[str] | None) -> Iterator[RawMessage]:
+        ids = {cid: c for cid, c in bag.connections.items() if wanted is None or c.topic in wanted}
+        for cid, stamp, data in bag.messages(ids):
+            yield RawMessage(ids[cid].topic, ids[cid].msgtype, stamp, data)
+
+    def decode(data: bytes | memoryview, msgtype: str) -> Any:
+        return (own if msgtype in own.fielddefs else default).deserialize_ros1(data, msgtype)
+
+    text = " ".join(str(a) for a in why.args) if why.args else type(why).__name__
+    note = (f"the bag's index is missing or damaged ({text}): read by walking its records, as `rosbag reindex` "
+            f"does ({len(bag.chunks)} chunk(s), {len(bag.index)} message(s) found)")
+    return BagReader(source, dict(sorted(topics.items())), True, iterate, decode,
+                     [*([source.note] if source.note else []), note], bag.damage)
 
 
 def _ros2_name(name: str) -> str:

@@ -32,15 +32,21 @@ class Damage:
     error: str
 
     def to_dict(self) -> dict[str, Any]:
-        """JSON form for the extract report."""
-        return {"file": self.path, "byte_range": list(self.byte_range), "time_range_ns": list(self.time_range_ns),
+        """JSON form for the extract report (``time_range_ns`` null and ``messages`` empty when unknown)."""
+        known = bool(self.messages)
+        return {"file": self.path, "byte_range": list(self.byte_range),
+                "time_range_ns": list(self.time_range_ns) if known else None,
                 "messages": dict(sorted(self.messages.items())), "error": self.error}
 
     def describe(self) -> str:
         """One line for a warning."""
+        where = f"bytes {self.byte_range[0]}-{self.byte_range[1]} of {self.path}"
+        if not self.messages:  # found by walking the file: what the part held is not known
+            return f"an unreadable part at {where} was skipped (its messages are lost, how many is unknown): " \
+                   f"{self.error}"
         n = sum(self.messages.values())
-        return (f"{n} message(s) lost in a damaged chunk at bytes {self.byte_range[0]}-{self.byte_range[1]} "
-                f"(log time {self.time_range_ns[0]}..{self.time_range_ns[1]} ns) of {self.path}: {self.error}")
+        return (f"{n} message(s) lost in a damaged chunk at {where} "
+                f"(log time {self.time_range_ns[0]}..{self.time_range_ns[1]} ns): {self.error}")
 
 
 def _error_text(err: BaseException) -> str:

@@ -1,5 +1,6 @@
 """Run extract over a corpus of damaged copies and classify every outcome (used by the tests and for the
-reliability table in BENCHMARKS.md: ``python -m tests.reliability.corpus N`` prints it for N seeds per place)."""
+reliability table in BENCHMARKS.md: ``python -m tests.reliability.corpus N [WxH]`` prints it for N seeds per
+place, camera images of WxH pixels)."""
 
 from __future__ import annotations
 
@@ -110,9 +111,10 @@ if __name__ == "__main__":  # pragma: no cover - produces the BENCHMARKS.md tabl
     from tests.reliability.damage import extract_clean, make_logs
 
     seeds = int(sys.argv[1]) if len(sys.argv) > 1 else 3
+    size = tuple(int(v) for v in sys.argv[2].split("x")) if len(sys.argv) > 2 else (96, 64)
     with tempfile.TemporaryDirectory() as tmp:
         root = Path(tmp)
-        logs = make_logs(root / "logs")
+        logs = make_logs(root / "logs", (size[0], size[1]))
         ref = extract_clean(logs, root / "clean")
         tallies = run_corpus(logs, ref, root / "corpus", cases(tuple(logs), seeds))
         print(table(tallies))

@@ -17,13 +17,13 @@ import numpy as np
 CHUNK_BYTES = 8 << 10
 
 
-def make_logs(root: Path) -> dict[str, Path]:
+def make_logs(root: Path, image_size: tuple[int, int] = (96, 64)) -> dict[str, Path]:
     """``{"ros1": .bag, "ros2": folder, "mcap": folder}``: one tiny synth run per format under ``root``."""
     from costmap_data.sim.synth import SynthConfig, synth
 
     out: dict[str, Path] = {}
     for fmt in ("ros1", "ros2", "mcap"):
-        result = synth(root / fmt, SynthConfig(runs=1, duration_s=3.0, camera_hz=8.0, image_size=(96, 64),
+        result = synth(root / fmt, SynthConfig(runs=1, duration_s=3.0, camera_hz=8.0, image_size=image_size,
                                                workers=1, format=fmt))
         out[fmt] = root / fmt / result.runs[0].bag
     out["ros1"] = rechunk(out["ros1"], root / "ros1-chunked" / "log.bag")

@@ -49,9 +49,9 @@ def test_damaged_ros1_chunk_costs_only_its_messages(tiny_logs: dict[str, Path], 
 @pytest.mark.parametrize("workers", [1, 2])
 def test_good_log_beside_a_raising_one_is_extracted(tiny_logs: dict[str, Path], tmp_path: Path,
                                                     workers: int) -> None:
-    """A log whose reading fails (index damaged) fails alone, for every worker count."""
+    """A log whose reading fails (cut off before its first whole chunk) fails alone, for every worker count."""
     inputs = tmp_path / "in"
-    damage(tiny_logs["ros1"], Case("ros1", "zero_index", 0.0, 64, 1), inputs)
+    damage(tiny_logs["ros1"], Case("ros1", "truncate", 0.02, 0, 0), inputs)
     (inputs / "good.bag").write_bytes(tiny_logs["ros1"].read_bytes())
     result = extract([inputs], tmp_path / "out", ExtractConfig(), workers=workers)
     status = {r.run_id: r.status for r in result.runs}
@@ -82,3 +82,23 @@ def test_unexpected_exception_fails_that_log_only(tiny_logs: dict[str, Path], tm
     assert "unexpected AssertionError: boom inside a library" in result.failed["a"]
     assert not list((tmp_path / "out" / "raw").glob(".*"))  # no temporary left behind
     assert not (tmp_path / "out" / "raw" / "a").exists()
+
+
+@pytest.mark.parametrize("kind", ["truncate", "zero_index"])
+def test_ros1_without_a_usable_index_is_read_by_walking_its_chunks(tiny_logs: dict[str, Path],
+                                                                    clean: dict[str, Clean], tmp_path: Path,
+                                                                    kind: str) -> None:
+    """A bag cut off half-way (no index at its end) or with a zeroed index: every whole chunk is still read."""
+    log = damage(tiny_logs["ros1"], Case("ros1", kind, 0.5, 64, 0), tmp_path / "in")
+    run = extract([log], tmp_path / "out", ExtractConfig(), workers=1).runs[0]
+    assert run.status == "done", run.error
+    report = json.loads((Path(run.out_dir) / "extract_report.json").read_text())
+    assert any("read by walking its records" in w for w in report["warnings"])
+    kept = frame_digests(Path(run.out_dir))
+    assert set(kept) <= clean["ros1"].frames
+    if kind == "truncate":
+        assert 0.3 * len(clean["ros1"].frames) < len(kept) < 0.6 * len(clean["ros1"].frames)
+        [tail] = report["damaged"]
+        assert tail["byte_range"][1] == log.stat().st_size and "runs past the end" in tail["error"]
+    else:
+        assert len(kept) == len(clean["ros1"].frames)
