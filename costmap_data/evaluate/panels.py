@@ -12,7 +12,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -31,19 +31,23 @@ from costmap_data.evaluate.figures import (
 )
 
 if TYPE_CHECKING:
+    from costmap_data.evaluate.ablation import Sensitivity
+    from costmap_data.evaluate.scoring import ScoredFrame
+    from costmap_data.geometry.reproject import Reprojector
+    from costmap_data.inference import Predictor
     from costmap_data.label.dataset import LabeledFrame
 
 ROW_HEIGHT = 256
 
 
-def _frame(ref: Any) -> LabeledFrame:
+def _frame(ref: ScoredFrame) -> LabeledFrame:
     from costmap_data.label.dataset import open_labeled
 
     with open_labeled(ref.path) as shard:
         return shard.frame(ref.index)
 
 
-def _input_panel(predictor: Any, d: LabeledFrame) -> np.ndarray:
+def _input_panel(predictor: Predictor, d: LabeledFrame) -> np.ndarray:
     import cv2
 
     img = predictor.decode([d.image])[0]
@@ -51,7 +55,7 @@ def _input_panel(predictor: Any, d: LabeledFrame) -> np.ndarray:
     return cv2.resize(img, (int(round(img.shape[1] * scale)), ROW_HEIGHT), interpolation=cv2.INTER_AREA)
 
 
-def frame_grid(path: Path, predictor: Any, picks: Mapping[str, Any], reprojector: Any) -> Path:
+def frame_grid(path: Path, predictor: Predictor, picks: Mapping[str, ScoredFrame], reprojector: Reprojector) -> Path:
     """Input | truth | prediction | error rows for the picked frames (e.g. best, median, worst)."""
     rows = []
     t = predictor.target
@@ -76,13 +80,13 @@ def frame_grid(path: Path, predictor: Any, picks: Mapping[str, Any], reprojector
 TARGET_NAMES = {"topdown": "top-down", "imageplane": "image-plane"}
 
 
-def _metres_per_px(reprojector: Any, panel: np.ndarray) -> float:
+def _metres_per_px(reprojector: Reprojector, panel: np.ndarray) -> float:
     """Metres per pixel of a top-down panel drawn from the reprojector's grid at the panel's size."""
     grid = reprojector.grid
     return float(grid.resolution) * grid.height / panel.shape[0]
 
 
-def reprojection_figure(path: Path, predictor: Any, ref: Any, reprojector: Any) -> Path:
+def reprojection_figure(path: Path, predictor: Predictor, ref: ScoredFrame, reprojector: Reprojector) -> Path:
     """The paper's reprojection comparison for one frame."""
     d = _frame(ref)
     pred = predictor.predict_encoded([d.image])[0]
@@ -105,7 +109,8 @@ def reprojection_figure(path: Path, predictor: Any, ref: Any, reprojector: Any) 
     return save_png(path, np.hstack([strip, cost_bar(strip.shape[0])]))
 
 
-def ablation_figure(path: Path, predictor: Any, encoded: np.ndarray, sensitivities: Sequence[Any]) -> Path:
+def ablation_figure(path: Path, predictor: Predictor, encoded: np.ndarray,
+                    sensitivities: Sequence[Sensitivity]) -> Path:
     """Sensitivity maps of one frame, one panel per box size, over the network's input image."""
     import cv2
 
