@@ -86,6 +86,9 @@ class ExtractConfig(BagReadConfig):
     max_shard_bytes: int = Field(
         1 << 30, gt=0, description="Upper bound on the bytes of one frames-*.h5 shard."
     )
+    cameras: list[str] = Field(
+        default_factory=list, description="More camera topics (or ['all']: every other image topic), each "
+        "extracted to its own frames set raw/<run>/cameras/<name>/; the camera role's topic stays in raw/<run>/.")
     start: float | None = Field(
         None, description="Keep messages logged from this time on: seconds after the log's first message, or an "
         f"absolute UNIX time in seconds (values >= {ABSOLUTE_S:.0e}). None: from the start.")

@@ -117,3 +117,43 @@ def merge_overrides(base: TopicRoles, topic_map: Mapping[str, str], flags: Mappi
     data.update({k: v for k, v in topic_map.items() if v})
     data.update({k: v for k, v in flags.items() if v})
     return TopicRoles.model_validate(data)
+
+
+def camera_folder_names(topics: Sequence[str]) -> dict[str, str]:
+    """``cameras/<name>`` per topic: the first component of the topic (``/right_camera/...`` -> right_camera), or
+    the whole topic made a file name where two cameras share a first component."""
+    import re
+
+    def first(t: str) -> str:
+        return next((p for p in t.split("/") if p), "camera")
+
+    def whole(t: str) -> str:
+        return re.sub(r"[^A-Za-z0-9_.-]+", "_", t.strip("/")) or "camera"
+
+    firsts = [first(t) for t in topics]
+    return {t: f"cameras/{first(t) if firsts.count(first(t)) == 1 else whole(t)}" for t in topics}
+
+
+def extra_cameras(topics: Mapping[str, TopicMeta], config: object, primary: str | None,
+                  label: str = "") -> dict[str, str]:
+    """Topic -> output folder (relative to the run) of every camera beyond the camera role's ``primary``.
+
+    ``config.cameras`` lists topics, or ``["all"]`` for every other image topic; each must be an image topic of the
+    log (:class:`TopicRoleError` otherwise)."""
+    wanted = list(getattr(config, "cameras", []) or [])
+    if not wanted:
+        return {}
+    types = ROLE_TYPES["camera"]
+    if wanted == ["all"]:
+        wanted = sorted(t for t, m in topics.items() if m.msgtype in types)
+    chosen: list[str] = []
+    for topic in wanted:
+        meta = topics.get(topic)
+        if meta is None or meta.msgtype not in types:
+            why = "is not in this log" if meta is None else f"has type {meta.msgtype}, not an image"
+            images = ", ".join(sorted(t for t, m in topics.items() if m.msgtype in types)) or "none"
+            raise TopicRoleError(f"camera topic {topic!r} {why}", path=label or None,
+                                 hint=f"image topics here: {images}")
+        if topic != primary and topic not in chosen:
+            chosen.append(topic)
+    return camera_folder_names(chosen)

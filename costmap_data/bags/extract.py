@@ -32,7 +32,7 @@ from pathlib import Path
 from typing import Any
 
 from costmap_data.bags.config import ExtractConfig
-from costmap_data.bags.detect import choose_roles
+from costmap_data.bags.detect import RoleChoice, choose_roles, extra_cameras
 from costmap_data.bags.discover import BagSource, discover
 from costmap_data.errors import CostmapDataError
 
@@ -174,21 +174,26 @@ def _extract_into(source: BagSource, out: Path, config: ExtractConfig, progress:
         roles = choose_roles(reader.topics, config.topics, label=source.label, include=config.include_topics,
                              exclude=config.exclude_topics)
         sink = _frame_sink(roles["camera"], out, config, hashing)
+        sinks = {sink.topic: sink} if sink is not None else {}
+        for topic, folder in extra_cameras(reader.topics, config, roles["camera"].topic, source.label).items():
+            (out / folder).mkdir(parents=True)
+            sinks[topic] = _frame_sink(RoleChoice("camera", topic, reader.topics[topic].msgtype, "override"),
+                                       out / folder, config, hashing)
         collectors = {
             c.topic: Collector(role, c.topic, c.msgtype, config.use_log_time, reader.topics[c.topic].count)
             for role in SERIES_ROLES if (c := roles[role]).topic is not None and c.msgtype is not None
         }
         try:
-            tally = _read(reader, source.run_id, sink, collectors, progress, config)
+            tally = _read(reader, source.run_id, sinks, collectors, progress, config)
             for damaged in reader.damage:
                 tally.lost.update(damaged.messages)
-            if sink is not None:
-                sink.close()
+            for each in sinks.values():
+                each.close()
         except BaseException:
-            if sink is not None:
-                sink.abort()
+            for each in sinks.values():
+                each.abort()
             raise
-    summary = _summarise(reader.topics, roles, sink, collectors, tally)
+    summary = _summarise(reader.topics, roles, sinks, collectors, tally)
     warnings = [*reader.warnings, *(d.describe() for d in reader.damage), *summary.warnings]
     write_file(out / SERIES, RAW_SERIES, config=config, inputs=hashing.result(), groups=summary.groups,
                group_attrs=summary.group_attrs, attrs={"source": source.label, "run": source.run_id})
@@ -199,6 +204,9 @@ def _extract_into(source: BagSource, out: Path, config: ExtractConfig, progress:
         "time_range_ns": [min(stamps), max(stamps)] if stamps else None,
         "warnings": warnings,
     }
+    if len(sinks) > 1:
+        report["cameras"] = {t: (Path(k.folder).relative_to(out).as_posix() if Path(k.folder) != out else ".")
+                             for t, k in sinks.items()}
     if reader.damage:
         report["damaged"] = [d.to_dict() for d in reader.damage]
     atomic_write_json(out / REPORT, report)
@@ -225,7 +233,7 @@ def _frame_sink(cam: Any, out: Path, config: ExtractConfig, hashing: Future[Any]
                      threads=min(4, os.cpu_count() or 1) if heavy else 1, ready=hashing.done)
 
 
-def _read(reader: Any, run_id: str, sink: Any, collectors: dict[str, Any], progress: ProgressFn | None,
+def _read(reader: Any, run_id: str, sinks: dict[str, Any], collectors: dict[str, Any], progress: ProgressFn | None,
           config: ExtractConfig | None = None) -> _Tally:
     """Feed every message of the role topics to the frame sink or its series collector.
 
@@ -237,9 +245,8 @@ def _read(reader: Any, run_id: str, sink: Any, collectors: dict[str, Any], progr
 
     decode_errors = _decode_errors()
     tally = _Tally()
-    wanted = set(collectors) | ({sink.topic} if sink is not None else set())
+    wanted = set(collectors) | set(sinks)
     total = sum(reader.topics[t].count for t in wanted)
-    fast_camera = sink is not None and sink.msgtype == COMPRESSED
     done = 0
     window: tuple[int, int] | None = None
     for msg in reader.messages(wanted) if wanted else ():
@@ -252,8 +259,9 @@ def _read(reader: Any, run_id: str, sink: Any, collectors: dict[str, Any], progr
             if window is not None and not window[0] <= msg.log_time_ns <= window[1]:
                 tally.outside[msg.topic] += 1
                 continue
-        to_sink = sink is not None and msg.topic == sink.topic
-        if to_sink and fast_camera:
+        sink = sinks.get(msg.topic)
+        to_sink = sink is not None
+        if sink is not None and sink.msgtype == COMPRESSED:
             view = _try(parse_compressed, msg.data, reader.is_ros1)
             if view is not None:
                 sink.add(view, msg.log_time_ns)
@@ -271,7 +279,7 @@ def _read(reader: Any, run_id: str, sink: Any, collectors: dict[str, Any], progr
             tally.undecodable[msg.topic] += 1
             tally.first_error.setdefault(msg.topic, f"{type(err).__name__}: {err}")
             continue
-        if to_sink:
+        if sink is not None:
             sink.add(decoded, msg.log_time_ns)
     if progress is not None:
         progress(run_id, done, max(total, done))
@@ -286,7 +294,7 @@ def _try(parse: Callable[..., Any], *args: Any) -> Any:
         return None
 
 
-def _summarise(topics: dict[str, Any], roles: dict[str, Any], sink: Any, collectors: dict[str, Any],
+def _summarise(topics: dict[str, Any], roles: dict[str, Any], sinks: dict[str, Any], collectors: dict[str, Any],
                tally: _Tally) -> _Summary:
     """Report entries for every topic (``messages == extracted + dropped``), series groups and warnings."""
     out = _Summary()
@@ -294,7 +302,8 @@ def _summarise(topics: dict[str, Any], roles: dict[str, Any], sink: Any, collect
         entry: dict[str, Any] = {"type": meta.msgtype, "messages": meta.count, "extracted": 0, "dropped": 0,
                                  "reasons": {}}
         out.topics[topic] = entry
-        is_camera = sink is not None and topic == sink.topic
+        sink = sinks.get(topic)
+        is_camera = sink is not None
         if not is_camera and topic not in collectors:
             if meta.count:
                 entry["dropped"], entry["reasons"] = meta.count, {"unused_topic": meta.count}
@@ -306,7 +315,7 @@ def _summarise(topics: dict[str, Any], roles: dict[str, Any], sink: Any, collect
                 f"{topic}: {tally.undecodable[topic]} message(s) could not be decoded "
                 f"({tally.first_error[topic]}); pass --typestore matching the log's ROS distribution"
             )
-        if is_camera:
+        if sink is not None:
             reasons.update(sink.dropped)
             entry["extracted"] = sink.kept
             out.stamps.extend([min(sink.stamps), max(sink.stamps)] if sink.stamps else [])

@@ -12,7 +12,9 @@ ROLE_HELP = "Topic for the {role} role (default: auto-detected from the message 
 TYPESTORE_HELP = "Type store for logs without definitions (e.g. ros2_humble, ros1_noetic)."
 Typestore = Annotated[str, typer.Option("--typestore", help=TYPESTORE_HELP)]
 OptionalTypestore = Annotated[str | None, typer.Option("--typestore", help=TYPESTORE_HELP + " Default: the config's.")]
-CameraTopic = Annotated[str | None, typer.Option("--camera-topic", help=ROLE_HELP.format(role="camera"))]
+CameraTopic = Annotated[str | None, typer.Option("--camera-topic", help=ROLE_HELP.format(role="camera")
+                                                 + " extract: several, comma-separated (e.g. /left/image,/right/image"
+                                                 "): the first is the camera role, each gets its own frames set.")]
 CameraInfoTopic = Annotated[str | None, typer.Option(
     "--camera-info-topic", help=ROLE_HELP.format(role="camera_info"))]
 ImuTopic = Annotated[str | None, typer.Option("--imu-topic", help=ROLE_HELP.format(role="IMU"))]

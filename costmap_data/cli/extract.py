@@ -78,10 +78,15 @@ def register(app: typer.Typer) -> None:
         from costmap_data.errors import ConfigError
 
         base = read_config_file(config_file) if config_file else {}
+        cameras = None
+        if camera_topic and "," in camera_topic:  # several cameras: the first is the camera role, one set each
+            camera_topic, *more = [t.strip() for t in camera_topic.split(",") if t.strip()]
+            cameras = more
         roles = topic_roles(base.get("topics"), topic_map, camera=camera_topic, camera_info=camera_info_topic,
                             imu=imu_topic, gps=gps_topic, odom=odom_topic, chassis=chassis_topic)
         config = build_config(ExtractConfig, config_file, typestore=typestore, use_log_time=use_log_time,
                               image_check=image_check, topics=roles.model_dump(), start=start, end=end,
+                              cameras=cameras,
                               include_topics=globs(include_topics), exclude_topics=globs(exclude_topics))
         n_workers = default_workers() if workers is None else workers
         if n_workers < 1:

@@ -64,3 +64,30 @@ def test_extract_topic_filters(tmp_path: Path) -> None:
     res = runner.invoke(app, ["info", "--json", str(syn.path), "--topics", "/imu/*,/left_camera/*"])
     roles = json.loads(res.stdout)["bags"][0]["roles"]
     assert roles["imu"]["topic"] == IMU and roles["camera"]["topic"] == CAMERA and roles["gps"]["topic"] is None
+
+
+def test_extract_two_cameras_one_frames_set_each(tmp_path: Path) -> None:
+    from costmap_data.shards.reader import open_shard
+    from tests.bags.bagfixtures import make_typestore, messages, write_ros1
+
+    store = make_typestore("ros1_noetic")
+    msgs, _ = messages(store)
+    right = "/right_camera/image_color/compressed"
+    msgs += [(right, t + 1_000_000, m) for topic, t, m in msgs if topic == CAMERA]
+    msgs.sort(key=lambda x: x[1])
+    path = tmp_path / "run1.bag"
+    write_ros1(path, msgs, store)
+    data = tmp_path / "DATA"
+    res = runner.invoke(app, ["extract", str(path), "--out", str(data), "--camera-topic", f"{CAMERA},{right}"])
+    assert res.exit_code == 0, res.output
+    run = data / "raw" / "run1"
+    rep = _report(data)
+    assert rep["cameras"] == {CAMERA: ".", right: "cameras/right_camera"}
+    assert rep["topics"][right]["extracted"] == 5 and rep["topics"][CAMERA]["extracted"] == 5
+    with open_shard(run / "frames-00000.h5") as left_set, open_shard(run / "cameras" / "right_camera" /
+                                                                       "frames-00000.h5") as right_set:
+        assert left_set.frames == right_set.frames == 5
+        assert (right_set.read("log_time_ns") - left_set.read("log_time_ns") == 1_000_000).all()
+    res = runner.invoke(app, ["extract", str(path), "--out", str(tmp_path / "D2"), "--camera-topic",
+                              f"{CAMERA},/imu/imu"])
+    assert res.exit_code == 9 and "not an image" in res.output
