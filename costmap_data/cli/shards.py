@@ -144,9 +144,11 @@ def register(app: typer.Typer) -> None:
         """Check every shard against its JSON Schema, frame counts and recorded checksums; exit non-zero listing
         the problems."""
         from costmap_data.errors import ShardError
+        from costmap_data.progress import StageProgress
         from costmap_data.shards.validate import validate_path
 
-        results = validate_path(path, checksums=not no_checksums)
+        with StageProgress(console, "validate", "files", transient=True) as bar:
+            results = validate_path(path, checksums=not no_checksums, progress=bar.callback())
         bad = {k: v for k, v in results.items() if v}
         for name, problems in results.items():
             if problems:

@@ -8,7 +8,7 @@ a file or a whole folder tree (what ``costmap-data shards validate`` runs).
 from __future__ import annotations
 
 import json
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from functools import cache
 from importlib import resources
 from pathlib import Path
@@ -238,10 +238,12 @@ def _in_temporary(path: Path, root: Path) -> bool:
     return any(part.startswith(".") and part.endswith(TMP_SUFFIX) for part in path.relative_to(root).parts)
 
 
-def validate_path(path: Path | str, *, checksums: bool = True) -> dict[str, list[str]]:
+def validate_path(path: Path | str, *, checksums: bool = True,
+                  progress: Callable[[int, int], None] | None = None) -> dict[str, list[str]]:
     """Validate a shard file, or every ``*.h5`` under a folder plus its shard sets. Returns
     ``{file or set: problems}`` with an entry for every file checked (empty list = valid). Leftover temporaries
-    (``.<name>.*.tmp`` files or folders of an interrupted write) are problems too."""
+    (``.<name>.*.tmp`` files or folders of an interrupted write) are problems too. ``progress(done, total)`` is
+    called after each file (re-reading every dataset for its checksum takes a while on a large DATA)."""
     p = Path(path)
     if p.is_file():
         return {str(p): validate_shard(p, checksums=checksums)}
@@ -253,8 +255,10 @@ def validate_path(path: Path | str, *, checksums: bool = True) -> dict[str, list
         results[str(tmp)] = [
             f"{tmp}: leftover temporary of an interrupted write (not a shard); {RERUN} (its next run removes it)"
         ]
-    for f in files:
+    for k, f in enumerate(files):
         results[str(f)] = validate_shard(f, checksums=checksums)
+        if progress is not None:
+            progress(k + 1, len(files))
     for folder in sorted({f.parent for f in files}):
         for pattern in SET_PATTERNS:
             problems = validate_set(folder, pattern)
