@@ -124,7 +124,7 @@ class StageProgress:
 
     def _update_plain(self, key: str, done: int, total: int | None, extra: str) -> None:
         now = time.monotonic()
-        state = self._plain.setdefault(key, {"start": now, "last": 0.0, "finished": 0.0})
+        state = self._plain.setdefault(key, {"start": now, "last": float("-inf"), "finished": 0.0})
         finished = total is not None and done >= total
         if state["finished"] or (not finished and now - state["last"] < self.plain_every_s):
             return
