@@ -101,7 +101,8 @@ def show_command(
     """Write PNG sheets (camera + projected track | image-plane target | top-down target + FOV)."""
     from costmap_data.label.show import show
 
-    result = show(data, out, list(run) if run else None, frames)
+    with StageProgress(console, "show", "sheets", transient=True) as bar:
+        result = show(data, out, list(run) if run else None, frames, progress=bar.update)
     n = sum(len(v) for v in result.sheets.values())
     console.print(f"show: {n} sheet(s) in {out}")
 

@@ -7,6 +7,7 @@ top-down target with the camera's field of view drawn in (orange outline), a leg
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -102,8 +103,10 @@ CENTRE = (0, 255, 0)
 FOV = (0, 140, 255)
 
 
-def show(data_dir: Path, out_dir: Path, runs: list[str] | None = None, frames: int = 4) -> ShowResult:
-    """Write ``frames`` evenly spaced sheets per labelled run (all runs, or ``runs``) into ``out_dir``."""
+def show(data_dir: Path, out_dir: Path, runs: list[str] | None = None, frames: int = 4,
+         progress: Callable[[str, int, int], None] | None = None) -> ShowResult:
+    """Write ``frames`` evenly spaced sheets per labelled run (all runs, or ``runs``) into ``out_dir``;
+    ``progress(run, done, total)`` after each sheet."""
     from costmap_data.io import atomic_path
     from costmap_data.label.dataset import open_labeled
     from costmap_data.paths import recorded_input
@@ -147,4 +150,6 @@ def show(data_dir: Path, out_dir: Path, runs: list[str] | None = None, frames: i
                 ok, buf = cv2.imencode(".png", sheet)
                 tmp.write_bytes(buf.tobytes())
             result.sheets[run].append(target)
+            if progress is not None:
+                progress(run, len(result.sheets[run]), len(pick))
     return result
