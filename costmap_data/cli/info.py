@@ -58,7 +58,6 @@ def register(app: typer.Typer) -> None:
         import json
 
         from rich.markup import escape
-        from rich.progress import BarColumn, MofNCompleteColumn, Progress, TaskID, TextColumn
 
         from costmap_data.bags.config import InfoConfig
         from costmap_data.bags.discover import discover
@@ -67,6 +66,7 @@ def register(app: typer.Typer) -> None:
         from costmap_data.cli.common import console, out
         from costmap_data.config import build_config
         from costmap_data.errors import BagError
+        from costmap_data.progress import StageProgress
 
         roles = topic_roles(None, topic_map, camera=camera_topic, camera_info=camera_info_topic,
                             imu=imu_topic, gps=gps_topic, odom=odom_topic, chassis=chassis_topic)
@@ -76,20 +76,17 @@ def register(app: typer.Typer) -> None:
         sources = discover(bags)
         infos: list[BagInfo] = []
         failed: dict[str, str] = {}
-        with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), console=console,
-                      transient=True) as bar:
+        with StageProgress(console, "info", "msgs", transient=True) as bar:
             for source in sources:
-                task = bar.add_task(escape(source.run_id), total=None)
 
-                def progress(done: int, total: int, task: TaskID = task) -> None:
-                    bar.update(task, completed=done, total=max(total, done) or 1)
+                def progress(done: int, total: int, run_id: str = source.run_id) -> None:
+                    bar.update(run_id, done, max(total, done))
 
                 try:
                     infos.append(bag_info(source, config, progress))
                 except BagError as err:
                     failed[source.run_id] = err.message
                     console.print(f"[bold red]SKIPPED[/bold red] {escape(err.message)}", soft_wrap=True)
-                bar.remove_task(task)
         if as_json:
             out.print_json(json.dumps({"bags": [i.to_dict() for i in infos], "failed": failed}))
         else:

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
 
 import typer
 
@@ -49,17 +48,10 @@ def synth_command(
     quiet: Quiet = False,
 ) -> None:
     """Drive a simulated 1:5 car around a surveyed track and log it as real ROS bags, with the ground truth."""
-    from rich.progress import (
-        BarColumn,
-        MofNCompleteColumn,
-        Progress,
-        TextColumn,
-        TimeElapsedColumn,
-        TimeRemainingColumn,
-    )
     from rich.table import Table
 
     from costmap_data.config import build_config
+    from costmap_data.progress import StageProgress
     from costmap_data.sim.synth import SynthConfig, SynthProgress, synth
 
     out_dir = out_folder(out_opt, out_arg, "synth")
@@ -70,19 +62,10 @@ def synth_command(
         workers=workers,
         camera_offset_ms=camera_offset_ms, jpeg_quality=jpeg_quality,
     )
-    columns = (TextColumn("{task.description:<24}"), TextColumn("{task.fields[phase]:<8}"), BarColumn(),
-               MofNCompleteColumn(), TextColumn("frames"), TextColumn("{task.fields[fps]}"), TimeElapsedColumn(),
-               TimeRemainingColumn())
-    tasks: dict[str, Any] = {}
-    with Progress(*columns, console=console, transient=False) as bar:
+    with StageProgress(console, "synth", "frames") as bar:
 
         def show(p: SynthProgress) -> None:
-            if p.run not in tasks:
-                tasks[p.run] = bar.add_task(p.run, total=max(p.total, 1), phase=p.phase, fps="")
-            task = tasks[p.run]
-            elapsed = bar.tasks[task].elapsed or 0.0
-            fps = f"{p.done / elapsed:5.1f} fr/s" if p.phase == "render" and elapsed > 0 and p.done else ""
-            bar.update(task, total=max(p.total, 1), completed=p.done, phase=p.phase, fps=fps)
+            bar.update(p.run, p.done, max(p.total, 1), extra=p.phase)
 
         result = synth(out_dir, cfg, progress=show, executor=stage_executor(executor, ray_address, cfg.workers))
     if result.skipped:
