@@ -23,8 +23,10 @@ def test_cli_syncs_a_run_and_says_so(tmp_path: Path) -> None:
 
     recorded = json.loads((tmp_path / "data" / "synced" / "a" / "stage.json").read_text())["config"]
     assert recorded["gps_max_gap_ms"] == 400 and recorded["max_gap_ms"] == 60  # file < flags
-    again = CliRunner().invoke(app, args)
-    assert again.exit_code == 0 and "nothing to do" in again.output
+    again = CliRunner().invoke(app, [*args, "--json"])
+    assert again.exit_code == 0 and "nothing to do" in again.stderr
+    doc = json.loads(again.stdout)  # one JSON document on stdout, the human line on stderr
+    assert doc["no_op"] is True and doc["runs"][0]["run"] == "a" and doc["runs"][0]["status"] == "skipped"
 
 
 def test_cli_refusal_exit_code_and_message(tmp_path: Path) -> None:
