@@ -101,8 +101,14 @@ def test_drive_cli_writes_outputs_and_a_repeat_is_a_no_op(tmp_path: Path) -> Non
     assert "0/1 laps, 1 failure(s)" in res.output
     assert {p.name for p in (tmp_path / "out").iterdir()} >= {"laps.csv", "summary.json", "trajectory.png",
                                                               "drive_config.json", "stage.json"}
-    res = runner.invoke(app, args)
-    assert res.exit_code == 0 and "nothing to do" in res.output
+    res = runner.invoke(app, [*args, "--json"])
+    assert res.exit_code == 0 and "nothing to do" in res.stderr
+    (summary,) = json.loads(res.stdout)["summaries"]  # one JSON document on stdout
+    assert summary["laps_attempted"] == 1 and summary["failures"] == 1
+    res = runner.invoke(app, ["table1", str(tmp_path / "out"), "--json"])
+    assert res.exit_code == 0, res.output
+    doc = json.loads(res.stdout)
+    assert len(doc["summaries"]) == 1 and doc["markdown"].startswith("|")
 
 
 @pytest.mark.parametrize("costmap", ["oracle-topdown", "oracle-imageplane"])
