@@ -29,8 +29,10 @@ def trained_run(labeled_data: Path, tmp_path_factory: pytest.TempPathFactory) ->
     res = runner.invoke(app, args)
     assert res.exit_code == 0, res.output
     assert "trained 6 steps" in res.output and "best val score" in res.output
-    again = runner.invoke(app, args)  # the same command again is a no-op
-    assert again.exit_code == 0 and "up to date" in again.output, again.output
+    again = runner.invoke(app, [*args, "--json"])  # the same command again is a no-op
+    assert again.exit_code == 0 and "up to date" in again.stderr, again.output
+    doc = json.loads(again.stdout)  # one JSON document on stdout
+    assert doc["skipped"] is True and doc["steps"] == 6 and 0 <= doc["best_score"] <= 1
     return run
 
 
