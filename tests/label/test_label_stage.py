@@ -130,8 +130,10 @@ def test_cli_label_and_show(world, tmp_path: Path) -> None:
     assert res.exit_code == 0, res.output
     assert "15 frames in 3 run(s)" in res.output
     res = runner.invoke(app, ["label", str(data), "--camera", str(cam_yaml), "--extrinsics", str(ext_yaml),
-                              "--input-size", "160x128", "--workers", "1"])
-    assert res.exit_code == 0 and "nothing to do" in res.output
+                              "--input-size", "160x128", "--workers", "1", "--json"])
+    assert res.exit_code == 0 and "nothing to do" in res.stderr
+    doc = json.loads(res.stdout)  # one JSON document on stdout
+    assert doc["no_op"] is True and sorted(doc["up_to_date"]) == ["run-0", "run-1", "run-2"]
     res = runner.invoke(app, ["show", str(data), "--out", str(tmp_path / "sheets"), "--frames", "2"])
     assert res.exit_code == 0, res.output
     assert len(list((tmp_path / "sheets").glob("*.png"))) == 6
