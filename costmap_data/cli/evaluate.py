@@ -17,7 +17,7 @@ M = "costmap_data.evaluate.evaluate:EvaluateConfig"
 def evaluate_command(
     run: Path = typer.Argument(..., help="Training run folder (output of `costmap-data train`)."),
     data: Path = typer.Option(..., "--data", help="Data folder with manifest.json and labeled/."),
-    split: str | None = cfg_option(M, "split", "test", "--split", help="Manifest split to score (test or train)."),
+    split: str | None = cfg_option(M, "split", "test", "--split", help="Manifest split to score (test, val or train)."),
     ablation: bool = typer.Option(False, "--ablation", help="Run the occlusion ablation study."),
     box: str | None = cfg_option(M, "boxes", "6,10,20", "--box",
                                  help="Ablation box sizes in input pixels, comma separated."),
