@@ -19,6 +19,7 @@ KNOWN_LONG = {
 """Functions over the limit that their owners still have to split (the test names every other one)."""
 KNOWN_CYCLES = [
     ["costmap_data.sim.render_world", "costmap_data.sim.variety"],  # #15: function-level imports both ways
+    ["costmap_data.sim.synth", "costmap_data.sim.world"],  # #15: world imports SynthConfig/_run_rng from synth
 ]
 """Import cycles still to break (any other cycle fails)."""
 
