@@ -21,7 +21,8 @@ Pure numpy. Definitions (the score is the paper's: 1 − mean |clip(pred, 0, 1) 
 - **Intervals**: 95 % percentile intervals of a block bootstrap: the frames of each run are cut into blocks of
   ``block`` consecutive scored frames (correlated neighbours stay together), blocks are drawn with replacement
   (``reps`` times, seeded), and each metric is recomputed from the drawn frames' pixel sums (paired: the network,
-  its baselines and its ceiling are resampled on the same frames).
+  its baselines and its ceiling are resampled on the same frames). Fewer than ``MIN_BLOCKS`` (5) blocks: no
+  interval (None), rather than a degenerate one.
 """
 
 from __future__ import annotations
@@ -40,6 +41,8 @@ BOOTSTRAP_BLOCK = 100
 """Default block length in consecutive scored frames: 2.5 s at 40 Hz, the time a car at 5 m/s takes to drive
 through the 12.8 m top-down view (frames closer than that share most of their ground)."""
 BOOTSTRAP_REPS = 1000
+MIN_BLOCKS = 5
+"""Fewer blocks than this state no interval (None): a bootstrap over 1-4 blocks cannot see the spread."""
 PER_PIXEL_BINS = 256
 
 
@@ -206,9 +209,12 @@ class EvidenceAccumulator:
         return ids
 
     def _resample(self, s: _Series, columns: np.ndarray) -> np.ndarray:
-        """(reps, k) sums of ``columns`` (frames, k) over block-bootstrap draws of the frames."""
+        """(reps, k) sums of ``columns`` (frames, k) over block-bootstrap draws of the frames; NaN (no interval)
+        with fewer than :data:`MIN_BLOCKS` blocks."""
         ids = self._block_ids(s)
         n_blocks = int(ids.max()) + 1
+        if n_blocks < MIN_BLOCKS:
+            return np.full((self.reps, columns.shape[1]), np.nan)
         per_block = np.zeros((n_blocks, columns.shape[1]))
         np.add.at(per_block, ids, columns)
         rng = np.random.default_rng(self.seed)

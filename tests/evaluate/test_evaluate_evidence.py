@@ -27,7 +27,7 @@ def _split_arrays(data: Path, split: str, target: str) -> tuple[np.ndarray, np.n
 @pytest.mark.parametrize("target", ["topdown", "imageplane"])
 def test_evidence_is_complete_and_the_constant_is_independently_right(
         tiny_labelled: Path, tiny_runs: dict[str, Path], tmp_path: Path, one_torch_thread: None, target: str) -> None:
-    result = evaluate(tiny_runs[target], tiny_labelled, EvaluateConfig(device="cpu", bootstrap_block=2,
+    result = evaluate(tiny_runs[target], tiny_labelled, EvaluateConfig(device="cpu", bootstrap_block=1,
                                                                         bootstrap_reps=200), out_dir=tmp_path)
     ev = json.loads((tmp_path / "scores.json").read_text())["evidence"]
     manifest = json.loads((tiny_labelled / "manifest.json").read_text())

@@ -85,6 +85,8 @@ def test_truth_scores_one_with_skill_one_and_iou_one() -> None:
     assert s["false_track"]["iou"] == 1.0 and s["false_track"]["false_drivable"] == 0.0
     # Uniform targets: the constant scores 1 − E|U − 1/2| = 0.75.
     assert s["constant"] == pytest.approx(0.75, abs=0.02) and s["frames"] == 12 and s["blocks"] == 6
+    few = _accumulate(truth, mask, preds, block=4).summary("all")  # 2 runs x 2 blocks: too few for an interval
+    assert few is not None and few["blocks"] == 4 and few["interval"] is None and few["skill_interval"] is None
 
 
 def test_the_constant_prediction_has_skill_zero() -> None:

@@ -16,8 +16,8 @@ from costmap_data.evaluate.evaluate import EvaluateConfig, evaluate
 
 PIN_DIR = os.environ.get("COSTMAP_PIN_DIR", "")
 PINNED = {
-    "topdown": "1b09fe2013d40b79d86bdd65e4c2b21ae6ef698ff3b8b38fc3bc2d6ad98bf415",
-    "imageplane": "438a9c7051f6a1d9f9ef9c0ce284afc1e2d1a85eebe1fd30b25e2c8322ef4883",
+    "topdown": "22be16654df4791ecbd553eaac514beb8ccecea0b5cc3f0ec9075abfe7f12a44",
+    "imageplane": "f6f47f25d8d609459671567fef2e820c2b12283d002e295f3281cedf7e15209c",
 }
 
 
