@@ -178,9 +178,12 @@ def _evaluate(run_dir: Path, data_dir: Path, config: EvaluateConfig, out_dir: Pa
     record = StageRun(out, "evaluate", config, [*checkpoints, Path(data_dir) / "manifest.json", *shards])
     if record.up_to_date and (out / "scores.json").is_file():
         return EvaluateResult(out, load_scores(out / "scores.json"), sorted(out.glob("*.png")), skipped=True)
+    log.info("evaluate: checking %d shard(s)", len(shards))
     verify_shards(shards, EvaluateError)  # once per run: a corrupt shard stops it, named
     record.begin()
 
+    if config.evidence:
+        log.info("evaluate: baselines from the train split (cached in %s)", out / "baselines.npz")
     evidence = evidence_pass(predictor, Path(data_dir), out, config) if config.evidence else None
     scores, reprojector = score_frames(predictor, refs, config.batch_size, progress, evidence)
     if not scores.frames or scores.overall.count == 0 or reprojector is None:
@@ -188,6 +191,7 @@ def _evaluate(run_dir: Path, data_dir: Path, config: EvaluateConfig, out_dir: Pa
     document = scores_document(scores, predictor, config, run_dir, data_dir)
     if evidence is not None:
         document["evidence"] = evidence.to_json()
+    log.info("evaluate: figures")
     figures = write_figures(out, predictor, scores, reprojector)
     if config.ablation:
         document["ablation"], more = ablation_study(out, predictor, scores, config)
