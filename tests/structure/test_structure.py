@@ -13,10 +13,8 @@ from pathlib import Path
 PACKAGE = Path(__file__).resolve().parents[2] / "costmap_data"
 MAX_FUNCTION_LINES = 100
 """The hard limit (80 is the aim, see docs/ARCHITECTURE.md)."""
-KNOWN_LONG = {
-    "costmap_data.control.fast_bicycle:rollout_bicycle": "#14 closed loop: the fused numpy rollout kernel",
-}
-"""Functions over the limit that their owners still have to split (the test names every other one)."""
+KNOWN_LONG: dict[str, str] = {}
+"""Functions over the limit that their owners still have to split, with why (none left)."""
 KNOWN_CYCLES = [
     ["costmap_data.sim.render_world", "costmap_data.sim.variety"],  # #15: function-level imports both ways
     ["costmap_data.sim.synth", "costmap_data.sim.world"],  # #15: world imports SynthConfig/_run_rng from synth
