@@ -146,3 +146,12 @@ def test_json_and_quiet_and_unwrapped_markdown(tiny_labelled: Path, tiny_runs: d
     res = runner.invoke(app, ["compare", *scores, "--json"])
     doc = json.loads(res.stdout)
     assert isinstance(doc["verdict"]["own_frame"]["best"]["topdown"], float) and len(doc["runs"]) == 2
+
+
+def test_root_quiet_applies_to_one_invocation_only(tmp_path: Path) -> None:
+    res = runner.invoke(app, ["-q", "table1", str(tmp_path)])
+    assert res.exit_code == 3 and "no summary.json" in res.output  # errors are still shown under --quiet
+    from costmap_data.cli.common import STATE, console
+
+    runner.invoke(app, ["table1", str(tmp_path)])
+    assert STATE["quiet"] is False and console.quiet is False  # the next command talks again

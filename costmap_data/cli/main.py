@@ -78,8 +78,7 @@ def root(
 ) -> None:
     """costmap-data: reproduce 'Aggressive Deep Driving' (Drews et al., CoRL 2017) from your own logs."""
     STATE["debug"] = debug
-    if quiet:
-        STATE["quiet"] = True
+    STATE["quiet"] = quiet
 
 
 PIPELINE_ORDER = ("synth", "info", "extract", "sync", "label", "train", "predict", "export", "evaluate", "drive",
