@@ -35,6 +35,14 @@ def _widen_option_names() -> None:
                 width = cell.cell_len if isinstance(cell, Text) else len(cell) if isinstance(cell, str) else 0
                 column.min_width = max(column.min_width or 0, width)
 
+        def __rich_console__(self, console: Any, options: Any) -> Any:
+            # a terminal too narrow for whole names and a readable help column: rich's own squeezing
+            names = sum((c.min_width or 0) + 2 for c in self.columns[:-1])
+            if names > options.max_width - 16:
+                for column in self.columns:
+                    column.min_width = None
+            return super().__rich_console__(console, options)
+
     ru.Table = HelpTable  # type: ignore[misc]
 
 
