@@ -80,9 +80,11 @@ def _export_onnx(module: Any, example: Any, out: Path) -> None:
     import torch
 
     try:
-        import onnx  # noqa: F401  (the exporter needs it; say so clearly)
+        import onnx  # noqa: F401  (the exporter needs both; say so clearly)
+        import onnxscript  # noqa: F401
     except ImportError as err:
-        raise ExportError("ONNX export needs the onnx package", hint="pip install 'costmap-data[export]'") from err
+        raise ExportError(f"ONNX export needs the onnx and onnxscript packages ({err})",
+                          hint="pip install 'costmap-data[export]'") from err
     batch = torch.export.Dim("N", min=1, max=4096)
     chatter = io.StringIO()  # the exporter prints its steps on stdout, which belongs to the caller
     torch_log = logging.getLogger("torch.onnx")
