@@ -19,6 +19,14 @@ def _f(v: Any) -> str:
     return "–" if v is None else f"{v:.3f}"
 
 
+def run_name(path: Path) -> str:
+    """The run a compared path names: RUN, or RUN for RUN/eval*/scores.json (any scores.json: its folder)."""
+    if path.suffix != ".json":
+        return path.name
+    folder = path.parent
+    return folder.parent.name if folder.name.startswith("eval") else folder.name
+
+
 def compare_table(runs: Sequence[Path]) -> tuple[str, dict[str, Any]]:
     """Markdown table of the runs' scores, and a verdict on "top-down scores higher than image-plane"."""
     rows = [(Path(r), load_scores(Path(r))) for r in runs]
@@ -30,7 +38,7 @@ def compare_table(runs: Sequence[Path]) -> tuple[str, dict[str, Any]]:
     for path, s in rows:
         td = s.get("topdown_frame", {})
         lines.append(
-            f"| {path.name} | {s['target']} | {s.get('preset', '–')} | {s['split']} | {s['frames']} | "
+            f"| {run_name(path)} | {s['target']} | {s.get('preset', '–')} | {s['split']} | {s['frames']} | "
             f"{_f(s['score'])} | {_f(td.get('score_all_track'))} | {_f(td.get('score_in_camera_fov'))} | "
             f"{_f(td.get('coverage_of_track'))} |")
     verdict: dict[str, Any] = {}
@@ -109,7 +117,7 @@ def evidence_tables(rows: Sequence[tuple[Path, dict[str, Any]]]) -> list[str]:
                 continue
             ft = m.get("false_track") or {}
             lines.append(
-                f"| {label} | {run.name} | {s['target']} | {_f(m['score'])}{_ci(m.get('interval'))} | "
+                f"| {label} | {run_name(run)} | {s['target']} | {_f(m['score'])}{_ci(m.get('interval'))} | "
                 f"{_f(m.get('constant'))} | {_f(m.get('per_pixel'))} | {_f(m.get('skill'))}"
                 f"{_ci(m.get('skill_interval'))} | {_f(m.get('ceiling'))} | {_f(m.get('gap_to_ceiling'))}"
                 f"{_ci(m.get('gap_to_ceiling_interval'))} | {_f(ft.get('iou'))}{_ci(ft.get('iou_interval'))} | "

@@ -57,3 +57,11 @@ def test_seeds_give_mean_and_sd_and_the_verdict_uses_the_mean(tmp_path: Path) ->
     assert b["topdown"]["score"] == pytest.approx(0.91) and b["topdown"]["seeds"] == 3
     # gaps: top-down 0.08 ± 1.96·0.01/√3, image-plane 0.06 ± 0: image-plane is closer to its ceiling
     assert b["topdown_closer_to_ceiling"] is False
+
+
+def test_scores_json_paths_are_named_by_their_run(tmp_path: Path) -> None:
+    from costmap_data.evaluate.compare import run_name
+
+    assert run_name(tmp_path / "td") == "td"
+    assert run_name(tmp_path / "td" / "eval-v2" / "scores.json") == "td"
+    assert run_name(tmp_path / "mine" / "scores.json") == "mine"
