@@ -15,8 +15,9 @@ Floors, measured in the same run on the same data, in CPU seconds of this proces
   (image plane) of the survey raster at 160x128 for every frame.
 
 Prints frames/s end to end (wall and CPU per core), each stage's share, and the ratio of the summed floors to the
-pipeline's CPU time. ``--ray`` also times the stages with ``--executor ray`` on a private local Ray cluster and
-Ray's overhead per task (empty tasks).
+pipeline's CPU time. ``--ray`` also times the stages with ``--executor ray --ray-address`` of a standing one-node
+Ray cluster started here (its worker processes are not children of the stages: compare wall times only), and
+Ray's start-up and overhead per task (empty tasks, private cluster).
 
     .venv/bin/python scripts/bench_pipeline.py [--world /tmp/w] [--workers 2] [--ray]
 """
@@ -46,11 +47,19 @@ def _children_cpu() -> float:
     return r.ru_utime + r.ru_stime
 
 
+SOURCE: Path | None = None
+"""``--source``: run the stages from another checkout of the package (e.g. an older commit) for a before/after."""
+
+
 def run_stage(args: list[str]) -> tuple[float, float]:
     """(wall s, CPU s) of one ``costmap-data`` command and the worker processes it waited for."""
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    cmd = [CLI]
+    if SOURCE is not None:
+        cmd = [sys.executable, "-c", "from costmap_data.cli.main import main; main()"]
+        env["PYTHONPATH"] = str(SOURCE)
     cpu0, t0 = _children_cpu(), time.perf_counter()
-    res = subprocess.run([CLI, *args, "--quiet"], capture_output=True, text=True, env={**os.environ,
-                                                                                        "OMP_NUM_THREADS": "1"})
+    res = subprocess.run([*cmd, *args], capture_output=True, text=True, env=env, cwd=SOURCE or REPO)
     wall, cpu = time.perf_counter() - t0, _children_cpu() - cpu0
     if res.returncode != 0:
         raise SystemExit(f"{' '.join(args[:2])} failed ({res.returncode}):\n{res.stdout}\n{res.stderr}")
@@ -143,21 +152,36 @@ def main() -> None:
     ap.add_argument("--world", type=Path, default=Path(tempfile.gettempdir()) / "bench-pipeline-world")
     ap.add_argument("--workers", type=int, nargs="+", default=[2], help="worker counts to time (e.g. 1 2)")
     ap.add_argument("--ray", action="store_true", help="also run the stages with --executor ray (local cluster)")
+    ap.add_argument("--source", type=Path, help="time this checkout's package first (e.g. a worktree of an older "
+                    "commit), in the same run")
     args = ap.parse_args()
     world = args.world
     if not (world / "bags").is_dir():
         print(f"writing make demo's world into {world} (not timed) ...", flush=True)
-        subprocess.run([CLI, "synth", "--out", str(world), *SYNTH, "--quiet"], check=True)
+        subprocess.run([CLI, "synth", "--out", str(world), *SYNTH], check=True)
     load = os.getloadavg()
     print(f"uptime load average: {load[0]:.2f} {load[1]:.2f} {load[2]:.2f}; {os.cpu_count()} CPUs")
     with tempfile.TemporaryDirectory(prefix="bench-pipeline-") as tmp:
         data = Path(tmp) / "data"
         runs: dict[str, dict[str, tuple[float, float]]] = {}
+        global SOURCE
+        if args.source is not None:
+            SOURCE = args.source.resolve()
+            for w in args.workers:
+                runs[f"{args.source.name} (before), {w} worker(s)"] = pipeline(world, data, w, [])
+            SOURCE = None
         for w in args.workers:
             runs[f"local, {w} worker(s)"] = pipeline(world, data, w, [])
         if args.ray:
-            runs[f"ray (local cluster), {args.workers[-1]} worker(s)"] = pipeline(
-                world, data, args.workers[-1], ["--executor", "ray"])
+            from ray.cluster_utils import Cluster
+
+            cluster = Cluster(initialize_head=True, head_node_args={"num_cpus": args.workers[-1],
+                                                                     "include_dashboard": False})
+            try:
+                runs[f"ray (standing local cluster, {args.workers[-1]} CPUs)"] = pipeline(
+                    world, data, args.workers[-1], ["--executor", "ray", "--ray-address", cluster.address])
+            finally:
+                cluster.shutdown()
         fl = floors(world, data)
         frames = sum(len(open_shard_frames(p)) for p in sorted((data / "synced").glob("*/poses.h5")))
     floor_total = sum(fl.values())

@@ -112,3 +112,27 @@ def test_extract_on_ray_equals_local(cluster, tmp_path: Path) -> None:
     assert sorted(want) == sorted(got) and len(want) == 4  # frames + series of each run
     for rel in want:
         assert want[rel]["datasets"] == got[rel]["datasets"], rel
+
+
+def test_sync_on_ray_equals_local(cluster, tmp_path: Path) -> None:
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "sync"))
+    from sync_rawrun import write_raw_run, write_survey
+
+    from costmap_data.sync.config import SyncConfig
+    from costmap_data.sync.sync import sync
+
+    for name in ("a", "b"):
+        write_raw_run(tmp_path / "local" / "raw" / name, seconds=3.0)
+    shutil.copytree(tmp_path / "local", tmp_path / "ray")
+    cfg = SyncConfig(survey=write_survey(tmp_path / "t.geojson"))
+    sync(tmp_path / "local", cfg)
+    executor = make_executor("ray", address=cluster)
+    try:
+        result = sync(tmp_path / "ray", cfg, executor=executor)
+    finally:
+        executor.close()
+    assert [r.status for r in result.runs] == ["done", "done"]
+    want, got = shard_contents(tmp_path / "local" / "synced"), shard_contents(tmp_path / "ray" / "synced")
+    assert sorted(want) == sorted(got) == ["a/poses.h5", "b/poses.h5"]
+    for rel in want:
+        assert want[rel]["datasets"] == got[rel]["datasets"], rel
