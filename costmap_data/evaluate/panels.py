@@ -64,6 +64,7 @@ def frame_grid(path: Path, predictor: Predictor, picks: Mapping[str, ScoredFrame
         pred = predictor.predict_encoded([d.image])[0]
         truth, predicted = cost_image(d.target(t), ROW_HEIGHT), cost_image(pred, ROW_HEIGHT)
         error = error_image(pred, d.target(t), d.score_mask(t), ROW_HEIGHT)
+        legend(error, [(NOT_SCORED, "not scored (off track)")], corner="bottom-left", swatch="box")
         if t == "topdown":  # metric panels: a metre scale
             for panel in (truth, predicted, error):
                 scale_bar(panel, _metres_per_px(reprojector, panel))
@@ -78,6 +79,8 @@ def frame_grid(path: Path, predictor: Predictor, picks: Mapping[str, ScoredFrame
 
 
 TARGET_NAMES = {"topdown": "top-down", "imageplane": "image-plane"}
+NOT_SCORED = (40, 40, 40)
+"""BGR of the pixels outside the score mask in |error| panels (figures.error_image)."""
 
 
 def _metres_per_px(reprojector: Reprojector, panel: np.ndarray) -> float:
