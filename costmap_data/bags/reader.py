@@ -236,9 +236,12 @@ def _open_rosbags(source: BagSource, typestore: str, stack: ExitStack) -> BagRea
     try:
         stack.enter_context(reader)
     except Exception as err:
-        if not (is_ros1 and len(paths) == 1 and _index_trouble(err)):
-            raise
-        return _open_scanned(source, paths[0], default, err)
+        if is_ros1 and len(paths) == 1 and _index_trouble(err):
+            return _open_scanned(source, paths[0], default, err)
+        db = _single_db3(source)
+        if db is not None and "database" in str(err).lower():
+            return _open_salvaged(source, db, default, err)
+        raise
     topics: dict[str, TopicMeta] = {}
     for conn in reader.connections:
         prev = topics.get(conn.topic)
@@ -324,6 +327,60 @@ def _open_scanned(source: BagSource, path: Path, default: Any, why: BaseExceptio
     note = (f"the bag's index is missing or damaged ({text}): read by walking its records, as `rosbag reindex` "
             f"does ({len(bag.chunks)} chunk(s), {len(bag.index)} message(s) found)")
     return BagReader(source, dict(sorted(topics.items())), True, iterate, decode,
+                     [*([source.note] if source.note else []), note], bag.damage)
+
+
+def _single_db3(source: BagSource) -> Path | None:
+    """The one uncompressed ``.db3`` of a rosbag2 source, or ``None`` (split, compressed or not sqlite3)."""
+    files = [f for p in source.paths for f in ([p] if p.is_file() else sorted(p.glob("*")))]
+    dbs = [f for f in files if f.suffix == ".db3"]
+    if len(dbs) != 1 or any(f.name.endswith(".zstd") for f in files):
+        return None
+    meta = dbs[0].parent / "metadata.yaml"
+    if meta.is_file() and "compression_format: ''" not in meta.read_text(encoding="utf-8", errors="replace"):
+        return None
+    return dbs[0]
+
+
+def _promised_counts(db: Path) -> dict[str, int]:
+    """topic -> message count that ``metadata.yaml`` beside ``db`` promises (empty when there is none)."""
+    import yaml
+
+    try:
+        info = yaml.safe_load((db.parent / "metadata.yaml").read_text(encoding="utf-8"))["rosbag2_bagfile_information"]
+        return {t["topic_metadata"]["name"]: int(t["message_count"]) for t in info["topics_with_message_count"]}
+    except (OSError, KeyError, TypeError, ValueError, yaml.YAMLError):
+        return {}
+
+
+def _open_salvaged(source: BagSource, db: Path, default: Any, why: BaseException) -> BagReader:
+    """A rosbag2 sqlite3 file rosbags refuses as damaged, read row by row (:mod:`costmap_data.bags.sqlite_salvage`)."""
+    import apsw
+
+    from costmap_data.bags.sqlite_salvage import salvage_sqlite
+
+    try:
+        bag = salvage_sqlite(db)
+    except apsw.Error:
+        raise why from None
+    if not bag.index or any(fmt != "cdr" for _n, _t, fmt in bag.topics.values()):
+        raise why
+    promised, found = _promised_counts(db), bag.counts()
+    topics = {name: TopicMeta(name, msgtype, max(promised.get(name, 0), found[tid]))
+              for tid, (name, msgtype, _f) in sorted(bag.topics.items())}
+
+    def iterate(wanted: Collection[str] | None) -> Iterator[RawMessage]:
+        ids = {tid: t for tid, t in bag.topics.items() if wanted is None or t[0] in wanted}
+        for tid, stamp, data in bag.messages(ids):
+            yield RawMessage(ids[tid][0], ids[tid][1], stamp, data)
+
+    def decode(data: bytes | memoryview, msgtype: str) -> Any:
+        return default.deserialize_cdr(data, msgtype)
+
+    text = " ".join(str(a) for a in why.args) if why.args else type(why).__name__
+    note = (f"the sqlite3 file is damaged ({text}): read row by row around the damaged pages "
+            f"({len(bag.index)} message(s) readable)")
+    return BagReader(source, dict(sorted(topics.items())), False, iterate, decode,
                      [*([source.note] if source.note else []), note], bag.damage)
 
 

@@ -30,17 +30,20 @@ class Damage:
     time_range_ns: tuple[int, int]
     messages: Counter[str]
     error: str
+    where: str = ""
+    """Where the damage is, when not a byte range (e.g. the rowids of a sqlite3 file)."""
 
     def to_dict(self) -> dict[str, Any]:
         """JSON form for the extract report (``time_range_ns`` null and ``messages`` empty when unknown)."""
         known = bool(self.messages)
-        return {"file": self.path, "byte_range": list(self.byte_range),
+        return {"file": self.path, "byte_range": None if self.where else list(self.byte_range),
+                **({"where": self.where} if self.where else {}),
                 "time_range_ns": list(self.time_range_ns) if known else None,
                 "messages": dict(sorted(self.messages.items())), "error": self.error}
 
     def describe(self) -> str:
         """One line for a warning."""
-        where = f"bytes {self.byte_range[0]}-{self.byte_range[1]} of {self.path}"
+        where = self.where or f"bytes {self.byte_range[0]}-{self.byte_range[1]} of {self.path}"
         if not self.messages:  # found by walking the file: what the part held is not known
             return f"an unreadable part at {where} was skipped (its messages are lost, how many is unknown): " \
                    f"{self.error}"

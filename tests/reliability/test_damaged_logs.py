@@ -102,3 +102,18 @@ def test_ros1_without_a_usable_index_is_read_by_walking_its_chunks(tiny_logs: di
         assert tail["byte_range"][1] == log.stat().st_size and "runs past the end" in tail["error"]
     else:
         assert len(kept) == len(clean["ros1"].frames)
+
+
+def test_damaged_sqlite_is_read_row_by_row(tiny_logs: dict[str, Path], clean: dict[str, Clean],
+                                           tmp_path: Path) -> None:
+    """A damaged page makes rosbags refuse the whole .db3; the rows around it are still read, the loss reported."""
+    log = damage(tiny_logs["ros2"], Case("ros2", "random_bytes", 0.5, 512, 0), tmp_path / "in")
+    run = extract([log], tmp_path / "out", ExtractConfig(), workers=1).runs[0]
+    assert run.status == "done", run.error
+    report = json.loads((Path(run.out_dir) / "extract_report.json").read_text())
+    assert any("read row by row around the damaged pages" in w for w in report["warnings"])
+    assert report["damaged"] and report["damaged"][0]["where"].startswith("rows ")
+    lost = sum(e["reasons"].get("not_yielded", 0) for e in report["topics"].values())
+    got = sum(e["extracted"] for e in report["topics"].values())
+    assert 0 < lost < 0.05 * (lost + got)
+    assert set(frame_digests(Path(run.out_dir))) <= clean["ros2"].frames
