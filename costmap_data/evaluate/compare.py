@@ -81,8 +81,8 @@ METRICS: dict[str, tuple[str, ...]] = {
     "same map: beyond camera FOV": ("topdown_frame", "beyond_camera_fov"),
 }
 """The headline metrics: label -> path into ``evidence``; the breakdowns follow from the families below."""
-FAMILIES = {"own frame by": "own_frame", "same map by": "topdown_frame"}
-BREAKDOWNS = ("per_run", "by_speed", "by_curvature", "by_distance_ahead")
+FAMILIES = {"own frame": "own_frame", "same map": "topdown_frame"}
+BREAKDOWNS = {"per_run": "run", "by_speed": "speed", "by_curvature": "curvature", "by_distance_ahead": "ahead"}
 
 
 def _get(doc: dict[str, Any], path: Sequence[str]) -> Any:
@@ -98,9 +98,9 @@ def _ci(v: Any) -> str:
 def _metric_paths(rows: Sequence[tuple[Path, dict[str, Any]]]) -> dict[str, tuple[str, ...]]:
     paths = dict(METRICS)
     for label, fam in FAMILIES.items():
-        for b in BREAKDOWNS:
+        for b, what in BREAKDOWNS.items():
             keys = sorted({k for _, s in rows for k in (_get(s["evidence"], (fam, b)) or {})})
-            paths.update({f"{label} {b.replace('by_', '').replace('_', ' ')}: {k}": (fam, b, k) for k in keys})
+            paths.update({f"{label}, {what} {k}": (fam, b, k) for k in keys})
     return paths
 
 

@@ -41,7 +41,7 @@ def test_topdown_beats_imageplane_beyond_the_ceiling_only_when_the_gaps_interval
     assert b["inside camera FOV"]["topdown_closer_to_ceiling"] is None  # [0.04, 0.06] vs [0.05, 0.07] overlap
     assert b["inside camera FOV"]["topdown_skill_higher"] is True
     assert "not distinguishable" in table and "| same map: inside camera FOV | td | topdown |" in table
-    assert "| same map by distance ahead: 0-4 m | ip | imageplane |" in table
+    assert "| same map, ahead 0-4 m | ip | imageplane |" in table and "| own frame, run r | td |" in table
     assert "Across seeds" not in table
 
 
