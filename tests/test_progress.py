@@ -53,3 +53,19 @@ def test_console_handler_prefixes_warnings() -> None:
     finally:
         log.removeHandler(handler)
     assert buf.getvalue().splitlines() == ["warning: survey [x].geojson not found", "error: broken"]
+
+
+def test_package_warnings_print_as_one_line(capsys) -> None:  # type: ignore[no-untyped-def]
+    import warnings
+    from pathlib import Path
+
+    import costmap_data
+    from costmap_data.cli.common import _route_warnings
+
+    with warnings.catch_warnings():  # restores the hook afterwards
+        warnings.simplefilter("always")
+        _route_warnings()
+        warnings.warn_explicit("the val split is empty", UserWarning,
+                               str(Path(costmap_data.__file__).parent / "train" / "loop.py"), 269)
+    err = capsys.readouterr().err
+    assert "warning: the val split is empty" in err and "loop.py:269" not in err

@@ -69,6 +69,29 @@ def _configure_logging(quiet: bool) -> None:
     handler._costmap_cli = True  # type: ignore[attr-defined]
     root.addHandler(handler)
     root.setLevel(logging.DEBUG if STATE["debug"] else logging.WARNING if quiet else logging.INFO)
+    _route_warnings()
+
+
+def _route_warnings() -> None:
+    """``warnings.warn`` from the package prints as one ``warning: …`` line (no file:line and source echo)."""
+    import warnings
+    from pathlib import Path
+
+    import costmap_data
+
+    package = str(Path(costmap_data.__file__).parent)
+    original = getattr(warnings.showwarning, "_costmap_original", warnings.showwarning)
+
+    def show(message: Any, category: Any, filename: str, lineno: int, file: Any = None, line: Any = None) -> None:
+        if STATE["debug"] or not str(filename).startswith(package):
+            original(message, category, filename, lineno, file, line)
+            return
+        from rich.markup import escape
+
+        console.print(f"[yellow]warning:[/yellow] {escape(str(message))}", soft_wrap=True)
+
+    show._costmap_original = original  # type: ignore[attr-defined]
+    warnings.showwarning = show
 
 
 def parse_size(text: str, what: str = "size") -> tuple[int, int]:
