@@ -240,7 +240,7 @@ def _open_rosbags(source: BagSource, typestore: str, stack: ExitStack) -> BagRea
             return _open_scanned(source, paths[0], default, err)
         db = _single_db3(source)
         if db is not None and "database" in str(err).lower():
-            return _open_salvaged(source, db, default, err)
+            return _open_salvaged(source, db, default, err, stack)
         raise
     topics: dict[str, TopicMeta] = {}
     for conn in reader.connections:
@@ -353,7 +353,8 @@ def _promised_counts(db: Path) -> dict[str, int]:
         return {}
 
 
-def _open_salvaged(source: BagSource, db: Path, default: Any, why: BaseException) -> BagReader:
+def _open_salvaged(source: BagSource, db: Path, default: Any, why: BaseException,
+                   stack: ExitStack) -> BagReader:
     """A rosbag2 sqlite3 file rosbags refuses as damaged, read row by row (:mod:`costmap_data.bags.sqlite_salvage`)."""
     import apsw
 
@@ -363,6 +364,7 @@ def _open_salvaged(source: BagSource, db: Path, default: Any, why: BaseException
         bag = salvage_sqlite(db)
     except apsw.Error:
         raise why from None
+    stack.callback(bag.conn.close)
     if not bag.index or any(fmt != "cdr" for _n, _t, fmt in bag.topics.values()):
         raise why
     promised, found = _promised_counts(db), bag.counts()

@@ -59,8 +59,12 @@ def salvage_sqlite(db: Path) -> SalvagedDb:
     import apsw
 
     conn: Any = apsw.Connection(f"file:{db}?immutable=1", flags=apsw.SQLITE_OPEN_READONLY | apsw.SQLITE_OPEN_URI)
-    topics = {int(r[0]): (str(r[1]), str(r[2]), str(r[3]))
-              for r in conn.execute("SELECT id, name, type, serialization_format FROM topics")}
+    try:
+        topics = {int(r[0]): (str(r[1]), str(r[2]), str(r[3]))
+                  for r in conn.execute("SELECT id, name, type, serialization_format FROM topics")}
+    except apsw.Error:
+        conn.close()
+        raise
     out = SalvagedDb(Path(db), conn, topics)
     last = 0
     while True:
