@@ -76,8 +76,12 @@ def salvage_sqlite(db: Path) -> SalvagedDb:
             if got is None:
                 break
             if got >= 0:
-                row = conn.execute("SELECT id, topic_id, timestamp FROM messages WHERE id = ?", (got,)).fetchone()
-                out.index.append((int(row[2]), int(row[0]), int(row[1])))
+                try:
+                    row = conn.execute("SELECT id, topic_id, timestamp FROM messages WHERE id = ?", (got,)).fetchone()
+                except apsw.Error:
+                    row = None
+                if row is not None:  # else the table's pages disagree about this row: skip it
+                    out.index.append((int(row[2]), int(row[0]), int(row[1])))
                 last = got
                 continue
             resume = _next_readable(conn, last)
