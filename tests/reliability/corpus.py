@@ -40,7 +40,7 @@ class Tally:
     silent: int = 0                # done, data lost or corrupt, no warning
     corrupt_frames_kept: int = 0   # frames whose bytes are not the original's (in done runs)
     logs_with_corrupt_kept: int = 0
-    messages_lost: int = 0         # messages of the role topics missing from done runs
+    messages_lost: int = 0         # messages of the role topics not extracted (all of a failed log's)
     messages_total: int = 0
     errors: Counter[str] = field(default_factory=Counter)
 
@@ -75,6 +75,7 @@ def _classify(t: Tally, run: object, ref: Clean) -> None:
         t.clear_errors += one_line
         t.unclear_errors += not one_line
         t.errors[error.split(": ", 1)[-1][:60]] += 1
+        t.messages_lost += sum(ref.extracted.values())  # nothing of a failed log is written
         return
     out = Path(run.out_dir)  # type: ignore[attr-defined]
     report = json.loads((out / "extract_report.json").read_text())
