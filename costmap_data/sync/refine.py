@@ -66,8 +66,6 @@ def local_linear_smooth(values: F64, sigma_samples: float, weights: F64 | None =
 
     ``weights`` (N,) weigh the samples (e.g. ``1/σ²``; zero: no sample there); default all ones.
     """
-    from scipy.signal import fftconvolve
-
     n = len(values)
     x = np.arange(n, dtype=np.float64)
     w = np.ones(n) if weights is None else np.asarray(weights, dtype=np.float64)
@@ -75,9 +73,16 @@ def local_linear_smooth(values: F64, sigma_samples: float, weights: F64 | None =
     kernel = np.exp(-0.5 * (np.arange(-half, half + 1) / sigma_samples) ** 2)
     kernel /= kernel.sum()
 
+    m = len(kernel)
+    nfft = 1 << int(n + m - 2).bit_length()  # >= the full convolution's length: no wrap-around
+    spectrum = np.fft.rfft(kernel, nfft)
+
     def gauss(a: F64) -> F64:  # zero padding outside the samples; FFT because kernels span thousands of samples
-        k = kernel if a.ndim == 1 else kernel[:, None]
-        return np.asarray(fftconvolve(a, k, mode="same", axes=0))
+        # scipy.signal.fftconvolve(a, kernel, mode="same") along axis 0 (numpy's FFT: no scipy.signal import,
+        # ~0.5 s per process); the centred n samples of the full convolution
+        k = spectrum if a.ndim == 1 else spectrum[:, None]
+        full = np.fft.irfft(np.fft.rfft(a, nfft, axis=0) * k, nfft, axis=0)
+        return np.ascontiguousarray(full[(m - 1) // 2 : (m - 1) // 2 + n])
 
     s0 = np.maximum(gauss(w), 1e-300)
     s1 = gauss(w * x)
