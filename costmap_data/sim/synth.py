@@ -169,6 +169,12 @@ class SynthConfig(StageConfig):
         """Whether runs get the varied scenery, appearance and geometry (default: with random tracks)."""
         return self.random_tracks if self.harder is None else self.harder
 
+    @property
+    def per_run_worlds(self) -> bool:
+        """Whether every run builds its own world: random tracks, or a harder world (its own scenery, camera
+        mount, as-built edges and terrain per run, on the shared survey)."""
+        return self.random_tracks or self.harder_world
+
     @field_validator("speed_range")
     @classmethod
     def _check_speeds(cls, v: tuple[float, float]) -> tuple[float, float]:
@@ -293,15 +299,15 @@ def synth_run(out: Path, world: World | None, config: SynthConfig, index: int, r
     from costmap_data.sim.truth import write_truth
 
     name, direction, speed = run_plan(config, index)
-    if config.random_tracks:  # this run's own world (cached per process) and its survey beside the others
+    if config.per_run_worlds:  # this run's own world (cached per process)
         world = build_world(config, index)
         renderer = world.renderer()
-        survey_dir: Path | None = out / "survey" / name
-        write_run_survey(out / "survey" / name, world)
-    else:
-        survey_dir = None
     if world is None:
         raise ConfigError("synth_run needs the world of a run on the shared track")
+    survey_dir: Path | None = None
+    if config.random_tracks:  # and its survey beside the others
+        survey_dir = out / "survey" / name
+        write_run_survey(out / "survey" / name, world)
     report = progress or (lambda _p: None)
     n_frames_est = int(config.duration_s * config.camera_hz)
     report(SynthProgress(name, index, 0, n_frames_est, "simulate"))
@@ -448,7 +454,7 @@ def _synth(out: Path, config: SynthConfig, progress: ProgressFn | None, executor
                            runs=[_skipped_summary(out, config, i, p) for i, p in enumerate(plans)])
     _remove_stale_runs(out, record.previous, {p[0] for p in plans})
     record.begin()
-    world = build_world(config, 0 if config.random_tracks else None)
+    world = build_world(config, 0 if config.per_run_worlds else None)
     if not record.item_done("survey"):
         record.mark_item("survey", write_survey_and_rig(out, world, survey=not config.random_tracks))
     report = progress or (lambda _p: None)
@@ -469,7 +475,7 @@ def _synth(out: Path, config: SynthConfig, progress: ProgressFn | None, executor
 
     workers = min(config.workers or _cores(), len(todo))
     if executor is not None and todo:
-        shipped = None if config.random_tracks else world
+        shipped = None if config.per_run_worlds else world
         if shipped is not None:
             shipped.renderer()  # built once here and shipped with the world, as to the local pool
         tasks = [(str(out), config.model_dump_json(), shipped, i) for i in todo]
@@ -482,13 +488,13 @@ def _synth(out: Path, config: SynthConfig, progress: ProgressFn | None, executor
                 finished(outcome)
                 report(SynthProgress(outcome.name, outcome.index, outcome.frames, outcome.frames, "done"))
     elif workers <= 1:
-        renderer = world.renderer() if todo and not config.random_tracks else None
+        renderer = world.renderer() if todo and not config.per_run_worlds else None
         for i in todo:
             try:
                 finished(synth_run(out, world, config, i, renderer, report))
             except CostmapDataError as err:
                 failed[plans[i][0]] = err.message
-    elif config.random_tracks:  # each worker builds the world of each of its runs
+    elif config.per_run_worlds:  # each worker builds the world of each of its runs
         _run_pool(out, config, None, workers, todo, plans, report, finished, failed)
     else:
         world.renderer()  # built once here and shipped to the workers with the world (tens of MB, no rebuild)

@@ -75,9 +75,10 @@ def _cached(cache: dict[tuple[Any, ...], Any], key: tuple[Any, ...], make: Calla
 def build_world(config: SynthConfig, index: int | None = None) -> World:
     """The world of ``config`` (of run ``index`` with random tracks), built once per process and then reused
     (it is never modified)."""
-    if config.random_tracks and index is None:
-        raise ConfigError("with tracks: random every run has its own world: pass the run index")
-    run_key = (index, config.track_lap_range, config.track_width_range) if config.random_tracks else ()
+    if config.per_run_worlds and index is None:
+        raise ConfigError("with tracks: random or a harder world every run has its own world: pass the run index")
+    run_key = (index, config.track_lap_range, config.track_width_range, config.harder_world,
+               config.terrain_rms_m) if config.per_run_worlds else ()
     key = (*_survey_key(config), config.seed, config.image_size, *run_key)
     world: World = _cached(_WORLDS, key, lambda: _build_world(config, index))
     return world
@@ -124,7 +125,7 @@ def _build_world(config: SynthConfig, index: int | None = None) -> World:
     w, h = config.image_size
     if (rig.camera.width, rig.camera.height) != (w, h):
         rig = rig.scaled(w, h)
-    scene = Scene.generate(survey.track, scene_seed(config.seed, index if config.random_tracks else None),
+    scene = Scene.generate(survey.track, scene_seed(config.seed, index if config.per_run_worlds else None),
                            varied=config.harder_world)
     world = World(track=survey.track, costmap=survey.costmap, rig=rig, scene=scene, datum=datum, survey=survey)
     if config.harder_world:

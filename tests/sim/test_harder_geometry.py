@@ -138,3 +138,14 @@ def test_harder_synth_records_the_label_error(tmp_path) -> None:
     assert 0.1 <= truth.attrs["survey_error_m"] <= 0.2 or truth.attrs["survey_error_m"] < 0.1
     assert abs(truth.attrs["mount_pitch_error_deg"]) <= 1.0 + 1e-9
     assert np.any(truth.camera["rpy"][:, 1] != 0.0)
+
+
+def test_harder_world_on_one_survey_changes_mount_and_scenery_per_run() -> None:
+    from costmap_data.sim.synth import SynthConfig, build_world
+
+    cfg = SynthConfig(image_size=(320, 256), harder=True, terrain_rms_m=(0.0, 0.0))
+    a, b = build_world(cfg, 0), build_world(cfg, 1)
+    assert a.track is b.track or np.allclose(a.track.inner, b.track.inner)  # one survey for all runs
+    assert not np.allclose(a.geometry.render_rig.base_T_camera, b.geometry.render_rig.base_T_camera)
+    assert a.scene.seed != b.scene.seed
+    np.testing.assert_array_equal(a.rig.base_T_camera, b.rig.base_T_camera)  # the nominal rig is the same
