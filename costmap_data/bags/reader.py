@@ -21,6 +21,7 @@ import heapq
 import shutil
 import struct
 import tempfile
+from collections import Counter
 from collections.abc import Callable, Collection, Iterator
 from contextlib import ExitStack, contextmanager
 from dataclasses import dataclass, field
@@ -236,12 +237,12 @@ def _open_rosbags(source: BagSource, typestore: str, stack: ExitStack) -> BagRea
     try:
         stack.enter_context(reader)
     except Exception as err:
-        if is_ros1 and len(paths) == 1 and _index_trouble(err):
-            return _open_scanned(source, paths[0], default, err)
-        db = _single_db3(source)
-        if db is not None and "database" in str(err).lower():
-            return _open_salvaged(source, db, default, err, stack)
-        raise
+        from costmap_data.bags.salvage import open_salvaged
+
+        salvaged = open_salvaged(source, paths, default, err, stack)
+        if salvaged is None:
+            raise
+        return salvaged
     topics: dict[str, TopicMeta] = {}
     for conn in reader.connections:
         prev = topics.get(conn.topic)
@@ -260,12 +261,23 @@ def _open_rosbags(source: BagSource, typestore: str, stack: ExitStack) -> BagRea
             stream: Iterator[tuple[Any, int, Any]] = heapq.merge(*its, key=lambda x: x[1])
         else:
             stream = reader.messages(connections=conns)
-        for conn, stamp, data in stream:
-            if bare and data[:4] == ZSTD_MAGIC:
-                from backports import zstd
+        last, at_last = -1, Counter[str]()
+        try:
+            for conn, stamp, data in stream:
+                if bare and data[:4] == ZSTD_MAGIC:
+                    from backports import zstd
 
-                data = zstd.decompress(data)
-            yield RawMessage(conn.topic, conn.msgtype, int(stamp), data)
+                    data = zstd.decompress(data)
+                if stamp != last:
+                    last, at_last = int(stamp), Counter()
+                at_last[conn.topic] += 1
+                yield RawMessage(conn.topic, conn.msgtype, int(stamp), data)
+        except Exception as err:  # noqa: BLE001 - a damaged rosbag2 file: go on with a salvaging reader
+            from costmap_data.bags.salvage import continue_salvaged
+
+            if is_ros1:
+                raise
+            yield from continue_salvaged(source, default, err, wanted, (last, at_last), warnings, damage)
 
     own = reader.typestore
 
@@ -279,111 +291,6 @@ def _open_rosbags(source: BagSource, typestore: str, stack: ExitStack) -> BagRea
     if any(p.name.endswith(".zstd") for p in source.paths):
         warnings.append("storage files are zstd-compressed per file: decompressed to a temporary folder to read")
     return BagReader(source, dict(sorted(topics.items())), is_ros1, iterate, decode, warnings, damage)
-
-
-def _index_trouble(err: BaseException) -> bool:
-    """Whether rosbags refused a ROS1 bag for its index (missing, cut off, damaged) rather than for its content."""
-    low = str(err).lower()
-    if any(k in low for k in ("magic is invalid", "seems to be empty", "hash mismatch", "encryption", "version")):
-        return False
-    return isinstance(err, _PARSE_ERRORS) or "index" in low or "header could not be read" in low or \
-        "not indexed" in low or "unexpected" in low or "could not be" in low
-
-
-def _open_scanned(source: BagSource, path: Path, default: Any, why: BaseException) -> BagReader:
-    """A ROS1 bag whose index cannot be used, read by walking its records (:mod:`costmap_data.bags.ros1scan`)."""
-    from rosbags.typesys import Stores, get_types_from_msg, get_typestore
-
-    from costmap_data.bags.ros1scan import scan_ros1
-
-    try:
-        bag = scan_ros1(path)
-    except (OSError, ValueError):
-        raise why from None
-    if not bag.index:  # not one whole chunk: the original error says it best (truncated / index damaged)
-        raise why
-    own = get_typestore(Stores.EMPTY)
-    for conn in bag.connections.values():
-        if conn.msgdef and conn.msgtype not in own.fielddefs:
-            try:
-                own.register(get_types_from_msg(conn.msgdef, conn.msgtype))
-            except Exception:  # noqa: BLE001, S112 - a damaged definition: the default type store decodes it
-                continue
-    counts = bag.counts()
-    topics: dict[str, TopicMeta] = {}
-    for cid, conn in sorted(bag.connections.items()):
-        prev = topics.get(conn.topic)
-        topics[conn.topic] = TopicMeta(conn.topic, conn.msgtype, counts[cid] + (prev.count if prev else 0))
-
-    def iterate(wanted: Collection[str] | None) -> Iterator[RawMessage]:
-        ids = {cid: c for cid, c in bag.connections.items() if wanted is None or c.topic in wanted}
-        for cid, stamp, data in bag.messages(ids):
-            yield RawMessage(ids[cid].topic, ids[cid].msgtype, stamp, data)
-
-    def decode(data: bytes | memoryview, msgtype: str) -> Any:
-        return (own if msgtype in own.fielddefs else default).deserialize_ros1(data, msgtype)
-
-    text = " ".join(str(a) for a in why.args) if why.args else type(why).__name__
-    note = (f"the bag's index is missing or damaged ({text}): read by walking its records, as `rosbag reindex` "
-            f"does ({len(bag.chunks)} chunk(s), {len(bag.index)} message(s) found)")
-    return BagReader(source, dict(sorted(topics.items())), True, iterate, decode,
-                     [*([source.note] if source.note else []), note], bag.damage)
-
-
-def _single_db3(source: BagSource) -> Path | None:
-    """The one uncompressed ``.db3`` of a rosbag2 source, or ``None`` (split, compressed or not sqlite3)."""
-    files = [f for p in source.paths for f in ([p] if p.is_file() else sorted(p.glob("*")))]
-    dbs = [f for f in files if f.suffix == ".db3"]
-    if len(dbs) != 1 or any(f.name.endswith(".zstd") for f in files):
-        return None
-    meta = dbs[0].parent / "metadata.yaml"
-    if meta.is_file() and "compression_format: ''" not in meta.read_text(encoding="utf-8", errors="replace"):
-        return None
-    return dbs[0]
-
-
-def _promised_counts(db: Path) -> dict[str, int]:
-    """topic -> message count that ``metadata.yaml`` beside ``db`` promises (empty when there is none)."""
-    import yaml
-
-    try:
-        info = yaml.safe_load((db.parent / "metadata.yaml").read_text(encoding="utf-8"))["rosbag2_bagfile_information"]
-        return {t["topic_metadata"]["name"]: int(t["message_count"]) for t in info["topics_with_message_count"]}
-    except (OSError, KeyError, TypeError, ValueError, yaml.YAMLError):
-        return {}
-
-
-def _open_salvaged(source: BagSource, db: Path, default: Any, why: BaseException,
-                   stack: ExitStack) -> BagReader:
-    """A rosbag2 sqlite3 file rosbags refuses as damaged, read row by row (:mod:`costmap_data.bags.sqlite_salvage`)."""
-    import apsw
-
-    from costmap_data.bags.sqlite_salvage import salvage_sqlite
-
-    try:
-        bag = salvage_sqlite(db)
-    except apsw.Error:
-        raise why from None
-    stack.callback(bag.conn.close)
-    if not bag.index or any(fmt != "cdr" for _n, _t, fmt in bag.topics.values()):
-        raise why
-    promised, found = _promised_counts(db), bag.counts()
-    topics = {name: TopicMeta(name, msgtype, max(promised.get(name, 0), found[tid]))
-              for tid, (name, msgtype, _f) in sorted(bag.topics.items())}
-
-    def iterate(wanted: Collection[str] | None) -> Iterator[RawMessage]:
-        ids = {tid: t for tid, t in bag.topics.items() if wanted is None or t[0] in wanted}
-        for tid, stamp, data in bag.messages(ids):
-            yield RawMessage(ids[tid][0], ids[tid][1], stamp, data)
-
-    def decode(data: bytes | memoryview, msgtype: str) -> Any:
-        return default.deserialize_cdr(data, msgtype)
-
-    text = " ".join(str(a) for a in why.args) if why.args else type(why).__name__
-    note = (f"the sqlite3 file is damaged ({text}): read row by row around the damaged pages "
-            f"({len(bag.index)} message(s) readable)")
-    return BagReader(source, dict(sorted(topics.items())), False, iterate, decode,
-                     [*([source.note] if source.note else []), note], bag.damage)
 
 
 def _ros2_name(name: str) -> str:

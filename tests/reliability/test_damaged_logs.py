@@ -117,3 +117,18 @@ def test_damaged_sqlite_is_read_row_by_row(tiny_logs: dict[str, Path], clean: di
     got = sum(e["extracted"] for e in report["topics"].values())
     assert 0 < lost < 0.05 * (lost + got)
     assert set(frame_digests(Path(run.out_dir))) <= clean["ros2"].frames
+
+
+def test_damaged_mcap_is_read_up_to_the_damage(tiny_logs: dict[str, Path], clean: dict[str, Clean],
+                                               tmp_path: Path) -> None:
+    """A record length of garbage makes rosbags stop the MCAP; the records before it are still read."""
+    log = damage(tiny_logs["mcap"], Case("mcap", "random_bytes", 0.2, 512, 0), tmp_path / "in")
+    run = extract([log], tmp_path / "out", ExtractConfig(), workers=1).runs[0]
+    assert run.status == "done", run.error
+    report = json.loads((Path(run.out_dir) / "extract_report.json").read_text())
+    assert any("read chunk by chunk" in w for w in report["warnings"])
+    assert report["damaged"] and report["damaged"][0]["byte_range"][0] > 0
+    got = sum(e["extracted"] for e in report["topics"].values())
+    assert 0 < got < sum(clean["mcap"].extracted.values())
+    assert all(e["messages"] == e["extracted"] + e["dropped"] for e in report["topics"].values())
+    assert set(frame_digests(Path(run.out_dir))) <= clean["mcap"].frames
