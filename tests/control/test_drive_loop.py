@@ -109,6 +109,15 @@ def test_drive_cli_writes_outputs_and_a_repeat_is_a_no_op(tmp_path: Path) -> Non
     assert res.exit_code == 0, res.output
     doc = json.loads(res.stdout)
     assert len(doc["summaries"]) == 1 and doc["markdown"].startswith("|")
+    # The protocol's seeds: one folder per seed, the mismatched controller, pooled into one table row.
+    res = runner.invoke(app, ["drive", "--costmap", "truth", "--speed", "4", "--config", str(cfg), "--seeds", "0,1",
+                              "--controller-model", "bicycle-mismatch", "--out", str(tmp_path / "seeds")])
+    assert res.exit_code == 0, res.output
+    assert {p.name for p in (tmp_path / "seeds").iterdir()} >= {"truth-ccw-4mps-seed0", "truth-ccw-4mps-seed1",
+                                                                "table1.md"}
+    table = (tmp_path / "seeds" / "table1.md").read_text()
+    assert "| ground truth | 4 m/s | failure (0 laps) | " in table and "| 10.0 |" in table
+    assert "Controller model: bicycle-mismatch" in table and "seeds: 0, 1" in table
 
 
 @pytest.mark.parametrize("costmap", ["oracle-topdown", "oracle-imageplane"])
