@@ -95,11 +95,10 @@ def main() -> None:
 
     models = {}
     for name in args.dynamics.split(","):
-        if name == "nn":
-            if not NNET.is_file():
-                print(f"skipping nn: {NNET} not present")
-                continue
-            models[name] = AutoRallyNNDynamics.from_npz(NNET)
+        if name == "nn":  # AutoRally's real-car network, else the shipped synth fit (same 6-32-32-4 shape)
+            from costmap_data.control.models import SHIPPED_NNET
+
+            models[name] = AutoRallyNNDynamics.from_npz(NNET if NNET.is_file() else SHIPPED_NNET)
         elif name == "bicycle":
             models[name] = BicycleDynamics()
         elif name == "bicycle-compiled":
