@@ -151,8 +151,8 @@ class RawFrames:
                 got = self.shards[int(k)].read("image", slice(lo, hi + 1))
             else:
                 got = self.shards[int(k)].read("image", local)
-            for p, data in zip(pos, got, strict=True):
-                out[int(p)] = data
+            for p, data in zip(pos, got, strict=True):  # bytes once: the writer's size, digest and write take
+                out[int(p)] = data.tobytes() if isinstance(data, np.ndarray) else bytes(data)  # them without copies
         return out
 
     def close(self) -> None:
