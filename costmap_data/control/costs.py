@@ -11,7 +11,7 @@ frame of the rollout states (metres). Two are provided:
   ground has not seen the rows under the car nor beyond the camera's field of view): unknown is not off-track.
 
 Both read the nearest pixel (point filtering, as AutoRally's texture) of the raster padded with its outside value:
-one affine transform, a clamp and a ``take`` per point (no masks, no interpolation).
+one affine transform, a clamp and an ``index_select`` per point (no masks, no interpolation).
 
 Running cost (paper eq. 3, AutoRally's conventions where the paper is silent), for states ``(T, K, 7)``:
 ``q_t = w1 C_M + w2 (vx - vd)^2 + w3 discount^t I_crash + w4 (vy / max(|vx|, v_min))^2``. ``C_M`` is the mean
@@ -58,8 +58,8 @@ class _GatherLookup:
     pixels the source has seen (diagnostics only: the hot path reads the signed raster, see
     :class:`BodyFrameCostSampler`).
 
-    Point filtering, as AutoRally reads its cost texture: one affine transform, a clamp, an integer index and a
-    ``take`` per point. It replaced a bilinear ``grid_sample`` that cost 5x more (BENCHMARKS.md, mppi).
+    Point filtering, as AutoRally reads its cost texture: one affine transform, a clamp, an integer index and an
+    ``index_select`` per point. It replaced a bilinear ``grid_sample`` that cost 5x more (BENCHMARKS.md, mppi).
     """
 
     def __init__(self, padded: torch.Tensor, pixel: Any, max_row: float | None = None,
@@ -68,7 +68,7 @@ class _GatherLookup:
         self.width = wp
         self.flat = padded.contiguous().view(-1)
         self.known = None if known is None else known.contiguous().view(-1)
-        if self.known is not None and padded.numel() >= 2**24:
+        if padded.numel() >= 2**24:
             raise ControlError(f"cost raster too large for the float index: {tuple(padded.shape)}")
         o, ex, ey = pixel(0.0, 0.0), pixel(1.0, 0.0), pixel(0.0, 1.0)
         # row = r0 + rx x + ry y, col = c0 + cx x + cy y; +0.5 so that truncation picks the nearest centre.
@@ -78,23 +78,24 @@ class _GatherLookup:
         self.max_col = float(wp) - 0.5
 
     def index(self, x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
-        """Flat index of the nearest padded pixel of every point (int64, the shape of ``x``)."""
+        """Flat index of the nearest padded pixel of every point (int32, the shape of ``x``)."""
         x = x.to(self.flat.dtype)
         y = y.to(self.flat.dtype)
         r0, rx, ry = self.row
         c0, cx, cy = self.col
         row = torch.mul(x, rx).add_(y, alpha=ry).add_(r0).clamp_(0.0, self.max_row).trunc_()
         col = torch.mul(x, cx).add_(y, alpha=cy).add_(c0).clamp_(0.0, self.max_col).trunc_()
-        return row.mul_(self.width).add_(col).to(torch.int64)  # exact in float32 below 2^24 pixels
+        return row.mul_(self.width).add_(col).to(torch.int32)  # exact in float32 below 2^24 pixels
 
     def __call__(self, x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
-        return self.flat.take(self.index(x, y)).view(x.shape)
+        # index_select reads the same values as take, 2x faster on the CPU (0.49 vs 1.06 ms for 384k points).
+        return self.flat.index_select(0, self.index(x, y).view(-1)).view(x.shape)
 
     def known_at(self, x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
         """Whether each point falls on a pixel the source has seen (bool, the shape of ``x``)."""
         if self.known is None:
             return torch.ones(x.shape, dtype=torch.bool, device=self.flat.device)
-        return self.known.take(self.index(x, y)).view(x.shape)
+        return self.known.index_select(0, self.index(x, y).view(-1)).view(x.shape)
 
 
 def _as_image(values: Any, device: torch.device | str, what: str) -> torch.Tensor:
