@@ -190,7 +190,10 @@ def _evaluate(run_dir: Path, data_dir: Path, config: EvaluateConfig, out_dir: Pa
         raise EvaluateError(f"no track pixels in the {config.split!r} split to score", path=data_dir)
     document = scores_document(scores, predictor, config, run_dir, data_dir)
     if evidence is not None:
-        document["evidence"] = evidence.to_json()
+        from costmap_data.evaluate.metrics_pass import checkpoint_provenance
+
+        document["evidence"] = {"checkpoint": checkpoint_provenance(Path(run_dir), config.split),
+                                **evidence.to_json()}
     log.info("evaluate: figures")
     figures = write_figures(out, predictor, scores, reprojector)
     if config.ablation:

@@ -104,6 +104,18 @@ def fit_baselines(data_dir: Path, cache_dir: Path | None = None) -> Baselines:
     return out
 
 
+def checkpoint_provenance(run_dir: Path, split: str) -> dict[str, Any]:
+    """Which split chose the scored ``best.pt`` (from ``RUN/train_result.json``), and whether it is the scored one."""
+    path = Path(run_dir) / "train_result.json"
+    result = json.loads(path.read_text(encoding="utf-8")) if path.is_file() else {}
+    chosen = result.get("best_chosen_on")
+    if chosen is None:
+        chosen = "test (trained before the val split existed)" if result else "unknown (no train_result.json)"
+    flatters = not str(chosen).startswith(("val", "last")) and split == "test"
+    return {"best_step": result.get("best_step"), "chosen_on": chosen, "val_runs": result.get("val_runs"),
+            "chosen_on_the_scored_split": flatters}
+
+
 def near_rows(height: int, resolution: float) -> slice:
     """Rows of a top-down grid (bottom row = vehicle) within :data:`FALSE_TRACK_RANGE_M` ahead."""
     lo, hi = FALSE_TRACK_RANGE_M

@@ -49,6 +49,12 @@ def evidence_markdown(ev: Mapping[str, Any]) -> list[str]:
     boot, ft, base = ev["bootstrap"], ev["false_track"], ev["baselines"]
     const = ", ".join(f"{k} {v:.3f}" for k, v in base["constant"].items())
     lines = ["## Evidence: floors, ceilings, skill, false track, intervals", ""]
+    ck = ev.get("checkpoint") or {}
+    if ck:
+        warn = (" **The checkpoint was chosen on the split scored here: these scores flatter it; retrain on a "
+                "manifest with a val split.**" if ck.get("chosen_on_the_scored_split") else "")
+        lines += [f"- Checkpoint: `best.pt` (step {ck.get('best_step')}) chosen on {ck.get('chosen_on')}"
+                  + (f" ({', '.join(ck['val_runs'])})" if ck.get("val_runs") else "") + "." + warn]
     lines += [f"- {t}" for t in HOW_TO_READ]
     lines += [
         f"- Baselines fitted on the train split ({', '.join(base['train_runs'])}); best constants: {const}.",

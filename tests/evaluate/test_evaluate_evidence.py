@@ -55,6 +55,8 @@ def test_evidence_is_complete_and_the_constant_is_independently_right(
         assert set(ev["own_frame"][family]) == set(result.scores[family])
     assert set(td["by_distance_ahead"]) == set(result.scores["topdown_frame"]["by_distance_ahead"])
     assert (tmp_path / "baselines.npz").is_file()
+    assert ev["checkpoint"]["chosen_on"] == "val" and ev["checkpoint"]["val_runs"] == manifest["splits"]["val"]
+    assert ev["checkpoint"]["chosen_on_the_scored_split"] is False
 
 
 def test_report_has_the_evidence_tables(tiny_labelled: Path, tiny_runs: dict[str, Path], tmp_path: Path,
@@ -65,3 +67,27 @@ def test_report_has_the_evidence_tables(tiny_labelled: Path, tiny_runs: dict[str
     assert "| own frame | frames | score [95 %] | constant | per-pixel | skill [95 %] | ceiling |" in md
     assert "| beyond camera FOV |" in md and "crash threshold 0.65" in md
     assert "<h2>Evidence on the same top-down map in front of the car</h2>" in (tmp_path / "report.html").read_text()
+
+
+def test_baselines_are_cached_per_manifest(tiny_labelled: Path, tmp_path: Path) -> None:
+    import shutil
+
+    from costmap_data.evaluate.metrics_pass import checkpoint_provenance, fit_baselines
+
+    first = fit_baselines(tiny_labelled, tmp_path)
+    cache = tmp_path / "baselines.npz"
+    mtime = cache.stat().st_mtime_ns
+    again = fit_baselines(tiny_labelled, tmp_path)
+    assert cache.stat().st_mtime_ns == mtime and again.constant == first.constant
+    assert np.array_equal(again.per_pixel["topdown"], first.per_pixel["topdown"])
+    other = tmp_path / "DATA2"
+    shutil.copytree(tiny_labelled, other)
+    doc = json.loads((other / "manifest.json").read_text())
+    doc["splits"]["train"], doc["splits"]["val"] = doc["splits"]["val"], doc["splits"]["train"]
+    (other / "manifest.json").write_text(json.dumps(doc))
+    refit = fit_baselines(other, tmp_path)  # another manifest: the cache is not reused
+    assert refit.train_runs == doc["splits"]["train"] and refit.manifest_sha256 != first.manifest_sha256
+    # A run from before the val split: its best.pt was chosen on test, and the report says so.
+    (tmp_path / "old").mkdir()
+    (tmp_path / "old" / "train_result.json").write_text(json.dumps({"best_step": 5}))
+    assert checkpoint_provenance(tmp_path / "old", "test")["chosen_on_the_scored_split"] is True

@@ -16,8 +16,8 @@ from costmap_data.evaluate.evaluate import EvaluateConfig, evaluate
 
 PIN_DIR = os.environ.get("COSTMAP_PIN_DIR", "")
 PINNED = {
-    "topdown": "22be16654df4791ecbd553eaac514beb8ccecea0b5cc3f0ec9075abfe7f12a44",
-    "imageplane": "f6f47f25d8d609459671567fef2e820c2b12283d002e295f3281cedf7e15209c",
+    "topdown": "884aafcfa4accfcbd4a6c73ba3d43ce45496fc1521a46b1b1c903820d4e64ba8",
+    "imageplane": "e27eb5e4c5a7d1eed6813b5aa512485d44ad956ae085e570b8597b6d493b393f",
 }
 
 
