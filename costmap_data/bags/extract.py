@@ -141,6 +141,7 @@ class _Tally:
 
     read: Counter[str] = field(default_factory=Counter)
     lost: Counter[str] = field(default_factory=Counter)  # in damaged chunks (the reader's ``damage``)
+    unused: Counter[str] | None = None  # messages of the topics without a role, when counted (rosbag2)
     undecodable: Counter[str] = field(default_factory=Counter)
     first_error: dict[str, str] = field(default_factory=dict)
     outside: Counter[str] = field(default_factory=Counter)  # outside the --start/--end window
@@ -185,6 +186,7 @@ def _extract_into(source: BagSource, out: Path, config: ExtractConfig, progress:
         }
         try:
             tally = _read(reader, source.run_id, sinks, collectors, progress, config)
+            _count_unused(reader, sinks, collectors, tally)
             for damaged in reader.damage:
                 tally.lost.update(damaged.messages)
             for each in sinks.values():
@@ -286,6 +288,29 @@ def _read(reader: Any, run_id: str, sinks: dict[str, Any], collectors: dict[str,
     return tally
 
 
+def _count_unused(reader: Any, sinks: dict[str, Any], collectors: dict[str, Any], tally: _Tally) -> None:
+    """rosbag2 only: count the messages of the topics without a role (metadata.yaml may promise more than the
+    storage holds; a ROS1 bag's counts come from its own index)."""
+    unused = [t for t, m in reader.topics.items() if m.count and t not in sinks and t not in collectors]
+    if reader.is_ros1 or not unused:
+        return
+    tally.unused = Counter(msg.topic for msg in reader.messages(unused))
+
+
+def _unused_entry(entry: dict[str, Any], topic: str, count: int, counted: Counter[str] | None,
+                  warnings: list[str]) -> None:
+    """Report entry of a topic without a role: ``unused_topic``, and ``not_yielded`` for what the reader lacks."""
+    if not count:
+        return
+    read = count if counted is None else counted[topic]
+    reasons = {"unused_topic": read} if read else {}
+    if read < count:
+        reasons["not_yielded"] = count - read
+        warnings.append(f"{topic}: the log's metadata promises {count} messages but the reader yielded {read}")
+    entry["messages"] = entry["dropped"] = max(count, read)
+    entry["reasons"] = reasons
+
+
 def _try(parse: Callable[..., Any], *args: Any) -> Any:
     """``parse(*args)``, or ``None`` when the bytes do not have the standard layout (the caller decodes)."""
     try:
@@ -305,8 +330,7 @@ def _summarise(topics: dict[str, Any], roles: dict[str, Any], sinks: dict[str, A
         sink = sinks.get(topic)
         is_camera = sink is not None
         if not is_camera and topic not in collectors:
-            if meta.count:
-                entry["dropped"], entry["reasons"] = meta.count, {"unused_topic": meta.count}
+            _unused_entry(entry, topic, meta.count, tally.unused, out.warnings)
             continue
         reasons: Counter[str] = Counter()
         if tally.undecodable[topic]:

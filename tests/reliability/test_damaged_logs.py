@@ -132,3 +132,26 @@ def test_damaged_mcap_is_read_up_to_the_damage(tiny_logs: dict[str, Path], clean
     assert 0 < got < sum(clean["mcap"].extracted.values())
     assert all(e["messages"] == e["extracted"] + e["dropped"] for e in report["topics"].values())
     assert set(frame_digests(Path(run.out_dir))) <= clean["mcap"].frames
+
+
+def test_unused_topic_promised_but_not_yielded_is_reported() -> None:
+    """rosbag2: a topic without a role whose metadata promises messages the reader does not yield."""
+    from collections import Counter
+    from types import SimpleNamespace
+
+    from costmap_data.bags.extract import _count_unused, _Tally, _unused_entry
+
+    topics = {"/chatter": SimpleNamespace(count=10), "/imu": SimpleNamespace(count=3)}
+    reader = SimpleNamespace(is_ros1=False, topics=topics,
+                             messages=lambda wanted: iter([SimpleNamespace(topic="/chatter")] * 4))
+    tally = _Tally()
+    _count_unused(reader, {}, {"/imu": object()}, tally)
+    assert tally.unused == Counter({"/chatter": 4})
+    entry: dict = {"messages": 10, "extracted": 0, "dropped": 0, "reasons": {}}
+    warnings: list[str] = []
+    _unused_entry(entry, "/chatter", 10, tally.unused, warnings)
+    assert entry["reasons"] == {"unused_topic": 4, "not_yielded": 6} and entry["dropped"] == 10
+    assert warnings == ["/chatter: the log's metadata promises 10 messages but the reader yielded 4"]
+    ros1 = _Tally()
+    _count_unused(SimpleNamespace(is_ros1=True, topics=topics, messages=None), {}, {}, ros1)
+    assert ros1.unused is None  # a ROS1 bag's counts are its index's: nothing to check
