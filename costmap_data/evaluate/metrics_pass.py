@@ -122,6 +122,51 @@ def near_rows(height: int, resolution: float) -> slice:
     return slice(max(height - int(np.ceil(hi / resolution - 1e-9)), 0), height - int(np.ceil(lo / resolution)))
 
 
+IMAGEPLANE_DISTANCE_BINS_M = (0.0, 4.0, 8.0, 12.8, float("inf"))
+"""Forward distance (m, base_link x) of the ground an image-plane pixel sees: the own-frame distance breakdown."""
+
+
+class ImageplaneGround:
+    """Forward distance of the ground point each image-plane target pixel sees, through the frame's ``img_H_base``.
+
+    Output pixel centres go to input pixels (the inverse of :class:`~costmap_data.geometry.reproject.Reprojector`'s
+    scaling), are undistorted exactly (``cv2.undistortPoints``, plumb_bob), and ``img_H_base``⁻¹ takes them to the
+    ground; pixels whose ray misses the ground ahead are NaN.
+    """
+
+    def __init__(self, K: np.ndarray, D: np.ndarray, input_size: tuple[int, int], output_size: tuple[int, int]) -> None:
+        import cv2
+
+        ow, oh = output_size
+        sx, sy = ow / input_size[0], oh / input_size[1]
+        vv, uu = np.mgrid[0:oh, 0:ow].astype(np.float64)
+        pts = np.stack([(uu + 0.5) / sx - 0.5, (vv + 0.5) / sy - 0.5], -1).reshape(-1, 1, 2)
+        K = np.asarray(K, np.float64)
+        und = cv2.undistortPoints(pts, K, np.asarray(D, np.float64), P=K).reshape(-1, 2)
+        self.pixels = np.vstack([und.T, np.ones(len(und))])
+        self.shape = (oh, ow)
+        self._last: tuple[bytes, np.ndarray] | None = None
+
+    def forward_m(self, img_H_base: np.ndarray) -> np.ndarray:
+        """(H, W) forward distance in metres (NaN: no ground ahead); the last result is reused for the same H (the
+        labeller's ``img_H_base`` is the same for every frame of a rig)."""
+        key = np.asarray(img_H_base, np.float64).tobytes()
+        if self._last is not None and self._last[0] == key:
+            return self._last[1]
+        g = np.linalg.inv(np.asarray(img_H_base, np.float64)) @ self.pixels
+        # img_H_base is kept unnormalised with w = depth, so g = (X, Y, 1) / w: the ray meets the ground in front
+        # of the camera where g[2] > 0 (the sky's rays meet it behind).
+        front = g[2] > 1e-12
+        x = np.where(front, g[0] / np.where(front, g[2], 1.0), np.nan)
+        out = np.where(front & (x > 0), x, np.nan).reshape(self.shape)
+        self._last = (key, out)
+        return out
+
+
+def distance_label(lo: float, hi: float) -> str:
+    return f">{lo:g} m" if np.isinf(hi) else f"{lo:g}-{hi:g} m"
+
+
 class _Frame:
     """One frame's absolute errors and drivable masks of every model, summed over any pixel set."""
 
@@ -157,8 +202,15 @@ class EvidencePass:
         self.native_size = native_size
         self.threshold = threshold
         self.distance_rows: dict[str, slice] = {}
+        self.ground: ImageplaneGround | None = None
         self.near = slice(0, 0)
         self.acc = EvidenceAccumulator(block, reps, seed)
+
+    def set_camera(self, K: np.ndarray | None, D: np.ndarray | None, input_size: tuple[int, int],
+                   output_size: tuple[int, int]) -> None:
+        """The labelled camera: image-plane pixels get the distance of the ground they see (own-frame bins)."""
+        if K is not None and D is not None:
+            self.ground = ImageplaneGround(K, D, input_size, output_size)
 
     def set_grid(self, distance_rows: Mapping[str, slice], height: int, resolution: float) -> None:
         """The top-down grid's distance bins and height / resolution (from the first shard's attributes)."""
@@ -185,7 +237,8 @@ class EvidencePass:
 
     def add_frame(self, run: str, speed: str, curvature: str, pred: np.ndarray, truth: np.ndarray,
                   mask: np.ndarray, td_pred: np.ndarray, covered: np.ndarray, td_truth: np.ndarray,
-                  td_mask: np.ndarray, td_known: np.ndarray, project: Project | None = None) -> None:
+                  td_mask: np.ndarray, td_known: np.ndarray, project: Project | None = None,
+                  ground_m: np.ndarray | None = None) -> None:
         """One scored frame: its own-frame prediction/truth/mask, and the same on the top-down map (``td_pred`` is
         the image-plane prediction projected there; ``covered`` the camera's field of view; ``project`` projects
         an image-plane map of this frame, for the image-plane ceiling)."""
@@ -194,6 +247,11 @@ class EvidencePass:
         own = _Frame({"network": pred, **self._models(self.target, own_ceiling, truth.shape)}, truth,
                      self.threshold)
         self._add(["own:overall", *(f"own:{k}" for k in keys)], run, own, np.asarray(mask, bool))
+        if ground_m is not None:  # an image-plane target: its pixels by the distance of the ground they see
+            edges = IMAGEPLANE_DISTANCE_BINS_M
+            for lo, hi in zip(edges[:-1], edges[1:], strict=True):
+                band = (ground_m >= lo) & (ground_m < hi)
+                self._add([f"own:distance:{distance_label(lo, hi)}"], run, own, np.asarray(mask, bool) & band)
         if self.target == "topdown":
             td_ceiling = own_ceiling
         else:
@@ -220,7 +278,8 @@ class EvidencePass:
         """``scores.json``'s ``evidence``: the settings, the baselines, and every family's figures."""
         lo, hi = FALSE_TRACK_RANGE_M
         own = {"overall": self.acc.summary("own:overall"), "per_run": self._family("own:run:"),
-               "by_speed": self._family("own:speed:"), "by_curvature": self._family("own:curvature:")}
+               "by_speed": self._family("own:speed:"), "by_curvature": self._family("own:curvature:"),
+               "by_distance_ahead": self._family("own:distance:")}
         td = {"all_track": self.acc.summary("td:all"), "in_camera_fov": self.acc.summary("td:in_fov"),
               "beyond_camera_fov": self.acc.summary("td:beyond_fov"),
               "by_distance_ahead": self._family("td:distance:"), "per_run": self._family("td:run:"),

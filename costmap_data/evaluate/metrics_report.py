@@ -68,8 +68,9 @@ def evidence_markdown(ev: Mapping[str, Any]) -> list[str]:
     ]
     own, td = ev["own_frame"], ev["topdown_frame"]
     lines += evidence_rows("own frame", {"overall": own["overall"]})
-    for key, title in (("per_run", "run"), ("by_speed", "speed"), ("by_curvature", "curvature")):
-        lines += evidence_rows(title, own[key])
+    for key, title in (("per_run", "run"), ("by_speed", "speed"), ("by_curvature", "curvature"),
+                       ("by_distance_ahead", "ground seen, ahead")):
+        lines += evidence_rows(title, own.get(key) or {})
     lines += ["## Evidence on the same top-down map in front of the car", ""]
     lines += evidence_rows("top-down map", {"all track": td["all_track"], "inside camera FOV": td["in_camera_fov"],
                                             "beyond camera FOV": td["beyond_camera_fov"]})

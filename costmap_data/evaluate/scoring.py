@@ -191,9 +191,10 @@ def _score_batch(scores: Scores, batch: _Batch, shard: LabeledShard, reprojector
             def project(ip: np.ndarray, h: np.ndarray = h, pose: np.ndarray = pose) -> tuple[np.ndarray, np.ndarray]:
                 return reprojector.project(ip, h, pose)
 
+            ground = evidence.ground.forward_m(shard.img_H_base(ref.index)) if evidence.ground is not None else None
             evidence.add_frame(ref.run, speed_bin(vx), curvature_bin(vx, float(batch.yaw_rate[k])), batch.pred[k],
                                batch.truth[k], batch.mask[k], td_pred, covered, batch.td_truth[k], batch.td_mask[k],
-                               batch.td_known[k], project)
+                               batch.td_known[k], project, ground)
 
 
 def make_reprojector(shard: LabeledShard) -> Reprojector:
@@ -232,6 +233,9 @@ def score_frames(predictor: Predictor, refs: Sequence[FrameRef], batch_size: int
                 rows = dict(distance_rows(shard.attrs.td_size[1], shard.attrs.td_resolution))
                 if evidence is not None:
                     evidence.set_grid(rows, shard.attrs.td_size[1], shard.attrs.td_resolution)
+                    if predictor.target == "imageplane":
+                        a = shard.attrs
+                        evidence.set_camera(a.camera_K, a.camera_D, a.input_size, a.output_size)
             for batch in _batches(predictor, shard, items, batch_size, known=evidence is not None):
                 _score_batch(scores, batch, shard, reprojector, rows, evidence)
                 done += len(batch.refs)

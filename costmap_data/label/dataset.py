@@ -214,6 +214,10 @@ class LabeledShard:
         """(3, 3) homography map ground (x, y, 1) -> input-size pixels of frame ``row``."""
         return np.asarray(self.shard["img_H_map"][row])
 
+    def img_H_base(self, row: int) -> F64:
+        """(3, 3) homography base_link ground (x, y, 1) -> input-size (undistorted) pixels of frame ``row``."""
+        return np.asarray(self.shard["img_H_base"][row])
+
     def pose(self, row: int) -> F64:
         """``map_T_base`` (4, 4) of frame ``row``."""
         from costmap_data.geometry.rotations import pose_matrix

@@ -54,6 +54,12 @@ def test_evidence_is_complete_and_the_constant_is_independently_right(
     for family in ("per_run", "by_speed", "by_curvature"):
         assert set(ev["own_frame"][family]) == set(result.scores[family])
     assert set(td["by_distance_ahead"]) == set(result.scores["topdown_frame"]["by_distance_ahead"])
+    if target == "imageplane":  # its own pixels by the distance of the ground they see
+        bins = ev["own_frame"]["by_distance_ahead"]
+        assert set(bins) <= {"0-4 m", "4-8 m", "8-12.8 m", ">12.8 m"} and "0-4 m" in bins
+        assert sum(b["pixels"] for b in bins.values()) == own["pixels"]  # every track pixel sees ground ahead
+    else:
+        assert ev["own_frame"]["by_distance_ahead"] == {}
     assert (tmp_path / "baselines.npz").is_file()
     assert ev["checkpoint"]["chosen_on"] == "val" and ev["checkpoint"]["val_runs"] == manifest["splits"]["val"]
     assert ev["checkpoint"]["chosen_on_the_scored_split"] is False

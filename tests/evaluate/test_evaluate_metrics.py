@@ -155,3 +155,21 @@ def test_the_crash_threshold_is_the_controllers() -> None:
     from costmap_data.control.config import MPPIConfig
 
     assert default_crash_threshold() == MPPIConfig().crash_threshold
+
+
+def test_imageplane_pixels_get_the_forward_distance_of_the_ground_they_see() -> None:
+    from costmap_data.evaluate.metrics_pass import ImageplaneGround
+
+    fx = fy = 100.0
+    cx, cy, h = 40.0, 32.0, 1.0  # camera 1 m above the ground, looking along base x
+    K = np.array([[fx, 0, cx], [0, fy, cy], [0, 0, 1]])
+    # (X, Y, 1) -> (fx (-Y) + cx X, fy h + cy X, X): the pixel of a ground point X ahead, Y left.
+    H = np.array([[cx, -fx, 0.0], [cy, 0.0, fy * h], [1.0, 0.0, 0.0]])
+    ground = ImageplaneGround(K, np.zeros(5), (80, 64), (80, 64))
+    x = ground.forward_m(H)
+    for v in (40, 52, 63):
+        assert x[v, 40] == pytest.approx(fy * h / (v - cy), rel=1e-6)
+    assert np.isnan(x[:32]).all() and np.isfinite(x[33:]).all()  # the horizon is row 32: sky above it
+    # Half the resolution: output pixel centres map back onto the input pixel grid (centre of a 2x2 block).
+    half = ImageplaneGround(K, np.zeros(5), (80, 64), (40, 32)).forward_m(H)
+    assert half[26, 20] == pytest.approx(fy * h / (2 * 26 + 0.5 - cy), rel=1e-6)

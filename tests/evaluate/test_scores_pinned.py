@@ -16,8 +16,8 @@ from costmap_data.evaluate.evaluate import EvaluateConfig, evaluate
 
 PIN_DIR = os.environ.get("COSTMAP_PIN_DIR", "")
 PINNED = {
-    "topdown": "884aafcfa4accfcbd4a6c73ba3d43ce45496fc1521a46b1b1c903820d4e64ba8",
-    "imageplane": "e27eb5e4c5a7d1eed6813b5aa512485d44ad956ae085e570b8597b6d493b393f",
+    "topdown": "178a33214419fee1d158259599190d3525ce05d008df460cdf31f49cbd4acd34",
+    "imageplane": "2eee8b15fce78f833ca7ba336fc234fa9209c3d1f9aeedb2ea86b1a0e842a8be",
 }
 
 
