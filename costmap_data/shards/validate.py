@@ -8,7 +8,9 @@ a file or a whole folder tree (what ``costmap-data shards validate`` runs).
 from __future__ import annotations
 
 import json
-from collections.abc import Callable, Iterable
+import os
+from collections.abc import Callable, Iterable, Iterator
+from contextlib import contextmanager
 from functools import cache
 from importlib import resources
 from pathlib import Path
@@ -165,8 +167,40 @@ def checksum_problems(path: Path, h5: Any) -> list[str]:
     return out
 
 
+@contextmanager
+def quiet_filters() -> Iterator[None]:
+    """Silence what HDF5 compression filters print to the process's stdout (hdf5plugin's LZ4 prints
+    "decompressed size not the same: …" on a damaged block) while a damaged file is read; the problem is reported
+    as a message instead. Python's own output is flushed first, C's buffered output is dropped."""
+    import ctypes
+    import sys
+
+    sys.stdout.flush()
+    try:
+        saved, devnull = os.dup(1), os.open(os.devnull, os.O_WRONLY)
+    except OSError:  # pragma: no cover - no stdout to protect
+        yield
+        return
+    os.dup2(devnull, 1)
+    try:
+        yield
+    finally:
+        try:
+            ctypes.CDLL(None).fflush(None)
+        except (OSError, AttributeError):  # pragma: no cover - no C library to flush
+            pass
+        os.dup2(saved, 1)
+        os.close(saved)
+        os.close(devnull)
+
+
 def validate_shard(path: Path | str, *, checksums: bool = True) -> list[str]:
     """Problems of one shard (``[]`` when valid): opens, JSON Schema, frame counts, content checksums."""
+    with quiet_filters():
+        return _validate_shard(path, checksums)
+
+
+def _validate_shard(path: Path | str, checksums: bool) -> list[str]:
     p = Path(path)
     try:
         shard = open_shard(p)

@@ -20,12 +20,12 @@ def verify_shards(paths: Iterable[Path | str], error: type[CostmapDataError] = S
     """
     import h5py
 
-    from costmap_data.shards.validate import checksum_problems
+    from costmap_data.shards.validate import checksum_problems, quiet_filters
 
     checked = 0
     for path in sorted({Path(p) for p in paths}):
         try:
-            with h5py.File(path, "r") as h5:
+            with quiet_filters(), h5py.File(path, "r") as h5:
                 problems = checksum_problems(path, h5)
         except OSError as err:
             problems = [f"{path}: cannot be opened ({str(err).splitlines()[0]})"]

@@ -57,3 +57,28 @@ def test_sync_without_extrinsics_warns(tiny_logs: dict[str, Path], clean: object
     assert "no --extrinsics, so the GPS antenna is assumed at base_link" in caplog.text
     assert "frame 'gps': log" in caplog.text
     shutil.rmtree(data)
+
+
+def test_damaged_compressed_block_prints_nothing_raw(tiny_logs: dict[str, Path], tmp_path: Path,
+                                                     capfd: pytest.CaptureFixture[str]) -> None:
+    """hdf5plugin's LZ4 filter prints "decompressed size not the same" on a damaged block: not to our stdout."""
+    import h5py
+    import numpy as np
+
+    from costmap_data.bags.config import ExtractConfig
+    from costmap_data.bags.extract import extract
+    from costmap_data.shards.validate import validate_path
+
+    run = extract([tiny_logs["ros1"]], tmp_path / "DATA", ExtractConfig(), workers=1).runs[0]
+    shard = next(Path(run.out_dir).glob("frames-*.h5"))
+    with h5py.File(shard) as h5:
+        info = h5["stamp_ns"].id.get_chunk_info(0)
+    data = bytearray(shard.read_bytes())
+    data[info.byte_offset + 4:info.byte_offset + info.size] = np.random.default_rng(0).integers(
+        0, 256, info.size - 4, np.uint8).tobytes()
+    shard.write_bytes(bytes(data))
+    capfd.readouterr()
+    problems = validate_path(shard)[str(shard)]
+    out = capfd.readouterr()
+    assert problems and any("stamp_ns: unreadable" in p for p in problems)
+    assert "decompressed size" not in out.out + out.err
