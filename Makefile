@@ -119,8 +119,10 @@ generalize: install
 	$(CLI) label $(GENERALIZE_OUT)/data --homography --survey $(GENERALIZE_OUT)/world/survey \
 		--camera $(GENERALIZE_OUT)/world/rig/camera.yaml --extrinsics $(GENERALIZE_OUT)/world/rig/extrinsics.yaml
 	$(MAKE) --no-print-directory -j2 generalize-train-topdown generalize-train-imageplane
-	$(CLI) evaluate $(GENERALIZE_OUT)/runs/topdown --data $(GENERALIZE_OUT)/data
-	$(CLI) evaluate $(GENERALIZE_OUT)/runs/imageplane --data $(GENERALIZE_OUT)/data
+	$(CLI) evaluate $(GENERALIZE_OUT)/runs/topdown --data $(GENERALIZE_OUT)/data \
+		--config scripts/generalize/evaluate.yaml
+	$(CLI) evaluate $(GENERALIZE_OUT)/runs/imageplane --data $(GENERALIZE_OUT)/data \
+		--config scripts/generalize/evaluate.yaml
 	DRIVE_ARGS="$(DRIVE_ARGS)" $(BIN)/python scripts/generalize.py heldout --out $(GENERALIZE_OUT) \
 		$(foreach s,$(GENERALIZE_SURVEYS) $(GENERALIZE_SURVEY),--survey $(s)) --runs $(GENERALIZE_HELDOUT_RUNS) \
 		--seconds $(GENERALIZE_HELDOUT_SECONDS) --hz $(GENERALIZE_HZ) --laps $(GENERALIZE_LAPS) \

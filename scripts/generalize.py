@@ -71,7 +71,8 @@ def heldout(args: argparse.Namespace) -> None:
         for target in ("topdown", "imageplane"):
             if (runs / target).is_dir():
                 run([CLI, "evaluate", str(runs / target), "--data", str(data), "--out",
-                     str(base / "eval" / target)], times, f"evaluate_{target}")
+                     str(base / "eval" / target), "--config", str(HERE / "generalize" / "evaluate.yaml")],
+                    times, f"evaluate_{target}")
         if args.laps > 0 and (runs / "topdown").is_dir():
             run([CLI, "drive", str(runs / "topdown"), "--costmap", "model", "--track", str(survey), "--speed",
                  str(args.speed), "--laps", str(args.laps), *shlex.split(args.drive_args), "--out",
