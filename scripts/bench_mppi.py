@@ -96,9 +96,10 @@ def main() -> None:
     models = {}
     for name in args.dynamics.split(","):
         if name == "nn":  # AutoRally's real-car network, else the shipped synth fit (same 6-32-32-4 shape)
-            from costmap_data.control.models import SHIPPED_NNET
-
-            models[name] = AutoRallyNNDynamics.from_npz(NNET if NNET.is_file() else SHIPPED_NNET)
+            path = NNET
+            if not path.is_file():
+                from costmap_data.control.models import SHIPPED_NNET as path
+            models[name] = AutoRallyNNDynamics.from_npz(path)
         elif name == "bicycle":
             models[name] = BicycleDynamics()
         elif name == "bicycle-compiled":
