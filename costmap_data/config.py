@@ -83,7 +83,15 @@ def build_config(cls: type[C], file: Path | None = None, **overrides: Any) -> C:
     try:
         return cls.model_validate(data)
     except ValidationError as err:
-        problems = "; ".join(
-            f"{'.'.join(str(p) for p in e['loc']) or '<root>'}: {e['msg']}" for e in err.errors()
-        )
-        raise ConfigError(f"invalid {cls.__name__}: {problems}", path=file) from err
+        given = {k for k, v in overrides.items() if v is not None}
+        problems = "; ".join(f"{_where(e['loc'], given)}: {e['msg']}" for e in err.errors())
+        from_file = file is not None and any(not e["loc"] or e["loc"][0] not in given for e in err.errors())
+        raise ConfigError(f"invalid {cls.__name__}: {problems}", path=file if from_file else None) from err
+
+
+def _where(loc: tuple[Any, ...], given: set[str]) -> str:
+    """The field's dotted name, or ``--flag`` when its bad value came from a command-line option (an override):
+    the error then blames the option, not the config file."""
+    if loc and loc[0] in given and len(loc) == 1:
+        return f"--{str(loc[0]).replace('_', '-')}"
+    return ".".join(str(p) for p in loc) or "<root>"

@@ -82,3 +82,20 @@ def test_damaged_compressed_block_prints_nothing_raw(tiny_logs: dict[str, Path],
     out = capfd.readouterr()
     assert problems and any("stamp_ns: unreadable" in p for p in problems)
     assert "decompressed size" not in out.out + out.err
+
+
+def test_a_bad_flag_value_is_blamed_on_the_flag_not_the_config_file(tmp_path: Path) -> None:
+    from costmap_data.config import build_config
+    from costmap_data.errors import ConfigError
+    from costmap_data.train.config import TrainConfig
+
+    good = tmp_path / "good.yaml"
+    good.write_text("lr: 0.001\n")
+    with pytest.raises(ConfigError) as err:
+        build_config(TrainConfig, good, iterations=0)
+    assert str(err.value) == "invalid TrainConfig: --iterations: Input should be greater than or equal to 1"
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("iterations: 0\n")
+    with pytest.raises(ConfigError) as err:
+        build_config(TrainConfig, bad)
+    assert str(err.value).startswith(f"{bad}: invalid TrainConfig: iterations: Input should be")
