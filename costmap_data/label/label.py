@@ -351,6 +351,10 @@ def _label_runs(todo: Sequence[RunPlan], inputs: LabelInputs, config: LabelConfi
         p = tasks[i][0]
         if isinstance(outcome, LabelError | InputError):
             failures.setdefault(p.run, outcome.message)
+        elif isinstance(outcome, Exception):  # anything else wrong with one run's chunk fails that run only
+            text = " ".join(str(a) for a in outcome.args).strip().replace("\n", " ")
+            failures.setdefault(p.run, f"unexpected {type(outcome).__name__}: {text} "
+                                       "(if its raw and synced files are intact, please report this)")
         elif isinstance(outcome, BaseException):
             raise outcome
         else:

@@ -51,3 +51,37 @@ def test_label_stage_refuses_before_any_work(tmp_path: Path) -> None:
     with pytest.raises(InputError, match="--allow-missing"):
         label(LabelInputs(data, None, tmp_path / "camera.yaml", tmp_path / "extrinsics.yaml"), LabelConfig())
     assert not (data / "labeled").exists() and not (data / "manifest.json").exists()
+
+
+def test_an_exception_in_one_run_fails_that_run_only(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Not only label's own errors: any exception while labelling one run fails that run; the others are written."""
+    import costmap_data.label.chunks as chunks
+    from costmap_data.errors import StageFailed
+    from costmap_data.geometry.camera import save_camera_info_yaml
+    from costmap_data.geometry.rig import default_rig, save_extrinsics
+    from costmap_data.label.config import LabelConfig
+    from costmap_data.label.label import LabelInputs, label
+    from tests.label.fixtures import write_run
+    from tests.label.test_label_stage import centreline_poses
+
+    rig = default_rig()
+    cam = rig.camera.scaled(160, 128)
+    save_camera_info_yaml(cam, tmp_path / "camera.yaml")
+    save_extrinsics(rig, tmp_path / "extrinsics.yaml")
+    data = tmp_path / "DATA"
+    for k in range(2):
+        write_run(data, f"run-{k}", centreline_poses(3, offset=250 * k), cam)
+    real = chunks.label_chunk
+
+    def flaky(setup, *args, **kw):  # type: ignore[no-untyped-def]
+        if setup.run == "run-0":
+            raise KeyError("boom in a library")
+        return real(setup, *args, **kw)
+
+    monkeypatch.setattr(chunks, "label_chunk", flaky)
+    with pytest.raises(StageFailed) as err:
+        label(LabelInputs(data, None, tmp_path / "camera.yaml", tmp_path / "extrinsics.yaml"),
+              LabelConfig(workers=1, input_size=(160, 128), output_size=(40, 32)))
+    assert "run-0: unexpected KeyError: boom in a library" in str(err.value) and err.value.exit_code == 9
+    assert "1 item(s) failed" in str(err.value)
+    assert (data / "labeled" / "run-1").is_dir() and not (data / "labeled" / "run-0").exists()
