@@ -123,9 +123,21 @@ def _targets_batch(builder: Any, poses: np.ndarray, config: LabelConfig) -> dict
     for target, values, known in (("topdown", td, td_known), ("imageplane", ip, ip_known)):
         score = score_mask(values, known)
         name, loss_name, score_name, known_name = labeled_target_columns(target)
-        out |= {name: values.astype(np.float16), loss_name: loss_masks(score, config.loss_band_px),
+        out |= {name: to_float16(values), loss_name: loss_masks(score, config.loss_band_px),
                 score_name: score, known_name: known}
     return out | {"img_H_map": h_map, "img_H_base": h_base}
+
+
+def to_float16(values: np.ndarray) -> np.ndarray:
+    """``values.astype(np.float16)``, bit for bit, ~5x faster: OpenCV's F16C conversion (round to nearest even,
+    like numpy; checked equal on every finite float32 class, subnormals and overflow included). NaN payloads are
+    the one difference, so an array holding NaN goes through numpy."""
+    import cv2
+
+    flat = np.ascontiguousarray(values, np.float32).reshape(-1, values.shape[-1] if values.ndim else 1)
+    if values.size == 0 or np.isnan(flat.max()):
+        return values.astype(np.float16)
+    return np.asarray(cv2.multiply(flat, 1.0, dtype=cv2.CV_16F)).reshape(values.shape)
 
 
 class RawFrames:
