@@ -12,7 +12,7 @@ import json
 import os
 import shutil
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -35,6 +35,8 @@ class LabelInputs:
     survey: Path | None
     camera: Path
     extrinsics: Path
+    skip: frozenset[str] = frozenset()
+    """Runs left out although ``synced/<run>/poses.h5`` exists (their sync is not complete: ``allow_missing``)."""
 
 
 @dataclass
@@ -75,7 +77,7 @@ def plan_runs(inputs: LabelInputs, config: LabelConfig, rig: Any, survey: Any) -
     from costmap_data.shards.reader import list_shards, open_shard
 
     synced = inputs.data_dir / "synced"
-    runs = sorted(p.parent.name for p in synced.glob(f"*/{layout.POSES}"))
+    runs = sorted(p.parent.name for p in synced.glob(f"*/{layout.POSES}") if p.parent.name not in inputs.skip)
     if not runs:
         raise InputError("no synced runs (DATA/synced/<run>/poses.h5)", path=inputs.data_dir,
                          hint="run `costmap-data sync DATA --survey ...` first")
@@ -244,7 +246,9 @@ def label(inputs: LabelInputs, config: LabelConfig, progress: Progress | None = 
     from costmap_data.label.missing import check_synced
     from costmap_data.stage import output_lock
 
-    check_synced(inputs.data_dir, allow_missing=allow_missing)
+    missing = check_synced(inputs.data_dir, allow_missing=allow_missing)
+    if missing:  # an interrupted sync may have left a poses.h5 of an older config: not labelled either
+        inputs = replace(inputs, skip=inputs.skip | frozenset(missing))
     with output_lock(inputs.data_dir / "labeled", STAGE):
         return _label(inputs, config, progress, *args, **kwargs)
 

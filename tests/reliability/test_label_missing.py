@@ -85,3 +85,30 @@ def test_an_exception_in_one_run_fails_that_run_only(tmp_path: Path, monkeypatch
     assert "run-0: unexpected KeyError: boom in a library" in str(err.value) and err.value.exit_code == 9
     assert "1 item(s) failed" in str(err.value)
     assert (data / "labeled" / "run-1").is_dir() and not (data / "labeled" / "run-0").exists()
+
+
+def test_allow_missing_leaves_out_a_run_whose_sync_did_not_finish(tmp_path: Path) -> None:
+    """With --allow-missing a run whose poses.h5 exists but whose sync is not complete is not labelled."""
+    from costmap_data.geometry.camera import save_camera_info_yaml
+    from costmap_data.geometry.rig import default_rig, save_extrinsics
+    from costmap_data.label.config import LabelConfig
+    from costmap_data.label.label import LabelInputs, label
+    from tests.label.fixtures import write_run
+    from tests.label.test_label_stage import centreline_poses
+
+    rig = default_rig()
+    cam = rig.camera.scaled(160, 128)
+    save_camera_info_yaml(cam, tmp_path / "camera.yaml")
+    save_extrinsics(rig, tmp_path / "extrinsics.yaml")
+    data = tmp_path / "DATA"
+    for k, complete in enumerate((True, False)):
+        write_run(data, f"run-{k}", centreline_poses(3, offset=250 * k), cam)
+        (data / "raw" / f"run-{k}" / "series.h5").write_bytes(b"")
+        (data / "synced" / f"run-{k}" / "stage.json").write_text(json.dumps({"complete": complete}))
+    inputs = LabelInputs(data, None, tmp_path / "camera.yaml", tmp_path / "extrinsics.yaml")
+    config = LabelConfig(workers=1, input_size=(160, 128), output_size=(40, 32))
+    with pytest.raises(InputError, match="run-1: sync was interrupted"):
+        label(inputs, config)
+    result = label(inputs, config, allow_missing=True)
+    assert set(result.labelled) == {"run-0"}
+    assert not (data / "labeled" / "run-1").exists()
