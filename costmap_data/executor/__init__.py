@@ -6,8 +6,9 @@ finish. ``fn`` and the items must pickle (module-level functions, plain data). T
 path, so with Ray every node must see the same paths (a shared disk / NFS mount at the same place on every
 machine); results travel back to the caller, files do not.
 
-* :class:`LocalExecutor` (``--executor local``): ``workers`` spawned processes, or the calling process itself
-  when ``workers <= 1`` or there is only one task. Needs nothing beyond the package.
+* :class:`LocalExecutor` (``--executor local``): ``workers`` processes forked from a fork server that imported
+  the stage's modules once (``spawn`` where there is no fork server), or the calling process itself when
+  ``workers <= 1`` or there is only one task. Needs nothing beyond the package.
 * :class:`~costmap_data.executor.ray_executor.RayExecutor` (``--executor ray``, extra ``costmap-data[ray]``):
   each task is a Ray task on the cluster at ``--ray-address`` (``auto``: the cluster this machine joined; none:
   a private local cluster). A task whose worker process or node dies is retried (``max_retries``); the tasks are

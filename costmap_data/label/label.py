@@ -308,7 +308,9 @@ def _label(inputs: LabelInputs, config: LabelConfig, progress: Progress | None =
 def _local_executor(workers: int) -> Any:
     from costmap_data.executor import LocalExecutor
 
-    return LocalExecutor(workers)
+    return LocalExecutor(workers, preload=("costmap_data.label.label", "costmap_data.label.chunks",
+                                           "costmap_data.label.targets", "costmap_data.shards.writer",
+                                           "costmap_data.shards.reader", "h5py", "hdf5plugin"))
 
 
 def _label_runs(todo: Sequence[RunPlan], inputs: LabelInputs, config: LabelConfig, rig: Any, survey: Any,
