@@ -239,8 +239,9 @@ def _read(reader: Any, run_id: str, sinks: dict[str, Any], collectors: dict[str,
           config: ExtractConfig | None = None) -> _Tally:
     """Feed every message of the role topics to the frame sink or its series collector.
 
-    CompressedImage and Imu messages of the standard layout are read straight from their bytes (no generic
-    deserialisation); anything else, or a layout that does not add up, goes through rosbags' decoder.
+    CompressedImage, Imu, Odometry and CameraInfo messages of the standard layout are read straight from their
+    bytes (no generic deserialisation; :mod:`costmap_data.bags.fastparse`); anything else, or a layout that does
+    not add up, goes through rosbags' decoder.
     """
     from costmap_data.bags.frames import COMPRESSED, parse_compressed
     from costmap_data.bags.series import imu_payload
@@ -272,6 +273,11 @@ def _read(reader: Any, run_id: str, sinks: dict[str, Any], collectors: dict[str,
             imu = _try(imu_payload, msg.data, reader.is_ros1)
             if imu is not None:
                 collectors[msg.topic].add_packed(imu[2], imu[0], imu[1], msg.log_time_ns)
+                continue
+        elif not to_sink and (fast := _fast_row(msg.msgtype, collectors[msg.topic].role)) is not None:
+            parsed = _try(fast, msg.data, reader.is_ros1)
+            if parsed is not None:
+                collectors[msg.topic].add_row(parsed[3], parsed[0], parsed[1], parsed[2], msg.log_time_ns)
                 continue
         try:
             decoded = reader.deserialize(msg.data, msg.msgtype)
@@ -309,6 +315,14 @@ def _unused_entry(entry: dict[str, Any], topic: str, count: int, counted: Counte
         warnings.append(f"{topic}: the log's metadata promises {count} messages but the reader yielded {read}")
     entry["messages"] = entry["dropped"] = max(count, read)
     entry["reasons"] = reasons
+
+
+def _fast_row(msgtype: str, role: str) -> Callable[..., Any] | None:
+    """The bytes parser making ``role``'s rows from ``msgtype`` messages, if there is one."""
+    from costmap_data.bags.fastparse import FAST_ROWS
+
+    fast = FAST_ROWS.get(msgtype)
+    return fast[1] if fast is not None and fast[0] == role else None
 
 
 def _try(parse: Callable[..., Any], *args: Any) -> Any:
