@@ -17,7 +17,7 @@ from pathlib import Path
 from typing import Any
 
 from costmap_data.bags.discover import BagKind, BagSource
-from costmap_data.bags.reader import _PARSE_ERRORS, BagReader, RawMessage, TopicMeta
+from costmap_data.bags.handle import _PARSE_ERRORS, BagReader, RawMessage, TopicMeta
 from costmap_data.bags.ros1chunks import Damage
 
 

@@ -50,7 +50,7 @@ BOUNDARIES = ("pipes", "tyres", "cones", "berms", "none")
 def vary_world(world: Any, track: Any, rng: np.random.Generator) -> Any:
     """``world`` with a drawn surface, off-track ground, boundary kind, grain strength and scenery density, plus
     trees close to the track (whose shadows fall on it). ``rng`` is the world's own stream."""
-    from costmap_data.sim.render_world import periodic_noise
+    from costmap_data.sim.scenery import periodic_noise
 
     surface = str(rng.choice(list(SURFACES)))
     offtrack = str(rng.choice([k for k in OFFTRACK if k != surface] or list(OFFTRACK)))
@@ -82,7 +82,7 @@ def near_trees(track: Any, rng: np.random.Generator, count: int) -> list[Any]:
     """``count`` trees 2-14 m off the track (outside it or in the infield), none over the track."""
     from scipy.spatial import cKDTree
 
-    from costmap_data.sim.render_world import Landmark, periodic_noise
+    from costmap_data.sim.scenery import Landmark, periodic_noise
 
     if count <= 0:
         return []

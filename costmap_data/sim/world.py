@@ -17,7 +17,7 @@ import numpy as np
 from costmap_data.errors import ConfigError
 
 if TYPE_CHECKING:
-    from costmap_data.sim.synth import SynthConfig
+    from costmap_data.sim.config import SynthConfig
 
 
 @dataclass
@@ -129,8 +129,8 @@ def _build_world(config: SynthConfig, index: int | None = None) -> World:
                            varied=config.harder_world)
     world = World(track=survey.track, costmap=survey.costmap, rig=rig, scene=scene, datum=datum, survey=survey)
     if config.harder_world:
+        from costmap_data.sim.config import _HARDER, _run_rng
         from costmap_data.sim.harder import draw_geometry
-        from costmap_data.sim.synth import _HARDER, _run_rng
         from costmap_data.track import rasterize_track
 
         g = draw_geometry(rig, survey.track, _run_rng(config.seed, index or 0, _HARDER, 1),

@@ -15,10 +15,7 @@ MAX_FUNCTION_LINES = 100
 """The hard limit (80 is the aim, see docs/ARCHITECTURE.md)."""
 KNOWN_LONG: dict[str, str] = {}
 """Functions over the limit that their owners still have to split, with why (none left)."""
-KNOWN_CYCLES = [
-    ["costmap_data.sim.render_world", "costmap_data.sim.variety"],  # #15: function-level imports both ways
-    ["costmap_data.sim.synth", "costmap_data.sim.world"],  # #15: world imports SynthConfig/_run_rng from synth
-]
+KNOWN_CYCLES: list[list[str]] = []
 """Import cycles still to break (any other cycle fails)."""
 
 
