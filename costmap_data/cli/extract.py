@@ -33,7 +33,7 @@ def register(app: typer.Typer) -> None:
     def extract(
         bags: list[Path] = typer.Argument(..., help="Bag files and/or folders (searched recursively)."),
         out: Path = typer.Option(..., "--out", "-o", help="Data folder; runs go to OUT/raw/<run>/."),
-        workers: int | None = typer.Option(None, "--workers", "-j", help="Parallel processes (default: cores)."),
+        workers: int | None = typer.Option(None, "--workers", "-j", help="Parallel processes (0: one per core)."),
         config_file: Path | None = typer.Option(None, "--config", help="YAML/TOML file with extract settings."),
         typestore: OptionalTypestore = None,
         use_log_time: bool | None = typer.Option(
@@ -88,9 +88,9 @@ def register(app: typer.Typer) -> None:
                               image_check=image_check, topics=roles.model_dump(), start=start, end=end,
                               cameras=cameras,
                               include_topics=globs(include_topics), exclude_topics=globs(exclude_topics))
-        n_workers = default_workers() if workers is None else workers
+        n_workers = default_workers() if not workers else workers  # 0, as for synth/sync/label: one per core
         if n_workers < 1:
-            raise ConfigError(f"--workers must be at least 1, got {n_workers}")
+            raise ConfigError(f"--workers must be 0 (one per core) or more, got {n_workers}")
         sources = discover(bags)
         console.print(f"extract: {len(sources)} log(s) -> {out / 'raw'} with {n_workers} worker(s)", soft_wrap=True)
         with StageProgress(console, "extract", "msgs") as bar:

@@ -60,5 +60,5 @@ class SyncConfig(StageConfig):
     filter_estimate_yaw: bool = Field(
         False, description="Filter: estimate a constant IMU yaw reference offset against GPS (else trust ENU yaw)."
     )
-    workers: int = Field(1, ge=1, le=64, description="Parallel processes across runs.")
+    workers: int = Field(1, ge=0, le=64, description="Parallel processes across runs (0 = number of cores).")
     runs: list[str] | None = Field(None, description="Only these run ids (default: every run under DATA/raw).")

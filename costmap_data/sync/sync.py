@@ -14,6 +14,7 @@ Columns beyond their names: ``velocity_body`` is the base_link (x forward, y lef
 from __future__ import annotations
 
 import json
+import os
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass, field
@@ -340,8 +341,9 @@ def _warn_no_extrinsics(runs: list[Path]) -> None:
 def _run_all(jobs: list[tuple[Path, Path, SyncConfig, SurveyInfo, RigInfo]], config: SyncConfig,
              progress: ProgressFn | None) -> list[RunReport]:
     reports: list[RunReport] = []
-    if config.workers > 1 and len(jobs) > 1:
-        with ProcessPoolExecutor(max_workers=min(config.workers, len(jobs))) as pool:
+    workers = config.workers or max(1, len(os.sched_getaffinity(0)))
+    if workers > 1 and len(jobs) > 1:
+        with ProcessPoolExecutor(max_workers=min(workers, len(jobs))) as pool:
             for i, rep in enumerate(pool.map(_run_one, jobs), start=1):
                 reports.append(rep)
                 if progress is not None:

@@ -88,3 +88,14 @@ def test_extract_config_file_and_topic_override(tmp_path: Path) -> None:
         res = runner.invoke(app, ["extract", str(syn.path), "--out", str(tmp_path / "D2"), "--config", str(cfg)])
         assert res.exit_code == 2 and text in res.output, res.output
         assert not (tmp_path / "D2").exists()
+
+
+def test_extract_workers_zero_means_one_per_core_and_negative_is_refused(tmp_path: Path) -> None:
+    """``--workers 0`` means one per core, as for synth, sync and label; a negative count names the flag."""
+    syn = make_log(tmp_path / "bags", "ros1")
+    res = runner.invoke(app, ["extract", str(syn.path), "--out", str(tmp_path / "DATA"), "--workers", "0"])
+    assert res.exit_code == 0, res.output
+    assert (tmp_path / "DATA" / "raw").is_dir()
+    res = runner.invoke(app, ["extract", str(syn.path), "--out", str(tmp_path / "D2"), "--workers", "-1"])
+    assert res.exit_code == 2
+    assert "--workers must be 0 (one per core) or more, got -1" in res.output
