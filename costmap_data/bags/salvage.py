@@ -11,7 +11,7 @@ found, or raises the original error when it finds nothing readable (so the messa
 from __future__ import annotations
 
 from collections import Counter
-from collections.abc import Collection, Iterator
+from collections.abc import Callable, Collection, Iterator
 from contextlib import ExitStack
 from pathlib import Path
 from typing import Any
@@ -145,19 +145,28 @@ def _open_mcap_scanned(source: BagSource, path: Path, default: Any, why: BaseExc
         count = found[cid] + (prev.count if prev else 0)
         topics[topic] = TopicMeta(topic, msgtype, max(count, promised.get(topic, 0)))
 
+    text = " ".join(str(a) for a in why.args) if why.args else type(why).__name__
+    note = (f"the MCAP file's summary or records are damaged ({type(why).__name__}: {text}): read chunk by chunk "
+            f"({len(bag.chunks)} chunk(s), {len(bag.index)} message(s) found)")
+    return _cdr_reader(source, topics, bag.channels, bag.messages, default, note, bag.damage)
+
+
+def _cdr_reader(source: BagSource, topics: dict[str, TopicMeta], channels: dict[int, tuple[str, str, str]],
+                messages: Callable[[dict[int, Any]], Iterator[tuple[int, int, bytes]]], default: Any, note: str,
+                damage: list[Damage]) -> BagReader:
+    """The :class:`BagReader` of a salvaged CDR log: ``channels`` id -> (topic, msgtype, format), ``messages``
+    yields ``(id, log_time_ns, data)`` of the given ids in log-time order."""
+
     def iterate(wanted: Collection[str] | None) -> Iterator[RawMessage]:
-        ids = {cid: c for cid, c in bag.channels.items() if wanted is None or c[0] in wanted}
-        for cid, stamp, data in bag.messages(ids):
-            yield RawMessage(ids[cid][0], ids[cid][1], stamp, data)
+        ids = {k: c for k, c in channels.items() if wanted is None or c[0] in wanted}
+        for k, stamp, data in messages(ids):
+            yield RawMessage(ids[k][0], ids[k][1], stamp, data)
 
     def decode(data: bytes | memoryview, msgtype: str) -> Any:
         return default.deserialize_cdr(data, msgtype)
 
-    text = " ".join(str(a) for a in why.args) if why.args else type(why).__name__
-    note = (f"the MCAP file's summary or records are damaged ({type(why).__name__}: {text}): read chunk by chunk "
-            f"({len(bag.chunks)} chunk(s), {len(bag.index)} message(s) found)")
     return BagReader(source, dict(sorted(topics.items())), False, iterate, decode,
-                     [*([source.note] if source.note else []), note], bag.damage)
+                     [*([source.note] if source.note else []), note], damage)
 
 
 def _promised_counts(db: Path) -> dict[str, int]:
@@ -189,18 +198,9 @@ def _open_salvaged(source: BagSource, db: Path, default: Any, why: BaseException
     topics = {name: TopicMeta(name, msgtype, max(promised.get(name, 0), found[tid]))
               for tid, (name, msgtype, _f) in sorted(bag.topics.items())}
 
-    def iterate(wanted: Collection[str] | None) -> Iterator[RawMessage]:
-        ids = {tid: t for tid, t in bag.topics.items() if wanted is None or t[0] in wanted}
-        for tid, stamp, data in bag.messages(ids):
-            yield RawMessage(ids[tid][0], ids[tid][1], stamp, data)
-
-    def decode(data: bytes | memoryview, msgtype: str) -> Any:
-        return default.deserialize_cdr(data, msgtype)
-
     text = " ".join(str(a) for a in why.args) if why.args else type(why).__name__
     note = (f"the sqlite3 file is damaged ({text}): read row by row around the damaged pages "
             f"({len(bag.index)} message(s) readable)")
-    return BagReader(source, dict(sorted(topics.items())), False, iterate, decode,
-                     [*([source.note] if source.note else []), note], bag.damage)
+    return _cdr_reader(source, topics, bag.topics, bag.messages, default, note, bag.damage)
 
 
