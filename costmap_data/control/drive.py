@@ -19,7 +19,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from enum import Enum
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from pydantic import Field
@@ -29,6 +29,13 @@ from costmap_data.control.config import MPPIConfig
 from costmap_data.control.models import ControllerModel
 from costmap_data.errors import ControlError
 from costmap_data.track.direction import Direction
+
+if TYPE_CHECKING:
+    from costmap_data.control.mppi import MPPI
+    from costmap_data.control.sources import MapSource
+    from costmap_data.sim.render import Appearance
+    from costmap_data.sim.vehicle import VehicleParams
+    from costmap_data.sim.world import World
 
 Progress = Callable[[int, int, float], None]
 """(laps done, laps wanted, simulated seconds)."""
@@ -108,18 +115,18 @@ class _Setup:
 
     config: DriveConfig
     mppi_cfg: MPPIConfig
-    world: Any
-    source: Any
-    controller: Any
+    world: World
+    source: MapSource
+    controller: MPPI
     controller_info: dict[str, Any]
-    plant: Any
+    plant: VehicleParams
     rng: np.random.Generator
-    appearance: Any
+    appearance: Appearance
     render_rng: np.random.Generator
     run_dir: Path | None
 
 
-def _map_source(config: DriveConfig, world: Any, run_dir: Path | None, device: str) -> Any:
+def _map_source(config: DriveConfig, world: World, run_dir: Path | None, device: str) -> MapSource:
     """The map source of ``config.costmap``: truth, a network (from ``run_dir``) or an oracle."""
     from costmap_data.control import sources
 

@@ -26,11 +26,18 @@ from __future__ import annotations
 import time
 from collections import deque
 from dataclasses import dataclass
-from typing import Any, Protocol
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 
 from costmap_data.control.costs import BodyFrameCostSampler, CostMapSampler, MapCostSampler
+
+if TYPE_CHECKING:
+    from costmap_data.geometry.reproject import Reprojector
+    from costmap_data.geometry.topdown import TopdownGrid
+    from costmap_data.inference import Predictor
+    from costmap_data.sim.render import Appearance
+    from costmap_data.sim.world import World
 
 
 @dataclass
@@ -50,7 +57,7 @@ class MapSource(Protocol):
     name: str
     latency_s: float
 
-    def on_camera(self, frame: Frame, appearance: Any, rng: np.random.Generator) -> None: ...
+    def on_camera(self, frame: Frame, appearance: Appearance, rng: np.random.Generator) -> None: ...
 
     def sampler(self, t: float) -> CostMapSampler: ...
 
@@ -66,11 +73,11 @@ class TruthMapSource:
     name = "truth"
     latency_s = 0.0
 
-    def __init__(self, world: Any, position_noise: float, device: str) -> None:
+    def __init__(self, world: World, position_noise: float, device: str) -> None:
         self._sampler = MapCostSampler.from_costmap(world.costmap, device=device)
         self.position_noise = float(position_noise)
 
-    def on_camera(self, frame: Frame, appearance: Any, rng: np.random.Generator) -> None:
+    def on_camera(self, frame: Frame, appearance: Appearance, rng: np.random.Generator) -> None:
         return None
 
     def sampler(self, t: float) -> CostMapSampler:
@@ -90,7 +97,7 @@ class BodyFrameMapSource:
 
     name = "body"
 
-    def __init__(self, grid: Any, every: int, latency_s: float, device: str) -> None:
+    def __init__(self, grid: TopdownGrid, every: int, latency_s: float, device: str) -> None:
         self.grid = grid
         self.every = max(int(every), 1)
         self.latency_s = float(latency_s)
@@ -103,11 +110,11 @@ class BodyFrameMapSource:
         self._blind = BodyFrameCostSampler(blank, (0.0, 0.0, 0.0), grid.resolution, device=device,
                                            known=np.zeros_like(blank, dtype=bool))
 
-    def make_map(self, frame: Frame, appearance: Any, rng: np.random.Generator) -> tuple[np.ndarray, Any]:
+    def make_map(self, frame: Frame, appearance: Appearance, rng: np.random.Generator) -> tuple[np.ndarray, Any]:
         """(top-down map (H, W), known mask (H, W) bool or None for all known) of one frame."""
         raise NotImplementedError
 
-    def on_camera(self, frame: Frame, appearance: Any, rng: np.random.Generator) -> None:
+    def on_camera(self, frame: Frame, appearance: Appearance, rng: np.random.Generator) -> None:
         self.frames += 1
         if (self.frames - 1) % self.every:
             return
@@ -144,14 +151,15 @@ class BodyFrameMapSource:
         self.frames = 0
 
 
-def _imageplane_projector(world: Any, output_size: tuple[int, int], grid: Any) -> tuple[Any, np.ndarray, Any]:
+def _imageplane_projector(world: World, output_size: tuple[int, int],
+                          grid: TopdownGrid) -> tuple[Reprojector, np.ndarray, np.ndarray]:
     from costmap_data.geometry.reproject import Reprojector
 
     cam = world.rig.camera.scaled(*output_size)
     return Reprojector(grid, cam.K, cam.D, output_size, (grid.width, grid.height)), cam.K, world.rig.base_T_camera
 
 
-def _project(reprojector: Any, K: np.ndarray, base_T_camera: np.ndarray, imageplane: np.ndarray,
+def _project(reprojector: Reprojector, K: np.ndarray, base_T_camera: np.ndarray, imageplane: np.ndarray,
              est_roll: float) -> tuple[np.ndarray, np.ndarray]:
     """An image-plane map on the ground in the frame where it was taken (absolute position is not used)."""
     from costmap_data.geometry.homography import img_H_map
@@ -173,7 +181,7 @@ def _pose(state: np.ndarray) -> np.ndarray:
 class NetworkMapSource(BodyFrameMapSource):
     """A trained network's maps from frames rendered, JPEG-encoded and decoded as in training."""
 
-    def __init__(self, world: Any, predictor: Any, *, every: int, latency_s: float | None,
+    def __init__(self, world: World, predictor: Predictor, *, every: int, latency_s: float | None,
                  camera_size: tuple[int, int], jpeg_quality: int, device: str) -> None:
         from costmap_data.geometry.topdown import TopdownGrid
         from costmap_data.sim.render import Renderer
@@ -191,7 +199,7 @@ class NetworkMapSource(BodyFrameMapSource):
         self.inference_s: list[float] = []
         self.latency_s = self.measure_latency() if latency_s is None else float(latency_s)
 
-    def encode(self, frame_state: np.ndarray, appearance: Any, rng: np.random.Generator) -> bytes:
+    def encode(self, frame_state: np.ndarray, appearance: Appearance, rng: np.random.Generator) -> bytes:
         from costmap_data.sim.bagwriter import encode_jpeg
 
         return encode_jpeg(self.renderer.render(_pose(frame_state), appearance, rng), self.jpeg_quality)
@@ -219,7 +227,7 @@ class NetworkMapSource(BodyFrameMapSource):
             times.append(time.perf_counter() - t0)
         return float(np.median(times[1:]))
 
-    def make_map(self, frame: Frame, appearance: Any, rng: np.random.Generator) -> tuple[np.ndarray, Any]:
+    def make_map(self, frame: Frame, appearance: Appearance, rng: np.random.Generator) -> tuple[np.ndarray, Any]:
         encoded = self.encode(frame.true_state, appearance, rng)
         t0 = time.perf_counter()
         out = self.infer(encoded, frame.est_roll)
@@ -230,7 +238,7 @@ class NetworkMapSource(BodyFrameMapSource):
 class OracleMapSource(BodyFrameMapSource):
     """The truth label in the top-down or the image-plane representation, every frame."""
 
-    def __init__(self, world: Any, representation: str, *, every: int, latency_s: float, device: str) -> None:
+    def __init__(self, world: World, representation: str, *, every: int, latency_s: float, device: str) -> None:
         from costmap_data.geometry.topdown import TopdownGrid
         from costmap_data.label.config import LabelConfig
         from costmap_data.label.targets import TargetBuilder
@@ -244,7 +252,7 @@ class OracleMapSource(BodyFrameMapSource):
         if representation == "imageplane":
             self.projector = _imageplane_projector(world, config.output_size, grid)
 
-    def make_map(self, frame: Frame, appearance: Any, rng: np.random.Generator) -> tuple[np.ndarray, Any]:
+    def make_map(self, frame: Frame, appearance: Appearance, rng: np.random.Generator) -> tuple[np.ndarray, Any]:
         pose = _pose(frame.true_state)
         if self.representation == "topdown":
             image, known = self.builder.topdown(pose)
