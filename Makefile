@@ -84,7 +84,7 @@ table1: install
 	$(MAKE) --no-print-directory -j2 $(addprefix table1-map-,$(TABLE_MAPS))
 	$(CLI) table1 $(TABLE_OUT) --out $(TABLE_OUT)/table1.md
 
-# The same on 1 seed, 6 and 8 m/s, 3 laps (about 20 min on 2 cores).
+# The same on 1 seed, 6 and 8 m/s, 3 laps (8.7 min measured on 2 free cores; BENCHMARKS.md, drive).
 table1-quick: install
 	$(MAKE) --no-print-directory table1 TABLE_SPEEDS=6,8 TABLE_LAPS=3 TABLE_SEEDS=0 TABLE_OUT=$(REPRO_OUT)/table1-quick
 
