@@ -104,6 +104,22 @@ def test_bicycle_dynamics_is_the_simulator_model():
     np.testing.assert_allclose(got, step(s, u, None, 0.02), atol=1e-10)
 
 
+
+def test_fast_bicycle_rollout_is_the_simulator_step_over_the_horizon():
+    """The hand-vectorised CPU rollout (control/fast_bicycle.py) equals T calls of sim.vehicle.step."""
+    k, t, dt = 32, 75, 0.02
+    gen = torch.Generator().manual_seed(3)
+    controls = torch.rand((t, k, 2), generator=gen) * torch.tensor([1.98, 1.64]) - torch.tensor([0.99, 0.99])
+    state = np.array([1.0, -2.0, 0.3, 0.02, 5.0, 0.1, 0.2])
+    fast = BicycleDynamics().rollout(torch.tensor(state, dtype=torch.float32), controls, dt).numpy()
+    ref = np.repeat(state[None], k, axis=0)
+    for i in range(t):
+        ref = step(ref, controls[i].double().numpy(), None, dt)
+        # float32 arithmetic against the float64 reference (measured: at most 3e-6 over the 1.5 s)
+        np.testing.assert_allclose(fast[i], ref, atol=5e-5, rtol=1e-5)
+    assert np.abs(fast[-1, :, :2] - ref[:, :2]).max() < 5e-5  # metres after 1.5 s
+
+
 @pytest.fixture()
 def nnet(tmp_path):
     if not NNET.is_file():
