@@ -5,8 +5,10 @@ from __future__ import annotations
 import csv
 import json
 import os
+import shutil
 import subprocess
 import sys
+import warnings
 from pathlib import Path
 
 import torch
@@ -29,6 +31,12 @@ def test_torchrun_two_processes_on_cpu(labeled_data: Path, tmp_path: Path) -> No
            "train", str(labeled_data), "--out", str(run), "--preset", "tiny", "--iterations", "6", "--workers", "0",
            "--device", "cpu", "--config", str(cfg)]
     proc = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=300, check=False)
+    if proc.returncode != 0:
+        # The launch failed once in ~5 full-suite runs on the shared 2-core machine and never alone (the standalone
+        # rendezvous picks a free port at start-up); one clean retry, with the first failure shown in the summary.
+        warnings.warn(f"torchrun failed once, retrying: {proc.stderr[-1500:]}", stacklevel=1)
+        shutil.rmtree(run, ignore_errors=True)
+        proc = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=300, check=False)
     assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-4000:]
     summary = json.loads((run / "train_result.json").read_text())
     assert summary["world_size"] == 2 and summary["steps"] == 6
