@@ -57,6 +57,7 @@ from costmap_data.train.distributed import (
     param_digest,
     train_device,
 )
+from costmap_data.train.ground import GroundWarp
 from costmap_data.train.models import NetConfig, build_model, net_config
 
 METRICS = "metrics.csv"
@@ -276,7 +277,8 @@ def _open_data(data_dir: Path, cfg: ResolvedTrainConfig, netcfg: NetConfig, dist
                manifest_path: Path) -> tuple[LabeledDataset, LabeledDataset]:
     """The train split (augmented) and the val split (normalised with the train statistics)."""
     train_ds = LabeledDataset(data_dir, Split.train, cfg.target, netcfg.input_size, augment=True,
-                              wb_sigma=cfg.wb_sigma, wb_clip=cfg.wb_clip, seed=cfg.seed, cache_mb=cfg.cache_mb)
+                              wb_sigma=cfg.wb_sigma, wb_clip=cfg.wb_clip, seed=cfg.seed, cache_mb=cfg.cache_mb,
+                              flip=cfg.flip)
     if len(train_ds) == 0:
         raise TrainError("the manifest's train split has no frames", path=Path(data_dir) / "manifest.json",
                          hint="label runs into the train split")
@@ -447,6 +449,22 @@ class _Run:
         return result
 
 
+def ground_warp_of(paths: list[Path], cfg: ResolvedTrainConfig) -> GroundWarp:
+    """The ground warp of the train shards' calibration (ConfigError: image-plane target, or shards that differ)."""
+    from costmap_data.label.dataset import open_labeled
+
+    if cfg.target.value != "topdown":
+        raise ConfigError("ground_warp is for the top-down target only", hint="set ground_warp: false")
+    warps = set()
+    for path in paths:
+        with open_labeled(path) as shard:
+            warps.add(GroundWarp.from_attrs(shard.attrs))
+    if len(warps) != 1:
+        raise ConfigError(f"the train shards record {len(warps)} different calibrations; ground_warp needs one",
+                          hint="label every run with the same --camera and --extrinsics")
+    return warps.pop()
+
+
 def _train(data_dir: Path, run_dir: Path, cfg: ResolvedTrainConfig, resume: bool, progress: Progress | None,
            net: NetConfig | None, dist: DistInfo, device: torch.device) -> TrainResult:
     """Resume check -> data -> model and run files -> the step loop -> result."""
@@ -459,6 +477,8 @@ def _train(data_dir: Path, run_dir: Path, cfg: ResolvedTrainConfig, resume: bool
                            ckpt.get("best_step"), None, dist.world_size, skipped=True)
     netcfg = NetConfig.model_validate(ckpt["model_config"]) if ckpt else (net or net_config(cfg.preset, cfg.target))
     data = _open_data(data_dir, cfg, netcfg, dist, manifest.path)
+    if cfg.ground_warp and netcfg.ground is None:
+        netcfg = netcfg.model_copy(update={"ground": ground_warp_of(data[0].paths, cfg)})
     verify_shards([*data[0].paths, *data[1].paths], TrainError)  # once per run: a corrupt shard stops it, named
     run = _Run(run_dir, cfg, netcfg, ckpt, data, data_sha, dist, device)
     loader = run.loader()

@@ -16,11 +16,13 @@ from __future__ import annotations
 import math
 from enum import Enum
 
+import numpy as np
 import torch
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 from torch import nn
 
 from costmap_data.errors import ConfigError
+from costmap_data.train.ground import GroundWarp
 
 GPU_FLOPS_750TI = 1.3e12
 """Peak single-precision rate of the vehicle's GTX 750 Ti (FLOP/s) used for the implied frame rates."""
@@ -57,6 +59,9 @@ class NetConfig(BaseModel):
     width: int = Field(description="channels of the six dilated convolutions")
     dilations: tuple[int, ...] = Field(description="dilation of each of the six dilated 3x3 convolutions")
     output_bias: float = Field(default=0.5, description="initial bias of the linear output layer (mid-range cost)")
+    ground: GroundWarp | None = Field(default=None, description="geometric top-down variant (not in the paper): "
+                                      "the stem's features are resampled onto the top-down grid through this "
+                                      "calibration before the dilated convolutions; None: the paper's network")
 
     @model_validator(mode="after")
     def _check(self) -> NetConfig:
@@ -65,6 +70,8 @@ class NetConfig(BaseModel):
             raise ValueError(f"input_size {self.input_size} must be positive and divisible by 4")
         if len(self.stem) != 3 or any(len(g) == 0 for g in self.stem):
             raise ValueError("stem must have exactly 3 non-empty groups (two pooling steps between them)")
+        if self.ground is not None and self.ground.td_size != self.output_size:
+            raise ValueError(f"ground warp grid {self.ground.td_size} must equal output_size {self.output_size}")
         if len(self.dilations) != 6 or any(d < 1 for d in self.dilations):
             raise ValueError(f"dilations {self.dilations} must be six integers >= 1")
         nw, nh = w // 4, h // 4
@@ -128,6 +135,11 @@ def net_config(preset: Preset | str, target: Target | str) -> NetConfig:
 class CostmapNet(nn.Module):
     """Fully convolutional cost-map network: ``(B, 3, H_in, W_in)`` normalised BGR -> ``(B, 1, 128, 160)``."""
 
+    ground_grid: torch.Tensor
+    """(1, H/f, W/f, 2) grid_sample coordinates of the native top-down cells (ground variant only)."""
+    ground_extra: torch.Tensor
+    """(1, 3, H/f, W/f) seen flag and cell position channels (ground variant only)."""
+
     def __init__(self, cfg: NetConfig) -> None:
         super().__init__()
         self.cfg = cfg
@@ -139,10 +151,16 @@ class CostmapNet(nn.Module):
             for cout in group:
                 layers += [nn.Conv2d(cin, cout, 3, padding=1), nn.ReLU(inplace=True)]
                 cin = cout
+        self._stem_layers = len(layers)
+        if cfg.ground is not None:
+            grid, seen = cfg.ground.sample_grid(cfg.upsample)
+            self.register_buffer("ground_grid", torch.from_numpy(grid)[None], persistent=False)
+            self.register_buffer("ground_extra", _ground_channels(cfg.ground, seen)[None], persistent=False)
+            cin += GROUND_CHANNELS
         for d in cfg.dilations:
             layers += [nn.Conv2d(cin, cfg.width, 3, padding=d, dilation=d), nn.ReLU(inplace=True)]
             cin = cfg.width
-        self.features = nn.Sequential(*layers)
+        self.features = nn.Sequential(*layers)  # the stem, then the dilated context layers
         self.head = nn.Conv2d(cin, 1, 1)
         self._init()
 
@@ -159,10 +177,27 @@ class CostmapNet(nn.Module):
         w, h = self.cfg.input_size
         if x.ndim != 4 or x.shape[1] != 3 or x.shape[2] != h or x.shape[3] != w:
             raise ValueError(f"expected input (B, 3, {h}, {w}), got {tuple(x.shape)}")
-        y = self.head(self.features(x))
+        f = self.features[:self._stem_layers](x)  # the stem
+        if self.cfg.ground is not None:
+            f = nn.functional.grid_sample(f, self.ground_grid.expand(f.shape[0], -1, -1, -1), mode="bilinear",
+                                          padding_mode="zeros", align_corners=False)
+            f = torch.cat([f, self.ground_extra.expand(f.shape[0], -1, -1, -1)], dim=1)
+        y = self.head(self.features[self._stem_layers:](f))  # the dilated context layers
         if self.cfg.upsample > 1:
             y = nn.functional.interpolate(y, scale_factor=self.cfg.upsample, mode="bilinear", align_corners=False)
         return y
+
+
+GROUND_CHANNELS = 3
+"""Channels the ground warp adds to the resampled features: seen (0/1), forward x / 10 m, left y / 10 m."""
+
+
+def _ground_channels(ground: GroundWarp, seen: np.ndarray) -> torch.Tensor:
+    """(3, H/f, W/f) float32: the seen flag and the cells' base_link ground position in tens of metres."""
+    factor = ground.td_size[0] // seen.shape[1]
+    pts = ground.native_points(factor)
+    extra = np.stack([seen.astype(np.float64), pts[..., 0] / 10.0, pts[..., 1] / 10.0])
+    return torch.from_numpy(extra.astype(np.float32))
 
 
 def build_model(cfg: NetConfig) -> CostmapNet:
@@ -182,6 +217,8 @@ def _layers(cfg: NetConfig) -> list[tuple[str, int, int, int, int, int, int]]:
         for cout in group:
             out.append(("conv", cin, cout, 3, 1, w, h))
             cin = cout
+    if cfg.ground is not None:
+        cin += GROUND_CHANNELS
     for d in cfg.dilations:
         out.append(("conv", cin, cfg.width, 3, d, w, h))
         cin = cfg.width
