@@ -59,6 +59,10 @@ class TrainConfig(StageConfig):
     wb_sigma: float = Field(0.05, ge=0, description="std of the per-channel white-balance gain (paper: ~N(1, s))")
     wb_clip: float = Field(0.1, ge=0, lt=1, description="gains are clipped to [1 - wb_clip, 1 + wb_clip]")
     tensorboard: bool = Field(True, description="write TensorBoard event files under RUN/tb")
+    flip: float = Field(0.0, ge=0, le=1, description="probability of the mirror-image augmentation (image reflected "
+                        "about the principal point, target mirrored; not in the paper; 0: off)")
+    ground_warp: bool = Field(False, description="top-down only, not in the paper: resample the stem's features "
+                              "onto the top-down grid through the labels' calibration (for unseen tracks)")
 
     def resolved(self) -> ResolvedTrainConfig:
         """A copy with every preset-dependent default filled in."""

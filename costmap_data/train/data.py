@@ -15,6 +15,10 @@ the cache, like the handles, never crosses a fork or pickling.
 JPEG bytes are decoded straight at the input size with OpenCV's reduced decode (``IMREAD_REDUCED_COLOR_2/4/8``)
 when the source is an exact 2x/4x/8x multiple of it, else decoded in full and resized with ``INTER_AREA``.
 
+Mirror augmentation (train only, ``flip`` > 0, not in the paper): with probability ``flip`` the frame is replaced by
+what the mirror-image world would show (see :meth:`LabeledDataset._mirrored`); drawn before the white balance from
+the same per-key generator.
+
 Augmentation (train only, the paper's white-balance perturbation): each BGR channel of the 0-255 image is
 multiplied by a gain drawn from N(1, sigma) clipped to [1 - clip, 1 + clip] (0.9-1.1), the result clipped to
 [0, 255], before normalisation. A key ``(frame, seed)`` (what :class:`StepBatchSampler` yields) draws the gains
@@ -75,6 +79,7 @@ class LabeledDataset(Dataset[dict[str, torch.Tensor]]):
         normalization: Normalization | None = None,
         seed: int = 0,
         cache_mb: float = 0.0,
+        flip: float = 0.0,
     ) -> None:
         self.data_dir = Path(data_dir)
         self.manifest = read_manifest(self.data_dir)
@@ -84,11 +89,13 @@ class LabeledDataset(Dataset[dict[str, torch.Tensor]]):
         self.augment = augment
         self.wb_sigma = float(wb_sigma)
         self.wb_clip = float(wb_clip)
+        self.flip = float(flip)
         self.norm = normalization or self.manifest.normalization
         self._mean = np.asarray(self.norm.mean, np.float32)
         self._std = np.asarray(self.norm.std, np.float32)
         self.paths = self.manifest.shards(self.split)
         counts = [self._inspect(p) for p in self.paths]
+        self._cx = self._principal_x() if self.augment and self.flip > 0 else None
         self.offsets = np.concatenate([[0], np.cumsum(counts, dtype=np.int64)]).astype(np.int64)
         self._rng = np.random.default_rng(seed)
         self._open: dict[int, LabeledShard] = {}
@@ -104,6 +111,24 @@ class LabeledDataset(Dataset[dict[str, torch.Tensor]]):
         with open_labeled(path) as shard:
             shard.require(self.target.value, (TARGET_SIZE[1], TARGET_SIZE[0]))
             return shard.frames
+
+    def _principal_x(self) -> float:
+        """The principal point's x at the input size (px, pixel centres at integers), equal in every shard."""
+        from costmap_data.label.dataset import open_labeled
+
+        found = set()
+        for path in self.paths:
+            with open_labeled(path) as shard:
+                a = shard.attrs
+                if a.camera_K is None:
+                    raise InputError("flip augmentation needs the camera calibration, which this shard lacks",
+                                     path=path, hint="label with --camera, or train with flip: 0")
+                scale = self.input_size[0] / a.input_size[0]  # pixel centres: (cx + 0.5) * scale - 0.5
+                found.add(round((float(a.camera_K[0][2]) + 0.5) * scale - 0.5, 6))
+        if len(found) != 1:
+            raise InputError(f"the shards' principal points differ ({sorted(found)}); flip needs one camera",
+                             path=self.data_dir / "manifest.json", hint="train with flip: 0")
+        return found.pop()
 
     def __len__(self) -> int:
         return int(self.offsets[-1])
@@ -149,6 +174,30 @@ class LabeledDataset(Dataset[dict[str, torch.Tensor]]):
         return state
 
     # -------------------------------------------------------------- items
+    def _mirrored(self, cx: float, image: np.ndarray, target: np.ndarray, loss_mask: np.ndarray,
+                  score_mask: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """The frame as a mirror-image world shows it: the image reflected about the principal point's column
+        (``u -> 2 cx - u``, the exact mirror of a laterally centred pinhole camera with radial distortion; edge
+        columns repeated), the top-down target left-right about the vehicle's axis, the image-plane target about
+        ``cx`` at the target's scale."""
+        import cv2
+
+        w = self.input_size[0]
+
+        def reflect(a: np.ndarray, c: float, nearest: bool) -> np.ndarray:
+            m = np.array([[-1.0, 0.0, 2.0 * c], [0.0, 1.0, 0.0]])
+            flags = cv2.INTER_NEAREST if nearest else cv2.INTER_LINEAR
+            return cv2.warpAffine(a, m, (a.shape[1], a.shape[0]), flags=flags, borderMode=cv2.BORDER_REPLICATE)
+
+        image = reflect(image, cx, nearest=False)
+        if self.target is Target.topdown:
+            return image, target[:, ::-1].copy(), loss_mask[:, ::-1].copy(), score_mask[:, ::-1].copy()
+        ct = (cx + 0.5) * target.shape[1] / w - 0.5
+        t = reflect(target.astype(np.float32), ct, nearest=False).astype(np.float16)
+        lm = reflect(loss_mask.astype(np.uint8), ct, nearest=True) > 0
+        sm = reflect(score_mask.astype(np.uint8), ct, nearest=True) > 0
+        return image, t, lm, sm
+
     def read_raw(self, index: int) -> dict[str, Any]:
         """Undecoded frame: ``image`` bytes, ``target`` (128, 160) float32, masks uint8, ``run``/``frame_index``."""
         if not 0 <= index < len(self):
@@ -185,6 +234,8 @@ class LabeledDataset(Dataset[dict[str, torch.Tensor]]):
                 self._cache[index] = entry
                 self._cached_bytes += size
         decoded, target, loss_mask, score_mask = entry
+        if self._cx is not None and rng.random() < self.flip:
+            decoded, target, loss_mask, score_mask = self._mirrored(self._cx, decoded, target, loss_mask, score_mask)
         img = decoded.astype(np.float32)
         if self.augment:
             img = np.clip(img * white_balance_gains(rng, self.wb_sigma, self.wb_clip), 0.0, 255.0)
