@@ -46,6 +46,8 @@ def label_command(
     allow_missing: bool = typer.Option(False, "--allow-missing",
                                        help="Label the synced runs even if some extracted runs have no complete "
                                        "synced output (they are listed in a warning)."),
+    truth: Path | None = typer.Option(None, help="A synth world's truth/ folder: write each run's per-frame label "
+                                      "error (what the flat-ground labels cost) to labeled/<run>.label_error.csv."),
     executor: ExecutorKind = None,
     ray_address: RayAddress = None,
     as_json: Json = False,
@@ -74,13 +76,22 @@ def label_command(
         raise ConfigError("--survey file not found", path=survey)
     if not data.is_dir():
         raise ConfigError("data folder not found", path=data, hint="pass the folder given to extract --out")
+    if truth is not None and not truth.is_dir():
+        raise ConfigError("--truth folder not found", path=truth, hint="pass the truth/ folder of a synth world")
 
     with StageProgress(console, "label", "frames") as bar:
-        result = label(LabelInputs(data, survey, camera, extrinsics), cfg, bar.update, allow_missing=allow_missing,
-                       executor=stage_executor(executor, ray_address, cfg.workers))
+        result = label(LabelInputs(data, survey, camera, extrinsics, truth=truth), cfg, bar.update,
+                       allow_missing=allow_missing, executor=stage_executor(executor, ray_address, cfg.workers))
+    errors = {e.run: {"frames": e.frames, "matched": e.matched, "median_m": e.median_m, "p90_m": e.p90_m,
+                      "worst_p90_m": e.worst_p90_m, "median_px": e.median_px, "csv": e.csv}
+              for e in result.label_error}
     if as_json:
         emit_json({"manifest": result.manifest, "labelled": result.labelled, "skipped_frames": result.skipped_frames,
-                   "up_to_date": result.up_to_date, "no_op": result.no_op})
+                   "up_to_date": result.up_to_date, "no_op": result.no_op, "label_error": errors})
+    for e in result.label_error:
+        console.print(f"label error {e.run}: median {e.median_m:.3f} m, 90th percentile {e.p90_m:.3f} m "
+                      f"(worst frame {e.worst_p90_m:.3f} m), median {e.median_px:.1f} px over {e.matched}/{e.frames} "
+                      f"frames; per frame in {e.csv}")
     if result.no_op:
         console.print(f"label: nothing to do, {len(result.up_to_date)} run(s) up to date ({result.manifest})")
         return

@@ -37,6 +37,8 @@ class LabelInputs:
     extrinsics: Path
     skip: frozenset[str] = frozenset()
     """Runs left out although ``synced/<run>/poses.h5`` exists (their sync is not complete: ``allow_missing``)."""
+    truth: Path | None = None
+    """A synth world's ``truth/`` folder: report the per-frame label error it records (``label/truth_error.py``)."""
 
 
 @dataclass
@@ -60,6 +62,8 @@ class LabelResult:
     skipped_frames: dict[str, int] = field(default_factory=dict)
     up_to_date: list[str] = field(default_factory=list)
     no_op: bool = False
+    label_error: list[Any] = field(default_factory=list)
+    """Per-run :class:`~costmap_data.label.truth_error.LabelError` when the inputs name a truth folder."""
 
 
 def _load_rig_and_survey(inputs: LabelInputs) -> tuple[Any, Any]:
@@ -280,7 +284,7 @@ def _label(inputs: LabelInputs, config: LabelConfig, progress: Progress | None =
     if record.up_to_date and manifest_path.is_file():
         result.no_op = True
         result.up_to_date = [p.run for p in plans]
-        return result
+        return _with_label_error(result, inputs, plans)
 
     todo = [p for p in plans if not (record.item_done(p.run) and (labeled / p.run).is_dir())]
     result.up_to_date = [p.run for p in plans if p not in todo]
@@ -302,6 +306,15 @@ def _label(inputs: LabelInputs, config: LabelConfig, progress: Progress | None =
     write_manifest(inputs.data_dir, run_info, split, norm, config)
     config.save(labeled / "label_config.json")
     record.complete({"runs": len(plans), "frames": sum(p.usable for p in plans)})
+    return _with_label_error(result, inputs, plans)
+
+
+def _with_label_error(result: LabelResult, inputs: LabelInputs, plans: Sequence[RunPlan]) -> LabelResult:
+    """``result`` with the truth's per-frame label error of every run (when ``inputs.truth`` is set)."""
+    if inputs.truth is not None:
+        from costmap_data.label.truth_error import label_error_report
+
+        result.label_error = label_error_report(inputs.data_dir, inputs.truth, [p.run for p in plans])
     return result
 
 
