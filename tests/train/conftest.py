@@ -58,6 +58,7 @@ def make_labeled_data(
     *,
     seed: int = 0,
     max_shard_frames: int | None = None,
+    attrs: dict | None = None,
 ) -> Path:
     """Write ``root/labeled/<run>/shard-*.h5`` and ``root/manifest.json``; ``runs``: {run: (split, frames)}."""
     runs = runs or {"run_a": ("train", 24), "run_b": ("train", 16), "run_v": ("val", 6), "run_c": ("test", 12)}
@@ -69,7 +70,7 @@ def make_labeled_data(
         with ShardSetWriter(folder, SHARD, LABELED, config={"fixture": True}, inputs=[],
                             max_shard_frames=max_shard_frames,
                             attrs={"run": run, "input_size": [640, 512], "output_size": [160, 128],
-                                   "td_resolution": 0.1}) as writer:
+                                   "td_resolution": 0.1, **(attrs or {})}) as writer:
             for i in range(n):
                 frame = synthetic_frame(rng)
                 if split == "train":
