@@ -96,10 +96,12 @@ table1-map-topdown table1-map-imageplane: table1-map-%: install
 
 # Generalisation: both networks trained on randomised worlds (a procedural track, scenery and harder camera per run),
 # scored and driven on surveys no training world used (AutoRally's Marietta and Gazebo, plus GENERALIZE_SURVEY).
-# Sized for 2 cores (see BENCHMARKS.md "generalize"): 24 worlds x 40 s at 10 Hz = 9,600 training frames.
+# Sized for 2 cores (see BENCHMARKS.md "generalize"): 64 worlds x 15 s at 10 Hz = 9,600 training frames (many short
+# worlds: what generalises is the number of tracks and appearances, not frames of one). The networks' settings are
+# scripts/generalize/train-<target>.yaml (top-down: the ground-warp variant; both: mirror augmentation).
 GENERALIZE_OUT ?= generalize-out
-GENERALIZE_RUNS ?= 24
-GENERALIZE_SECONDS ?= 40
+GENERALIZE_RUNS ?= 64
+GENERALIZE_SECONDS ?= 15
 GENERALIZE_HZ ?= 10
 GENERALIZE_HELDOUT_RUNS ?= 4
 GENERALIZE_HELDOUT_SECONDS ?= 30
@@ -117,7 +119,8 @@ generalize: install
 	$(CLI) sync $(GENERALIZE_OUT)/data --survey $(GENERALIZE_OUT)/world/survey \
 		--extrinsics $(GENERALIZE_OUT)/world/rig/extrinsics.yaml
 	$(CLI) label $(GENERALIZE_OUT)/data --homography --survey $(GENERALIZE_OUT)/world/survey \
-		--camera $(GENERALIZE_OUT)/world/rig/camera.yaml --extrinsics $(GENERALIZE_OUT)/world/rig/extrinsics.yaml
+		--camera $(GENERALIZE_OUT)/world/rig/camera.yaml --extrinsics $(GENERALIZE_OUT)/world/rig/extrinsics.yaml \
+		--truth $(GENERALIZE_OUT)/world/truth
 	$(MAKE) --no-print-directory -j2 generalize-train-topdown generalize-train-imageplane
 	$(CLI) evaluate $(GENERALIZE_OUT)/runs/topdown --data $(GENERALIZE_OUT)/data \
 		--config scripts/generalize/evaluate.yaml
@@ -131,7 +134,7 @@ generalize: install
 
 generalize-train-%: install
 	$(CLI) train $(GENERALIZE_OUT)/data --target $* --preset demo --out $(GENERALIZE_OUT)/runs/$* \
-		$(GENERALIZE_TRAIN_ARGS)
+		--config scripts/generalize/train-$*.yaml $(GENERALIZE_TRAIN_ARGS)
 
 clean:
 	rm -rf $(VENV) $(DEMO_OUT) $(REPRO_OUT) $(GENERALIZE_OUT) .pytest_cache .mypy_cache .ruff_cache

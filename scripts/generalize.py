@@ -67,7 +67,7 @@ def heldout(args: argparse.Namespace) -> None:
              str(world / "rig" / "extrinsics.yaml")], times, "sync")
         run([CLI, "label", str(data), "--homography", "--survey", str(world / "survey"), "--camera",
              str(world / "rig" / "camera.yaml"), "--extrinsics", str(world / "rig" / "extrinsics.yaml"),
-             "--test-fraction", "0.5", "--val-fraction", "0"], times, "label")
+             "--truth", str(world / "truth"), "--test-fraction", "0.5", "--val-fraction", "0"], times, "label")
         for target in ("topdown", "imageplane"):
             if (runs / target).is_dir():
                 run([CLI, "evaluate", str(runs / target), "--data", str(data), "--out",
