@@ -112,7 +112,7 @@ GENERALIZE_LAPS ?= 10
 GENERALIZE_SPEED ?= 6
 GENERALIZE_TRAIN_ARGS ?= $(TRAIN_ARGS)
 generalize: install
-	$(CLI) synth $(GENERALIZE_OUT)/world --config scripts/generalize/train-world.yaml --runs $(GENERALIZE_RUNS) \
+	$(CLI) synth --out $(GENERALIZE_OUT)/world --config scripts/generalize/train-world.yaml --runs $(GENERALIZE_RUNS) \
 		--duration $(GENERALIZE_SECONDS) --camera-hz $(GENERALIZE_HZ) --image-size 640x512 --format ros1 --seed 0 \
 		--workers 2
 	$(CLI) extract $(GENERALIZE_OUT)/world/bags --out $(GENERALIZE_OUT)/data

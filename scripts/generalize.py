@@ -58,7 +58,7 @@ def heldout(args: argparse.Namespace) -> None:
         base = out / "heldout" / name
         world, data = base / "world", base / "data"
         times: dict[str, float] = {}
-        run([CLI, "synth", str(world), "--config", str(HERE / "generalize" / "heldout-world.yaml"), "--track",
+        run([CLI, "synth", "--out", str(world), "--config", str(HERE / "generalize" / "heldout-world.yaml"), "--track",
              str(survey), "--runs", str(args.runs), "--duration", str(args.seconds), "--camera-hz", str(args.hz),
              "--image-size", "640x512", "--format", "ros1", "--seed", str(args.seed + 1000 + i), "--workers",
              str(args.workers)], times, "synth")
