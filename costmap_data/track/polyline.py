@@ -134,9 +134,14 @@ def trim_overlap(ring: np.ndarray) -> tuple[np.ndarray, int, int]:
     Looks for the closest approach between the first and the last :data:`OVERLAP_WINDOW_FRACTION` of the
     ring; when it is within :data:`OVERLAP_TOLERANCE_M` and is not simply the two ends, the ring is cut there:
     ``ring[i : j + 1]``. Returns ``(ring, i, len(ring) - 1 - j)`` (vertices dropped at the head and the tail).
-    """
-    from scipy.spatial import cKDTree
 
+    The cut minimises, over head vertices, the distance to the nearest tail vertex plus
+    :data:`OVERLAP_TRIM_PENALTY` times the length trimmed. Nearest tail vertices are found exactly among those
+    within a search radius (:func:`close_pairs`, starting at the tolerance); a head vertex with none that close
+    scores more than ``radius + penalty * (its arc length)``, and only while that bound does not already lose to
+    the best vertex found is its search widened (x4), so the cut is the one an all-pairs search gives (no
+    KD-tree, whose import alone cost more than the search).
+    """
     n = len(ring)
     cum = cumulative_length(ring)[:-1]
     total = perimeter(ring)
@@ -144,18 +149,105 @@ def trim_overlap(ring: np.ndarray) -> tuple[np.ndarray, int, int]:
     tail = np.nonzero(cum >= (1.0 - OVERLAP_WINDOW_FRACTION) * total)[0]
     if len(head) < 2 or len(tail) < 2:
         return ring, 0, 0
-    dist, idx = cKDTree(ring[tail]).query(ring[head])
-    j_all = tail[np.asarray(idx)]
-    trimmed = cum[head] + (cum[n - 1] - cum[j_all])
-    score = np.asarray(dist) + OVERLAP_TRIM_PENALTY * trimmed
+    pts_h, pts_t = ring[head], ring[tail]
+    reach = OVERLAP_TOLERANCE_M
+    dist, idx = _nearest_within(pts_h, pts_t, reach)
+    if (idx < 0).all():  # every head vertex is farther than the tolerance from the tail
+        return ring, 0, 0
+    span = float(np.hypot(*(np.maximum(pts_h.max(0), pts_t.max(0)) - np.minimum(pts_h.min(0), pts_t.min(0)))))
+
+    def scores() -> np.ndarray:
+        return dist + OVERLAP_TRIM_PENALTY * (cum[head] + (cum[n - 1] - cum[tail[np.maximum(idx, 0)]]))
+
+    score = scores()
+    while True:
+        maybe = np.flatnonzero((idx < 0) & (reach + OVERLAP_TRIM_PENALTY * cum[head] <= score.min()))
+        if not len(maybe):
+            break
+        reach *= 4.0
+        if reach > span:
+            dist[maybe], idx[maybe] = _nearest_all(pts_h[maybe], pts_t)
+        else:
+            dist[maybe], idx[maybe] = _nearest_within(pts_h[maybe], pts_t, reach)
+        score = scores()
     best = int(np.argmin(score))
-    i, j = int(head[best]), int(j_all[best])
+    i, j = int(head[best]), int(tail[idx[best]])
     if dist[best] > OVERLAP_TOLERANCE_M or (i == 0 and j == n - 1):
         return ring, 0, 0
     cut = ring[i : j + 1]
     if len(cut) < MIN_VERTICES:
         return ring, 0, 0
     return np.ascontiguousarray(cut), i, n - 1 - j
+
+
+def close_pairs(a: np.ndarray, b: np.ndarray | None, radius: float) -> tuple[np.ndarray, np.ndarray]:
+    """Every pair ``(i, j)`` with ``|a[i] - b[j]| <= radius`` (``b=None``: pairs within ``a``, ``i < j``), exact.
+
+    Points are binned on a grid of ``radius`` cells; only the 3 x 3 cells around each point are compared, so the
+    work is that of the pairs found (what a KD-tree's ball query returns), in numpy. Order is unspecified.
+    """
+    same = b is None
+    pts_b = a if b is None else b
+    empty = np.zeros(0, np.int64)
+    if len(a) == 0 or len(pts_b) == 0:
+        return empty, empty
+    cell = float(radius) if radius > 0 else 1.0
+    origin = np.minimum(a.min(axis=0), pts_b.min(axis=0))
+    cell_a = np.floor((a - origin) / cell).astype(np.int64)
+    cell_b = np.floor((pts_b - origin) / cell).astype(np.int64)
+    stride = int(max(cell_a[:, 1].max(), cell_b[:, 1].max())) + 3
+    key_b = (cell_b[:, 0] + 1) * stride + (cell_b[:, 1] + 1)
+    order = np.argsort(key_b, kind="stable")
+    sorted_keys = key_b[order]
+    key_a = (cell_a[:, 0] + 1) * stride + (cell_a[:, 1] + 1)
+    rows, cols = [], []
+    for dx in (-1, 0, 1):
+        for dy in (-1, 0, 1):
+            want = key_a + dx * stride + dy
+            lo = np.searchsorted(sorted_keys, want, side="left")
+            count = np.searchsorted(sorted_keys, want, side="right") - lo
+            total = int(count.sum())
+            if total == 0:
+                continue
+            i = np.repeat(np.arange(len(a)), count)
+            first = np.repeat(lo - (np.cumsum(count) - count), count)
+            rows.append(i)
+            cols.append(order[first + np.arange(total)])
+    if not rows:
+        return empty, empty
+    i, j = np.concatenate(rows), np.concatenate(cols)
+    d = a[i] - pts_b[j]
+    keep = np.einsum("ij,ij->i", d, d) <= float(radius) ** 2
+    if same:
+        keep &= i < j
+    return i[keep], j[keep]
+
+
+def _nearest_within(points: np.ndarray, targets: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray]:
+    """Distance to and index of each point's nearest target when one lies within ``radius``; else inf and -1."""
+    dist = np.full(len(points), np.inf)
+    idx = np.full(len(points), -1, dtype=np.int64)
+    i, j = close_pairs(points, targets, radius)
+    if len(i):
+        d = np.hypot(*(points[i] - targets[j]).T)
+        np.minimum.at(dist, i, d)
+        nearest = d == dist[i]
+        idx[:] = len(targets)
+        np.minimum.at(idx, i[nearest], j[nearest])  # the lowest index of a tie
+        idx[~np.isfinite(dist)] = -1
+    return dist, idx
+
+
+def _nearest_all(points: np.ndarray, targets: np.ndarray, block: int = 1 << 22) -> tuple[np.ndarray, np.ndarray]:
+    """Exhaustive nearest target of each point, in blocks of at most ``block`` distances."""
+    dist = np.empty(len(points))
+    idx = np.empty(len(points), dtype=np.int64)
+    step = max(1, block // max(1, len(targets)))
+    for a in range(0, len(points), step):
+        d = np.hypot(*(points[a:a + step, None, :] - targets[None, :, :]).transpose(2, 0, 1))
+        idx[a:a + step] = np.argmin(d, axis=1)
+        dist[a:a + step] = d[np.arange(len(d)), idx[a:a + step]]
+    return dist, idx
 
 
 def _segments(ring: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -172,22 +264,14 @@ def _crossing_pairs(
     """First pair (i, j) of properly crossing segments a_i, b_j (adjacent segments skipped when ``same``).
 
     Candidate pairs are those whose midpoints are closer than the two longest segments' half lengths summed
-    (a KD-tree query); only those are tested exactly.
+    (:func:`close_pairs`; every crossing pair is one); only those are tested exactly.
     """
-    from scipy.spatial import cKDTree
-
     mid_a, mid_b = 0.5 * (a0 + a1), 0.5 * (b0 + b1)
     len_a, len_b = np.hypot(*(a1 - a0).T), np.hypot(*(b1 - b0).T)
     radius = 0.5 * (len_a.max() + len_b.max()) * (1.0 + 1e-9)
-    tree_a = cKDTree(mid_a)
-    if same:
-        pairs = tree_a.query_pairs(radius, output_type="ndarray")
-    else:
-        hits = tree_a.query_ball_tree(cKDTree(mid_b), radius)
-        pairs = np.array([(i, j) for i, js in enumerate(hits) for j in js], dtype=np.int64).reshape(-1, 2)
-    if len(pairs) == 0:
+    i, j = close_pairs(mid_a, None if same else mid_b, radius)
+    if len(i) == 0:
         return None
-    i, j = pairs[:, 0], pairs[:, 1]
     if same:
         m = len(a0)
         gap = np.abs(i - j)
