@@ -98,19 +98,16 @@ class SurveyInfo:
 
 
 def load_survey_info(path: Path | None) -> SurveyInfo:
-    """Load the survey with :func:`costmap_data.track.load_survey`; refuse one without a datum."""
-    try:
-        from costmap_data.track import load_survey
-    except ImportError as err:
-        raise SyncError("the track package (costmap_data.track.load_survey) is not available", path=path) from err
+    """Load the survey's boundaries and datum (:func:`costmap_data.track.survey.load_survey_geometry`, no cost
+    raster); refuse one without a datum."""
+    from costmap_data.track.survey import load_survey_geometry
+
     if path is None:
         raise SyncError("sync needs a survey with a GPS datum", hint="pass --survey")
-    survey = load_survey(Path(path))
-    datum = getattr(survey, "datum", None)
+    track, datum, _source = load_survey_geometry(Path(path))  # boundaries and datum: sync needs no cost raster
     if datum is None:
         raise SyncError("the survey has no GPS datum, so GPS fixes cannot be put into its map frame", path=path,
                         hint="use a survey with a datum (lat0, lon0, h0), e.g. the GeoJSON written by synth")
-    track = survey.track
     rings = [] if track is None else [np.asarray(r, dtype=np.float64)[:, :2] for r in (track.inner, track.outer)]
     return SurveyInfo(datum, rings, Path(path))
 

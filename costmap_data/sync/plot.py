@@ -26,19 +26,22 @@ def plot_run(
     gps_xy: F64 | None = None,
     title_extra: str = "",
 ) -> None:
-    """Write a 3-panel PNG to ``path`` atomically (matplotlib Agg; no display needed).
+    """Write a 3-panel PNG to ``path`` atomically (matplotlib's Agg canvas, no pyplot; no display needed).
 
     ``rings``: track boundaries (K, 2) in map; ``t_s`` (N,) frame times; ``position`` (N, 3) map; ``reason``
     (N,) codes; ``gap_ms``/``nearest_ms`` (N,) interpolation quality; optional GPS fixes for reference.
+    The panels sit at fixed places (``tight_layout`` measured every label's extent and was a third of the
+    plot's time; the flag names on the third panel's y axis get a fixed 0.09 of the width).
     """
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
 
     from costmap_data.io import atomic_path
 
-    fig, axes = plt.subplots(1, 3, figsize=(16, 5.2), gridspec_kw={"width_ratios": [1.2, 1, 1]})
+    fig = Figure(figsize=(16, 5.2))
+    FigureCanvasAgg(fig)
+    top = 0.9 if title_extra else 0.93
+    axes = [fig.add_axes((left, 0.1, width, top - 0.1)) for left, width in ((0.04, 0.3), (0.39, 0.25), (0.74, 0.25))]
     ax = axes[0]
     for ring in rings:
         r = np.asarray(ring)
@@ -73,7 +76,5 @@ def plot_run(
     ax.set_title(f"flags: {n_bad} of {len(reason)} frames not usable")
     if title_extra:
         fig.suptitle(title_extra, fontsize=9)
-    fig.tight_layout()
     with atomic_path(Path(path)) as tmp:
         fig.savefig(tmp, dpi=90, format="png")
-    plt.close(fig)

@@ -326,6 +326,24 @@ def load_survey(path: Path | None, *, pixels_per_meter: float = 20.0, margin: fl
     )
 
 
+def load_survey_geometry(path: Path) -> tuple[Track | None, Datum | None, str]:
+    """``(track, datum, source)`` of a survey without its cost raster (what sync needs: boundaries and datum).
+
+    A GeoJSON file, or a folder holding one, is read as :func:`load_survey` reads it but not rasterised (the
+    raster is most of a survey's loading time); anything else goes through :func:`load_survey`.
+    """
+    path = Path(path)
+    geo: Path | None = path if path.suffix.lower() in GEOJSON_SUFFIXES and path.is_file() else None
+    if path.is_dir():
+        candidates = [path / SURVEY_GEOJSON] if (path / SURVEY_GEOJSON).is_file() else sorted(path.glob("*.geojson"))
+        geo = candidates[0] if len(candidates) == 1 else None
+    if geo is not None:
+        track, datum, _notes = read_geojson(geo)
+        return track, datum, str(path)
+    survey = load_survey(path)
+    return survey.track, survey.datum, survey.source
+
+
 def _load_survey_dir(path: Path, pixels_per_meter: float, margin: float) -> Survey:
     geo = path / SURVEY_GEOJSON
     if not geo.is_file():
