@@ -68,7 +68,8 @@ def _print_description(doc: dict[str, Any]) -> None:
     inputs = a.get("inputs") if isinstance(a.get("inputs"), list) else []
     for i, rec in enumerate(inputs or [{}]):
         label = "inputs  " if i == 0 else "        "
-        text = f"{rec.get('path')}  sha256 {str(rec.get('sha256'))[:16]}  {_size(rec.get('size'))}" if rec else "-"
+        alg = "blake3" if "blake3" in rec else "sha256"
+        text = f"{rec.get('path')}  {alg} {str(rec.get(alg))[:16]}  {_size(rec.get('size'))}" if rec else "-"
         out.print(f"  {label}  {text}", soft_wrap=True, markup=False)
     out.print(f"  config    {json.dumps(a.get('config'), sort_keys=True)}", soft_wrap=True, markup=False)
     extra = {k: v for k, v in a.items() if k not in _CONTRACT}

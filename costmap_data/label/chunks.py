@@ -47,7 +47,7 @@ class RunSetup:
 
     def set_id(self, config: LabelConfig) -> str:
         """Deterministic id of the run's shard set: a digest of the run, its inputs' digests and the config."""
-        doc = {"run": self.run, "inputs": [r.sha256 for r in self.inputs], "config": config.model_dump(mode="json")}
+        doc = {"run": self.run, "inputs": [r.digest for r in self.inputs], "config": config.model_dump(mode="json")}
         return hashlib.sha256(json.dumps(doc, sort_keys=True).encode()).hexdigest()[:32]
 
 

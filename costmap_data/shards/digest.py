@@ -14,12 +14,15 @@ compression, so it is computed while writing and re-computed by ``validate`` fro
 The hash is BLAKE3 (schema minor version 1.1 and later; ~5-10x faster than sha256 on one core) or sha256 (1.0
 files, or when the ``blake3`` package is missing). The dataset attribute's *name* records the algorithm: a
 dataset carries ``blake3`` or ``sha256`` (64 hex digits) and readers accept either (:func:`stored_digest`).
+Input records name theirs the same way (schema 1.2: ``{"path", "blake3", "size"}``; before: ``"sha256"``),
+hashed by :func:`tree_digest`.
 """
 
 from __future__ import annotations
 
 import hashlib
 from collections.abc import Sequence
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -104,6 +107,32 @@ def new_hash(algorithm: str | None = None) -> Any:
     if algorithm == SHA256:
         return hashlib.sha256()
     raise ValueError(f"unknown digest algorithm {algorithm!r} (known: {', '.join(ALGORITHMS)})")
+
+
+def file_digest(path: Path, algorithm: str | None = None) -> str:
+    """Hex digest of a file's bytes (BLAKE3 reads it through a memory map; an empty file is hashed as b"")."""
+    algorithm = algorithm or default_algorithm()
+    h = new_hash(algorithm)
+    if algorithm == BLAKE3 and Path(path).stat().st_size > 0:
+        h.update_mmap(str(path))
+        return str(h.hexdigest())
+    with open(path, "rb") as fh:
+        while block := fh.read(1 << 20):
+            h.update(block)
+    return str(h.hexdigest())
+
+
+def tree_digest(path: Path, algorithm: str | None = None) -> str:
+    """Hex digest of a file, or of a folder: over its files' relative names and digests, sorted by name
+    (``.tmp`` temporaries left out; with sha256 this is :func:`costmap_data.io.sha256_tree`)."""
+    path = Path(path)
+    if path.is_file():
+        return file_digest(path, algorithm)
+    h = new_hash(algorithm)
+    for f in sorted(p for p in path.rglob("*") if p.is_file() and not p.name.endswith(".tmp")):
+        h.update(str(f.relative_to(path)).encode())
+        h.update(bytes.fromhex(file_digest(f, algorithm)))
+    return str(h.hexdigest())
 
 
 def stored_digest(attrs: Any) -> tuple[str, str] | None:

@@ -8,7 +8,8 @@ File names are path templates (``SHARD.format(index=3) == "shard-00003.h5"``). A
                       changes the meaning or layout and old readers refuse it.
 ``producer``          str ``"costmap-data <version>"``; ``producer_version`` the bare version string
 ``config``            str, the resolved stage config as canonical JSON
-``inputs``            str, JSON list of ``{"path", "sha256", "size"}`` of the files it was made from
+``inputs``            str, JSON list of ``{"path", "blake3", "size"}`` of the files it was made from (schema 1.2;
+                      1.0 and 1.1 files: ``"sha256"`` instead of ``"blake3"``)
 ``frames``            int, the length of the first axis of every root dataset (0 when the root has none)
 ``created_ns``        int, ns since the epoch: SOURCE_DATE_EPOCH, else the newest input's mtime (reproducible), else now
 ``complete``          bool ``True``, written last, just before the atomic rename
@@ -57,14 +58,15 @@ def labeled_target_columns(target: str) -> tuple[str, str, str, str]:
 
 
 SCHEMAS: dict[str, tuple[int, int]] = {
-    RAW_FRAMES: (1, 1),
-    RAW_SERIES: (1, 1),
-    SYNCED: (1, 1),
-    LABELED: (1, 1),
-    TRUTH_SCHEMA: (1, 1),
+    RAW_FRAMES: (1, 2),
+    RAW_SERIES: (1, 2),
+    SYNCED: (1, 2),
+    LABELED: (1, 2),
+    TRUTH_SCHEMA: (1, 2),
 }
 """Schema name -> (major, minor) this version of the package writes and reads. Minor 1: dataset digests are
-BLAKE3 (attribute ``blake3``) instead of sha256 (``sha256``, 1.0); readers and ``validate`` accept both."""
+BLAKE3 (attribute ``blake3``) instead of sha256 (``sha256``, 1.0). Minor 2: the input records' digests are
+BLAKE3 too (``{"path", "blake3", "size"}``; 1.0 and 1.1: ``"sha256"``). Readers and ``validate`` accept both."""
 
 SCHEMA_FILES: dict[str, str] = {name: name.split("/", 1)[1] + ".schema.json" for name in SCHEMAS}
 """Schema name -> JSON Schema file name inside the ``costmap_data/schemas`` package folder."""

@@ -6,7 +6,7 @@ import json
 import os
 import time
 from collections.abc import Mapping, Sequence
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
 from typing import Any
@@ -16,7 +16,7 @@ import numpy as np
 from costmap_data import __version__
 from costmap_data.config import StageConfig
 from costmap_data.errors import ShardError
-from costmap_data.io import sha256_tree
+from costmap_data.shards.digest import BLAKE3, default_algorithm, stored_digest, tree_digest
 from costmap_data.shards.layout import SCHEMAS, format_version
 from costmap_data.stage import config_json
 
@@ -34,18 +34,21 @@ DATASET_ATTRS = frozenset({"blake3", "sha256", "nbytes"})
 
 @dataclass(frozen=True)
 class InputRecord:
-    """One input a shard was made from: its absolute path, sha256 of its content and its size in bytes.
+    """One input a shard was made from: its absolute path, a digest of its content and its size in bytes.
 
-    For a folder input (a rosbag2 directory) ``sha256`` is :func:`costmap_data.io.sha256_tree` and ``size`` the
-    sum of its files' sizes.
+    ``algorithm`` names the digest (:data:`~costmap_data.shards.digest.BLAKE3` from schema 1.2, ``sha256``
+    before); the shard stores the record as ``{"path", <algorithm>: <hex digest>, "size"}`` (:meth:`as_json`).
+    For a folder input (a rosbag2 directory) the digest is :func:`~costmap_data.shards.digest.tree_digest` and
+    ``size`` the sum of its files' sizes.
     """
 
     path: str
-    sha256: str
+    digest: str
     size: int
+    algorithm: str = BLAKE3
 
     @classmethod
-    def of(cls, path: Path | str) -> InputRecord:
+    def of(cls, path: Path | str, algorithm: str | None = None) -> InputRecord:
         """Hash ``path`` (cached per process by path, size and mtime, so a bag is hashed once per run)."""
         p = Path(path)
         if not p.exists():
@@ -57,14 +60,27 @@ class InputRecord:
             files = [f for f in p.rglob("*") if f.is_file()]
             size = sum(f.stat().st_size for f in files)
             mtime = max((f.stat().st_mtime_ns for f in files), default=0)
+        algorithm = algorithm or default_algorithm()
         # recorded absolute: a path relative to the writer's working directory means nothing anywhere else
         # (label records inputs inside DATA relative to DATA instead: costmap_data/paths.py)
-        return cls(p.absolute().as_posix(), _hash_cached(str(p.resolve()), size, mtime), size)
+        return cls(p.absolute().as_posix(), _hash_cached(str(p.resolve()), size, mtime, algorithm), size, algorithm)
+
+    @classmethod
+    def from_json(cls, record: Mapping[str, Any]) -> InputRecord:
+        """A record as a shard stores it (either algorithm; BLAKE3 preferred when both are present)."""
+        found = stored_digest(record)
+        if found is None or "path" not in record or "size" not in record:
+            raise ShardError(f"input record {dict(record)} has no path, size and blake3 or sha256 digest")
+        return cls(str(record["path"]), found[1], int(record["size"]), found[0])
+
+    def as_json(self) -> dict[str, Any]:
+        """``{"path", <algorithm>, "size"}``, as stored in a shard's ``inputs``."""
+        return {"path": self.path, self.algorithm: self.digest, "size": self.size}
 
 
 @lru_cache(maxsize=256)
-def _hash_cached(path: str, size: int, mtime_ns: int) -> str:
-    return sha256_tree(Path(path))
+def _hash_cached(path: str, size: int, mtime_ns: int, algorithm: str) -> str:
+    return tree_digest(Path(path), algorithm)
 
 
 def _records(inputs: Sequence[InputRecord | Path | str]) -> list[InputRecord]:
@@ -148,7 +164,7 @@ def base_attrs(
         "producer": f"costmap-data {__version__}",
         "producer_version": __version__,
         "config": config_json(config),
-        "inputs": json.dumps([asdict(r) for r in records]),
+        "inputs": json.dumps([r.as_json() for r in records]),
         "created_ns": _created_ns(created_ns, records),
     }
     for key, value in (attrs or {}).items():

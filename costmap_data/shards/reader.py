@@ -129,8 +129,8 @@ class Shard:
     """A read-only, validated view of one shard file; a context manager.
 
     Attributes: ``path``, ``schema``, ``schema_version`` ``(major, minor)``, ``producer_version``, ``frames``,
-    ``config`` (dict), ``inputs`` (list of ``{"path", "sha256", "size"}``), ``attrs`` (every root attribute as
-    plain Python). The HDF5 handle is opened per process (see the module docstring).
+    ``config`` (dict), ``inputs`` (list of ``{"path", "blake3" or "sha256", "size"}``), ``attrs`` (every root
+    attribute as plain Python). The HDF5 handle is opened per process (see the module docstring).
     """
 
     def __init__(self, path: Path | str, schema: str | None = None) -> None:

@@ -81,9 +81,11 @@ COMMON_ATTRS: dict[str, Any] = {
         "type": "array",
         "items": {
             "type": "object",
-            "required": ["path", "sha256", "size"],
+            "required": ["path", "size"],
+            "anyOf": [{"required": ["blake3"]}, {"required": ["sha256"]}],
             "properties": {
                 "path": STR,
+                "blake3": {"type": "string", "pattern": "^[0-9a-f]{64}$"},
                 "sha256": {"type": "string", "pattern": "^[0-9a-f]{64}$"},
                 "size": {"type": "integer", "minimum": 0},
             },

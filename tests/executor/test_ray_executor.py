@@ -53,7 +53,7 @@ def _label(world, dst: Path, executor) -> dict:
     label(LabelInputs(dst, None, cam, ext), cfg, executor=executor)
     contents = shard_contents(dst / "labeled")
     for entry in contents.values():  # the inputs' paths name the copy
-        entry["attrs"]["inputs"] = [(r["sha256"], r["size"]) for r in json.loads(entry["attrs"]["inputs"])]
+        entry["attrs"]["inputs"] = [(r["blake3"], r["size"]) for r in json.loads(entry["attrs"]["inputs"])]
     manifest = json.loads((dst / "manifest.json").read_text())
     return {"shards": contents, "normalization": manifest["normalization"], "splits": manifest["splits"]}
 

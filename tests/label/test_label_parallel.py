@@ -58,7 +58,7 @@ def _label_copy(src: Path, dst: Path, cam: Path, ext: Path, **kw) -> dict:
     label(LabelInputs(dst, None, cam, ext), cfg)
     contents = shard_contents(dst / "labeled")
     for entry in contents.values():
-        entry["attrs"]["inputs"] = [(r["sha256"], r["size"]) for r in json.loads(entry["attrs"]["inputs"])]
+        entry["attrs"]["inputs"] = [(r["blake3"], r["size"]) for r in json.loads(entry["attrs"]["inputs"])]
     return contents
 
 

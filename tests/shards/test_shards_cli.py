@@ -28,9 +28,9 @@ def test_inspect_shows_schema_frames_datasets_and_provenance(tmp_path: Path) -> 
     assert res.exit_code == 0, res.output
     text = res.stdout
     assert f"{out / 'shard-00000.h5'}" in text and f"{out / 'shard-00001.h5'}" in text
-    assert "costmap-data/labeled 1.1   frames 2   (shard 0 of 2: frames 0..1 of 3)" in text
+    assert "costmap-data/labeled 1.2   frames 2   (shard 0 of 2: frames 0..1 of 3)" in text
     assert "frames 1   (shard 1 of 2: frames 2..2 of 3)" in text
-    assert f"{bag}  sha256 " in text and '{"td": 0.1}' in text
+    assert f"{bag}  blake3 " in text and '{"td": 0.1}' in text
     row = next(line for line in text.splitlines() if line.startswith("topdown"))
     assert row.split()[:8] == ["topdown", "(2,", "128,", "160)", "float16", "(1,", "128,", "160)"]
     assert row.split()[8] == "lz4" and row.rstrip().endswith("x")

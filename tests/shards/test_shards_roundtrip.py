@@ -103,20 +103,25 @@ def test_provenance_attributes(tmp_path: Path) -> None:
     assert rec.size == 9
     import hashlib
 
-    assert rec.sha256 == hashlib.sha256(b"bag-bytes").hexdigest()
+    import blake3
+
+    assert rec.algorithm == "blake3" and rec.digest == blake3.blake3(b"bag-bytes").hexdigest()
+    old = InputRecord.of(bag, algorithm="sha256")  # what 1.0 and 1.1 shards record
+    assert old.as_json() == {"path": str(bag), "sha256": hashlib.sha256(b"bag-bytes").hexdigest(), "size": 9}
+    assert InputRecord.from_json(old.as_json()) == old and InputRecord.from_json(rec.as_json()) == rec
     out = tmp_path / "raw"
     attrs = {"topic": "/cam/image/compressed", "size": [640, 512], "codes": {"0": "ok"}}
     config = {"b": [1, 2], "a": "x"}
     with ShardSetWriter(out, "frames-{index:05d}.h5", RAW_FRAMES, config=config, inputs=[bag], attrs=attrs) as w:
         w.append({"stamp_ns": 5})
     s = open_shard(out / "frames-00000.h5", RAW_FRAMES)
-    assert s.schema == RAW_FRAMES and s.schema_version == (1, 1)
+    assert s.schema == RAW_FRAMES and s.schema_version == (1, 2)
     assert s.config == {"a": "x", "b": [1, 2]}
-    assert s.inputs == [{"path": str(bag), "sha256": rec.sha256, "size": 9}]
+    assert s.inputs == [{"path": str(bag), "blake3": rec.digest, "size": 9}]
     assert s.attrs["producer"].startswith("costmap-data ") and s.producer_version
     assert s.attrs["topic"] == "/cam/image/compressed" and s.attrs["size"] == [640, 512]
     assert json.loads(s.attrs["codes"]) == {"0": "ok"}
-    assert s.attrs["complete"] is True and s.attrs["schema_version"] == "1.1"
+    assert s.attrs["complete"] is True and s.attrs["schema_version"] == "1.2"
 
 
 def test_write_file_groups_and_frames(tmp_path: Path) -> None:
