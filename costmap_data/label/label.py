@@ -207,36 +207,40 @@ def _label_run_into_place(plan: RunPlan, inputs: LabelInputs, config: LabelConfi
     return counts
 
 
-def _normalization(data_dir: Path, runs: Sequence[str], config: LabelConfig, threads: int) -> dict[str, Any]:
+def _normalization(plans: Sequence[RunPlan], config: LabelConfig, threads: int) -> dict[str, Any]:
     """Exact per-channel mean/std of evenly spaced train-split images (at most ``norm_max_frames``), decoded at the
-    input size as training decodes them (:func:`~costmap_data.imaging.decode_image`) on ``threads`` threads."""
+    input size as training decodes them (:func:`~costmap_data.imaging.decode_image`) on ``threads`` threads.
+
+    The frames are those the labelled shards of ``plans`` hold, in order (each run's usable frames), read from
+    the raw shards (the same bytes: label passes them through), so this runs while the runs are labelled."""
     from concurrent.futures import ThreadPoolExecutor
 
     from costmap_data.imaging import decode_image
+    from costmap_data.label.chunks import RawFrames
     from costmap_data.label.manifest import channel_histograms, normalization_from_histograms
-    from costmap_data.shards import layout
-    from costmap_data.shards.reader import list_shards, open_shard
+    from costmap_data.shards.reader import open_shard
 
-    refs: list[tuple[Path, int]] = []
-    for run in runs:
-        for path in list_shards(data_dir / "labeled" / run, layout.SHARD):
-            with open_shard(path, "costmap-data/labeled") as shard:
-                refs.extend((path, i) for i in range(shard.frames))
-    pick = np.unique(np.linspace(0, len(refs) - 1, min(len(refs), config.norm_max_frames)).astype(int))
-    by_file: dict[Path, list[int]] = {}
-    for k in pick if refs else []:
-        by_file.setdefault(refs[k][0], []).append(refs[k][1])
+    starts = np.cumsum([0] + [p.usable for p in plans])
+    count = int(starts[-1])
+    pick = np.unique(np.linspace(0, max(count - 1, 0), min(count, config.norm_max_frames)).astype(np.int64))
 
     def hist(data: bytes) -> np.ndarray:
         return channel_histograms(decode_image(data, config.input_size))  # OpenCV releases the GIL
 
     total = np.zeros((3, 256), np.int64)
+    owner = np.searchsorted(starts, pick, side="right") - 1
     with ThreadPoolExecutor(max_workers=max(1, threads)) as pool:
-        for path, idx in by_file.items():
-            with open_shard(path, "costmap-data/labeled") as shard:
-                for h in pool.map(hist, shard.read("image", np.asarray(idx))):
+        for k in np.unique(owner):
+            plan = plans[int(k)]
+            with open_shard(plan.poses, "costmap-data/synced") as shard:
+                frame_index = shard["frame_index"][:][shard["usable"][:].astype(bool)]
+            raw = RawFrames(plan.raw_dir)
+            try:
+                for h in pool.map(hist, raw.images(frame_index[pick[owner == k] - starts[k]])):
                     total += h
-    return normalization_from_histograms(total, len(pick) if refs else 0)
+            finally:
+                raw.close()
+    return normalization_from_histograms(total, len(pick))
 
 
 def label(inputs: LabelInputs, config: LabelConfig, progress: Progress | None = None, *args: Any,
@@ -288,7 +292,15 @@ def _label(inputs: LabelInputs, config: LabelConfig, progress: Progress | None =
 
     todo = [p for p in plans if not (record.item_done(p.run) and (labeled / p.run).is_dir())]
     result.up_to_date = [p.run for p in plans if p not in todo]
-    failures = _label_runs(todo, inputs, config, rig, survey, executor, progress, result, record)
+    split = assign_split({p.run: p.date for p in plans}, config)
+    from concurrent.futures import ThreadPoolExecutor
+
+    with ThreadPoolExecutor(max_workers=1) as beside:  # the statistics read the raw frames while runs are labelled
+        by_run = {p.run: p for p in plans}
+        train = [by_run[run] for run, part in split.items() if part == "train"]  # in the manifest's order
+        norm_job = beside.submit(_normalization, train, config, workers)
+        failures = _label_runs(todo, inputs, config, rig, survey, executor, progress, result, record)
+        norm = norm_job.result()
     if failures:
         raise StageFailed(STAGE, failures)
 
@@ -299,9 +311,6 @@ def _label(inputs: LabelInputs, config: LabelConfig, progress: Progress | None =
             "shards": [str(s.relative_to(inputs.data_dir)) for s in shards],
             "frames": p.usable, "skipped": p.frames - p.usable, "date": p.date,
         }
-    split = assign_split({p.run: p.date for p in plans}, config)
-    train_runs = [r for r, s in split.items() if s == "train"]
-    norm = _normalization(inputs.data_dir, train_runs, config, workers)
     norm["input_size"] = list(config.input_size)
     write_manifest(inputs.data_dir, run_info, split, norm, config)
     config.save(labeled / "label_config.json")
