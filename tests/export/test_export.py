@@ -69,3 +69,23 @@ def test_export_cli(tiny_runs: dict[str, Path], tmp_path: Path) -> None:
     assert res.exit_code == 2 and "onnx, torchscript" in res.output
     res = runner.invoke(app, ["export", str(tmp_path / "nope"), "-f", "onnx", "-o", str(out)])
     assert res.exit_code == 6 and "run folder not found" in res.output
+
+
+@pytest.mark.usefixtures("one_torch_thread")
+def test_the_ground_warp_network_exports_to_onnx(tiny_labelled: Path, tmp_path: Path) -> None:
+    """The geometric top-down variant's grid_sample runs in onnxruntime and equals predict."""
+    import onnxruntime as ort
+
+    from costmap_data.export import export_run
+    from costmap_data.inference import Predictor
+    from costmap_data.train.config import TrainConfig
+    from costmap_data.train.loop import train
+
+    run = tmp_path / "ground"
+    train(tiny_labelled, run, TrainConfig(target="topdown", preset="tiny", iterations=2, batch_size=2, workers=0,
+                                          warmup=0, val_every=2, tensorboard=False, ground_warp=True))
+    predictor = Predictor.load(run, device="cpu")
+    frames = _frames(tiny_labelled, predictor)
+    onnx = export_run(run, "onnx", tmp_path / "ground.onnx", check_frames=frames)
+    got = ort.InferenceSession(str(onnx.path), providers=["CPUExecutionProvider"]).run(["cost"], {"image": frames})[0]
+    np.testing.assert_allclose(got, predictor.predict(frames), atol=1e-4, rtol=0)
