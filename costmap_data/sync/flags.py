@@ -18,7 +18,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from costmap_data.types import I64
+from costmap_data.types import F64, I64
 from costmap_data.types import Bool as B
 
 REASONS: dict[int, str] = {
@@ -45,15 +45,28 @@ def camera_time_jumps(header_ns: I64, log_ns: I64, threshold_ns: int, window: in
     passed through a running median of ``window`` frames, so a burst of late-logged frames (a recorder stall,
     shorter than half the window) is not mistaken for a clock step, while a step that lasts is.
     """
-    from scipy.ndimage import median_filter
-
     d = np.asarray(header_ns, dtype=np.int64) - np.asarray(log_ns, dtype=np.int64)
     if len(d) == 0:
         return np.zeros(0, dtype=bool)
     ref = np.median(d)
     size = max(1, min(window, len(d)) | 1)  # odd
-    smooth = median_filter(d.astype(np.float64), size=size, mode="nearest")
+    smooth = running_median(d.astype(np.float64), size)
     return np.abs(smooth - ref) > threshold_ns
+
+
+def running_median(x: F64, size: int, block: int = 1 << 16) -> F64:
+    """Median of each odd ``size`` window centred on every sample, the ends padded with the end values: exactly
+    ``scipy.ndimage.median_filter(x, size, mode="nearest")`` of a 1-D array (the middle value of each window),
+    without importing scipy.ndimage (~0.2-0.4 CPU-s per sync process); ``block`` windows at a time."""
+    from numpy.lib.stride_tricks import sliding_window_view
+
+    half = size // 2
+    padded = np.pad(np.asarray(x, dtype=np.float64), half, mode="edge")
+    windows = sliding_window_view(padded, size)
+    out = np.empty(len(x))
+    for a in range(0, len(x), block):
+        out[a:a + block] = np.partition(windows[a:a + block], half, axis=1)[:, half]
+    return out
 
 
 def bracket_gap(sample_ns: I64, query_ns: I64) -> I64:
