@@ -112,12 +112,30 @@ def _ival(iv: Any) -> str:
 
 def _row(where: str, target: str, family: str, f: dict[str, Any] | None) -> str:
     if f is None:
-        return f"| {where} | {target} | {family} | – | – | – | – |"
+        return f"| {where} | {target} | {family} | – | – | – | – | – | – |"
     base = f.get("baseline")
     base_v = f.get(base) if base else None
     return (f"| {where} | {target} | {family} | {_fmt(f.get('score'))}{_ival(f.get('interval'))} | "
             f"{_fmt(base_v)} ({base or '–'}) | {_fmt(f.get('skill'))}{_ival(f.get('skill_interval'))} | "
-            f"{f.get('frames', '–')} |")
+            f"{_fmt(f.get('ceiling'))} | {_fmt(f.get('share_of_ceiling'))}{_ival(f.get('share_of_ceiling_interval'))} "
+            f"| {f.get('frames', '–')} |")
+
+
+def paper_finding(td: dict[str, Any] | None, ip: dict[str, Any] | None) -> str:
+    """The paper's finding on the same top-down map: is the image-plane network's skill below the top-down one's
+    beyond what their ceilings allow? Compared as share of ceiling (skill / the ceiling's skill), with intervals."""
+    keys = ("share_of_ceiling", "share_of_ceiling_interval")
+    if not td or not ip or any(td.get(k) is None or ip.get(k) is None for k in keys):
+        return "not judged: a network's same-map figures (share of ceiling with its interval) are missing"
+    (tl, th), (il, ih) = td["share_of_ceiling_interval"], ip["share_of_ceiling_interval"]
+    figs = (f"top-down {td['share_of_ceiling']:.3f} [{tl:.3f}, {th:.3f}] vs image-plane "
+            f"{ip['share_of_ceiling']:.3f} [{il:.3f}, {ih:.3f}] of their ceilings' skill (ceilings {td['ceiling']:.3f} "
+            f"and {ip['ceiling']:.3f})")
+    if tl > ih:
+        return f"**holds**: {figs}; the intervals do not overlap"
+    if il > th:
+        return f"**does not hold (reversed)**: {figs}; the image-plane network is ahead, the intervals do not overlap"
+    return f"**not shown**: {figs}; the intervals overlap, so this run cannot tell them apart"
 
 
 def label_error(world: Path) -> dict[str, float] | None:
@@ -187,8 +205,12 @@ def report(args: argparse.Namespace) -> None:
         "half of runs); skill = (score − baseline) / (1 − baseline); [95 % block-bootstrap intervals].",
         "'same distribution' rows are randomised worlds of the training distribution (their test split), NOT",
         "unseen tracks; 'unseen' rows are runs on surveys that no training world used.", "",
-        "| where | network | scored on | score [95 %] | baseline | skill [95 %] | frames |",
-        "|---|---|---|---|---|---|---|", *rows, "",
+        "| where | network | scored on | score [95 %] | baseline | skill [95 %] | ceiling | share of ceiling [95 %] "
+        "| frames |",
+        "|---|---|---|---|---|---|---|---|---|", *rows, "",
+        "## The paper's finding on the randomised test worlds (same top-down map)", "",
+        paper_finding(doc["same_track_distribution"].get("topdown", {}).get("topdown_frame"),
+                      doc["same_track_distribution"].get("imageplane", {}).get("topdown_frame")), "",
     ]
     if drives:
         lines += ["## Top-down network driving the unseen tracks (MPPI on its maps)", "",

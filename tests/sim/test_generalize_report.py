@@ -48,3 +48,16 @@ def test_report_rows_and_laps(tmp_path: Path) -> None:
     doc = json.loads((tmp_path / "report.json").read_text())
     assert doc["unseen_tracks"]["marietta"]["drive"]["laps_completed"] == 9
     assert doc["same_track_distribution"]["topdown"]["own_frame"]["score"] == 0.9
+
+
+def test_paper_finding_verdicts() -> None:
+    g = _module()
+
+    def fig(share: float, lo: float, hi: float, ceiling: float = 0.98) -> dict:
+        return {"share_of_ceiling": share, "share_of_ceiling_interval": [lo, hi], "ceiling": ceiling}
+
+    assert g.paper_finding(fig(0.6, 0.5, 0.7), fig(0.3, 0.2, 0.4, 0.8)).startswith("**holds**")
+    assert g.paper_finding(fig(0.3, 0.2, 0.4), fig(0.6, 0.5, 0.7)).startswith("**does not hold (reversed)**")
+    verdict = g.paper_finding(fig(0.5, 0.4, 0.6), fig(0.45, 0.35, 0.55))
+    assert verdict.startswith("**not shown**") and "0.500 [0.400, 0.600]" in verdict
+    assert g.paper_finding(fig(0.5, 0.4, 0.6), None).startswith("not judged")
