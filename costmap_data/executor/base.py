@@ -66,6 +66,16 @@ class LocalExecutor:
         self.workers = int(workers) if workers and workers > 0 else (os.cpu_count() or 1)
         self.preload = tuple(preload)
 
+    def start(self) -> None:
+        """Start the fork server now (when :meth:`run` will use one), so that it imports ``preload`` while the
+        caller still prepares its tasks, instead of after; :meth:`run` or :meth:`close` stops it."""
+        if self.workers > 1:
+            ctx = _context(self.preload)
+            if ctx.get_start_method() == "forkserver":
+                from multiprocessing import forkserver
+
+                forkserver.ensure_running()
+
     def run(self, fn: Callable[[Any], Any], items: Sequence[Any]) -> Iterator[tuple[int, Outcome]]:
         if self.workers <= 1 or len(items) <= 1:
             for i, item in enumerate(items):
@@ -89,7 +99,9 @@ class LocalExecutor:
                 _stop_forkserver()
 
     def close(self) -> None:
-        pass
+        """Stop a fork server :meth:`start` left running (no tasks were run); nothing otherwise."""
+        if self.workers > 1 and _context(()).get_start_method() == "forkserver":
+            _stop_forkserver()
 
 
 def make_executor(kind: str = "local", workers: int = 0, address: str | None = None,

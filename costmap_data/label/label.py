@@ -274,8 +274,14 @@ def _label(inputs: LabelInputs, config: LabelConfig, progress: Progress | None =
     from costmap_data.stage import StageRun
 
     workers = config.workers or (os.cpu_count() or 1)
+    if executor is None:
+        local = _local_executor(workers)
+        local.start()  # its fork server imports the task modules while the survey is loaded and the runs planned
+        try:
+            return _label(inputs, config, progress, local)
+        finally:
+            local.close()
     config = config.model_copy(update={"workers": 0})  # as recorded in every output: they do not depend on it
-    executor = executor or _local_executor(workers)
     rig, survey = _load_rig_and_survey(inputs)
     plans = plan_runs(inputs, config, rig, survey)
     labeled = inputs.data_dir / "labeled"

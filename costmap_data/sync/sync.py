@@ -343,6 +343,7 @@ def _run_all(jobs: list[tuple[Path, Path, SyncConfig, SurveyInfo, RigInfo]], con
     reports: list[RunReport] = []
     workers = config.workers or max(1, len(os.sched_getaffinity(0)))
     if workers > 1 and len(jobs) > 1:
+        _import_worker_modules()
         with ProcessPoolExecutor(max_workers=min(workers, len(jobs))) as pool:
             for i, rep in enumerate(pool.map(_run_one, jobs), start=1):
                 reports.append(rep)
@@ -354,3 +355,13 @@ def _run_all(jobs: list[tuple[Path, Path, SyncConfig, SurveyInfo, RigInfo]], con
             if progress is not None:
                 progress(reports[-1].run, i, len(jobs))
     return reports
+
+
+def _import_worker_modules() -> None:
+    """Import here what every run imports (h5py and its LZ4 filter, OpenCV, the shard writer, the plot): the pool
+    forks its workers from this process, so they are imported once, not once per worker (~0.2 CPU-s each)."""
+    import importlib
+
+    for name in ("h5py", "hdf5plugin", "cv2", "costmap_data.shards.writer", "costmap_data.shards.reader",
+                 "costmap_data.sync.plot", "costmap_data.io"):
+        importlib.import_module(name)
