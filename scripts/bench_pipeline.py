@@ -19,7 +19,11 @@ pipeline's CPU time. ``--ray`` also times the stages with ``--executor ray --ray
 Ray cluster started here (its worker processes are not children of the stages: compare wall times only), and
 Ray's start-up and overhead per task (empty tasks, private cluster).
 
-    .venv/bin/python scripts/bench_pipeline.py [--world /tmp/w] [--workers 2] [--ray]
+``--source A B`` times other checkouts of the package (e.g. ``git archive`` copies of two commits) with each
+worker count, back to back, for a before/after in one run (``--no-local`` leaves this checkout out). On a shared
+machine read the CPU columns: "2-core bound" is the frames/s if both cores were busy with the stages throughout.
+
+    .venv/bin/python scripts/bench_pipeline.py [--world /tmp/w] [--workers 1 2] [--source OLD NEW] [--ray]
 """
 
 from __future__ import annotations
@@ -152,8 +156,9 @@ def main() -> None:
     ap.add_argument("--world", type=Path, default=Path(tempfile.gettempdir()) / "bench-pipeline-world")
     ap.add_argument("--workers", type=int, nargs="+", default=[2], help="worker counts to time (e.g. 1 2)")
     ap.add_argument("--ray", action="store_true", help="also run the stages with --executor ray (local cluster)")
-    ap.add_argument("--source", type=Path, help="time this checkout's package first (e.g. a worktree of an older "
-                    "commit), in the same run")
+    ap.add_argument("--source", type=Path, nargs="+", default=[], help="time these checkouts' packages first (e.g. "
+                    "worktrees of older commits), in the same run")
+    ap.add_argument("--no-local", action="store_true", help="time only the --source checkouts")
     args = ap.parse_args()
     world = args.world
     if not (world / "bags").is_dir():
@@ -165,13 +170,13 @@ def main() -> None:
         data = Path(tmp) / "data"
         runs: dict[str, dict[str, tuple[float, float]]] = {}
         global SOURCE
-        if args.source is not None:
-            SOURCE = args.source.resolve()
-            for w in args.workers:
-                runs[f"{args.source.name} (before), {w} worker(s)"] = pipeline(world, data, w, [])
+        for w in args.workers:  # interleaved: each worker count runs every checkout back to back
+            for source in args.source:
+                SOURCE = source.resolve()
+                runs[f"{source.name}, {w} worker(s)"] = pipeline(world, data, w, [])
             SOURCE = None
-        for w in args.workers:
-            runs[f"local, {w} worker(s)"] = pipeline(world, data, w, [])
+            if not args.no_local:
+                runs[f"local, {w} worker(s)"] = pipeline(world, data, w, [])
         if args.ray:
             from ray.cluster_utils import Cluster
 
@@ -188,14 +193,14 @@ def main() -> None:
     print(f"frames: {frames}; floors (CPU s): " + ", ".join(f"{k} {v:.2f}" for k, v in fl.items())
           + f", sum {floor_total:.2f}")
     print("| run | extract wall / CPU s | sync wall / CPU s | label wall / CPU s | total wall s | frames/s (wall) "
-          "| CPU s | frames/s per core (CPU) | floors / CPU |")
-    print("|---|---|---|---|---|---|---|---|---|")
+          "| CPU s | frames/s per core (CPU) | 2-core bound frames/s | floors / CPU |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
     for name, st in runs.items():
         wall = sum(v[0] for v in st.values())
         cpu = sum(v[1] for v in st.values())
         cells = " | ".join(f"{st[k][0]:.1f} / {st[k][1]:.1f}" for k in ("extract", "sync", "label"))
         print(f"| {name} | {cells} | {wall:.1f} | {frames / wall:,.0f} | {cpu:.1f} | {frames / cpu:,.0f} | "
-              f"{floor_total / cpu:.3f} |")
+              f"{2 * frames / cpu:,.0f} | {floor_total / cpu:.3f} |")
     if args.ray:
         start, per_task = ray_overhead()
         print(f"ray: private local cluster start {start:.1f} s, {per_task * 1e3:.2f} ms per empty task")
