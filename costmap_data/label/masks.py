@@ -39,14 +39,50 @@ def loss_mask(score: np.ndarray, band_px: int) -> np.ndarray:
 
 
 def loss_masks(scores: np.ndarray, band_px: int) -> np.ndarray:
-    """:func:`loss_mask` of a stack of score masks (N, H, W) in one dilation: the frames are laid one above the
-    other with ``band_px`` empty rows between them, so no frame's band reaches the next (identical masks)."""
+    """:func:`loss_mask` of a stack of score masks (N, H, W), identical masks, ~2x faster than OpenCV's dilation
+    by the disk: bit-parallel, 64 pixels of a row per machine word.
+
+    The disk is the union over rows ``dy`` of horizontal segments ``|dx| <= w(dy) = floor(sqrt(b^2 - dy^2))``,
+    so the dilation is the OR over ``dy`` of each row's horizontal dilation by ``w(dy)`` moved ``dy`` rows. The
+    horizontal dilations by the few distinct ``w`` are built up by doubling (``[-a, a]`` then shifted by ``+-c``,
+    ``c <= 2a + 1``, covers ``[-(a + c), a + c]``) on rows padded by ``b`` zero pixels on both sides, so no pixel
+    a later shift needs has fallen off an edge; frames never reach one another (each is its own row block)."""
     n, h, w = scores.shape
-    if band_px <= 0 or n == 0 or not scores.any():
+    b = int(band_px)
+    if b <= 0 or n == 0 or not scores.any():
         return (scores != 0).astype(np.uint8)
-    pitch = h + band_px
-    canvas = np.zeros((n * pitch, w), np.uint8)
-    view = canvas.reshape(n, pitch, w)
-    view[:, :h] = scores != 0
-    out = cv2.dilate(canvas, _disk(int(band_px)), borderType=cv2.BORDER_CONSTANT, borderValue=0)
-    return np.ascontiguousarray(out.reshape(n, pitch, w)[:, :h])
+    words = -(-(w + 2 * b) // 64)
+    wide = np.zeros((n, h, 64 * words), np.bool_)
+    wide[..., b:b + w] = scores != 0
+    x = np.packbits(wide, axis=-1, bitorder="little").view("<u8")  # pixel b + i = bit (b + i) % 64 of word //64
+    width_of = [int(np.floor(np.sqrt(b * b - dy * dy))) for dy in range(b + 1)]
+    rows: dict[int, np.ndarray] = {}
+    cur, have = x, 0
+    for target in sorted(set(width_of)):
+        while have < target:
+            step = min(target - have, 2 * have + 1, 63)
+            cur = cur | _shifted(cur, step) | _shifted(cur, -step)
+            have += step
+        rows[target] = cur
+    out = np.zeros_like(x)
+    for dy in range(-min(b, h - 1), min(b, h - 1) + 1):
+        src = rows[width_of[abs(dy)]]
+        if dy >= 0:
+            out[:, :h - dy] |= src[:, dy:]
+        else:
+            out[:, -dy:] |= src[:, :h + dy]
+    bits = np.unpackbits(out.view(np.uint8), axis=-1, bitorder="little")
+    return np.ascontiguousarray(bits[..., b:b + w])
+
+
+def _shifted(x: np.ndarray, k: int) -> np.ndarray:
+    """Rows of 64-bit words (last axis, little-endian bit order) moved ``k`` pixels to higher (``k > 0``) or lower
+    indices, ``0 < |k| < 64``; bits moved past either end are dropped."""
+    s, back = np.uint64(abs(k)), np.uint64(64 - abs(k))
+    if k > 0:
+        out = x << s
+        out[..., 1:] |= x[..., :-1] >> back
+    else:
+        out = x >> s
+        out[..., :-1] |= x[..., 1:] << back
+    return out

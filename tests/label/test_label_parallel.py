@@ -39,6 +39,20 @@ def test_batched_loss_masks_equal_the_per_frame_ones() -> None:
         np.testing.assert_array_equal(loss_masks(scores, band), want)
 
 
+def test_bit_parallel_loss_masks_equal_opencv_disk_dilation() -> None:
+    """Random masks of many sizes (widths across 64-bit word edges, bands wider than the frame) and bands."""
+    rng = np.random.default_rng(1)
+    for _ in range(60):
+        n, h, w = int(rng.integers(1, 9)), int(rng.integers(1, 90)), int(rng.integers(1, 200))
+        band = int(rng.integers(1, 70))
+        scores = (rng.random((n, h, w)) < rng.uniform(0.0, 0.05)).astype(np.uint8)
+        scores[0, rng.integers(h), rng.integers(w)] = 1
+        want = np.stack([loss_mask(s, band) for s in scores])
+        got = loss_masks(scores, band)
+        assert got.dtype == np.uint8 and got.flags.c_contiguous
+        np.testing.assert_array_equal(got, want)
+
+
 @pytest.fixture()
 def two_runs(tmp_path: Path):
     cam, cam_yaml, ext_yaml = rig_files(tmp_path)
