@@ -46,8 +46,7 @@ def label_command(
     allow_missing: bool = typer.Option(False, "--allow-missing",
                                        help="Label the synced runs even if some extracted runs have no complete "
                                        "synced output (they are listed in a warning)."),
-    truth: Path | None = typer.Option(None, help="A synth world's truth/ folder: write each run's per-frame label "
-                                      "error (what the flat-ground labels cost) to labeled/<run>.label_error.csv."),
+    truth: Path | None = typer.Option(None, help="A synth world's truth/ folder: report the label error per frame."),
     executor: ExecutorKind = None,
     ray_address: RayAddress = None,
     as_json: Json = False,
