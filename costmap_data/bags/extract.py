@@ -361,6 +361,7 @@ def _summarise(topics: dict[str, Any], roles: dict[str, Any], sinks: dict[str, A
                 out.warnings.append(sink.chooser.warning)
             for why, detail in sink.first_error.items():
                 out.warnings.append(f"{topic}: {sink.dropped[why]} frame(s) dropped as {why} (first: {detail})")
+            out.warnings.extend(sink.notes)
             _dropped_warnings(out.warnings, topic, sink.dropped, skip={*sink.first_error, "duplicate_stamp"})
             _order_warnings(out.warnings, topic, sink.out_of_order, sink.duplicates)
         else:

@@ -2,7 +2,9 @@
 
 Frames stream into the shard writer in log order, with image checks/conversions running in a thread pool
 (OpenCV releases the GIL) and results taken in order, so the output does not depend on thread timing. A
-duplicate of the previous stamp is dropped on the fly. If the stamps turn out not to be increasing, the written
+duplicate of the previous stamp is dropped on the fly. Each JPEG that decodes is also compared with the frames
+before and after it (:class:`~costmap_data.bags.jpegcheck.OffsetCheck`, one frame of delay), which drops frames
+whose damage libjpeg decodes without a complaint. If the stamps turn out not to be increasing, the written
 shards are moved aside and rewritten once in stamp order (of equal stamps the first logged is kept).
 """
 
@@ -12,13 +14,14 @@ import shutil
 from collections import Counter, deque
 from collections.abc import Callable
 from concurrent.futures import Future, ThreadPoolExecutor
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from costmap_data.bags.images import FrameError, FrameInfo, inspect_compressed, raw_to_png
+from costmap_data.bags.jpegcheck import OffsetCheck
 from costmap_data.bags.series import StampChooser, header_stamp_ns, order_stamps
 
 COMPRESSED = "sensor_msgs/msg/CompressedImage"
@@ -26,6 +29,8 @@ BATCH = 32
 """Frames handed to the shard writer at once."""
 IN_FLIGHT = 16
 """Image checks queued in the thread pool at most."""
+MAX_NOTES = 50
+"""Frames dropped by the neighbour test that the report names one by one (the rest are counted)."""
 
 
 @dataclass(frozen=True)
@@ -117,18 +122,21 @@ class FrameSink:
     duplicates: int = 0
     kept: int = 0
     frame_id: str = ""
+    notes: list[str] = field(default_factory=list)
 
     def __post_init__(self) -> None:
         self.chooser = StampChooser(self.topic, self.use_log_time)
         self.pool = ThreadPoolExecutor(max_workers=max(1, self.threads)) if self.threads > 1 else None
         self.queue: deque[tuple[Future[tuple[bytes, FrameInfo]] | tuple[bytes, FrameInfo] | FrameError,
-                                int, int, int]] = deque()
+                                int, int, int, int]] = deque()
         self.batch: list[tuple[int, int, int, bytes, FrameInfo]] = []
         self.buffered = 0
         self.stamps: list[int] = []
         self.writer: Any = None
         self.last: int | None = None
         self.sorted = True
+        self.seen = 0
+        self.offsets = OffsetCheck()
 
     def add(self, msg: Any, log_ns: int) -> None:
         """Queue one camera message (decoded, or a :class:`CompressedView`)."""
@@ -147,20 +155,37 @@ class FrameSink:
                 job = process_image(self.msgtype, msg, self.decode)
             except FrameError as err:
                 job = err
-        self.queue.append((job, stamp, header, log_ns))
+        self.queue.append((job, stamp, header, log_ns, self.seen))
+        self.seen += 1
         while len(self.queue) > IN_FLIGHT:
             self._take()
 
     def _take(self) -> None:
-        job, stamp, header, log_ns = self.queue.popleft()
+        job, stamp, header, log_ns, index = self.queue.popleft()
         try:
             if isinstance(job, FrameError):
                 raise job
             data, info = job.result() if isinstance(job, Future) else job
         except FrameError as err:
-            self.dropped[err.reason] += 1
-            self.first_error.setdefault(err.reason, err.detail)
+            self._drop(err.reason, err.detail)
             return
+        for item, reason in self.offsets.push(info.dc, (stamp, header, log_ns, data, info, index)):
+            self._judged(item, reason)
+
+    def _drop(self, reason: str, detail: str) -> None:
+        self.dropped[reason] += 1
+        self.first_error.setdefault(reason, detail)
+
+    def _judged(self, item: tuple[int, int, int, bytes, FrameInfo, int], reason: str | None) -> None:
+        stamp, header, log_ns, data, info, index = item
+        if reason is not None:
+            self._drop("corrupt_image", f"frame {index} (stamp {stamp}): {reason}")
+            if len(self.notes) < MAX_NOTES:
+                self.notes.append(f"{self.topic}: frame {index} (stamp {stamp} ns) dropped as corrupt_image: {reason}")
+            return
+        self._accept(stamp, header, log_ns, data, replace(info, dc=None))
+
+    def _accept(self, stamp: int, header: int, log_ns: int, data: bytes, info: FrameInfo) -> None:
         if self.sorted and self.last is not None and stamp <= self.last:
             if stamp == self.last:
                 self.duplicates += 1
@@ -200,6 +225,8 @@ class FrameSink:
         try:
             while self.queue:
                 self._take()
+            for item, reason in self.offsets.finish():
+                self._judged(item, reason)
             self._flush()
         finally:
             if self.pool is not None:

@@ -4,7 +4,9 @@
   chunk) without decoding, checks the structure (start/end markers, a scan after the frame header) and, with
   ``decode=True``, decodes once (:func:`check_decodes`): JPEG strictly with libjpeg-turbo (simplejpeg) at 1/8
   scale, so any libjpeg warning ("Corrupt JPEG data: …", which OpenCV prints and then returns an image anyway)
-  rejects the frame; the entropy-coded data is still read in full. PNG with OpenCV (libpng's CRC checks).
+  rejects the frame; the entropy-coded data is still read in full. Tables no encoder writes are rejected too, and
+  the decode's per-MCU DC planes are kept for the neighbour test of :mod:`costmap_data.bags.jpegcheck` (damage
+  that libjpeg decodes without a warning). PNG with OpenCV (libpng's CRC checks).
 - :func:`raw_to_png` converts a ``sensor_msgs/Image`` buffer (row stride ``step``, either byte order) to PNG:
   rgb8/bgr8/rgba8/bgra8/mono8/mono16 (and their ``8UC*``/``16UC1`` aliases) and the four ``bayer_*8`` mosaics
   (debayered to BGR). PNG is lossless; mono16 stays 16-bit.
@@ -14,7 +16,7 @@ Both raise :class:`FrameError` with a short reason code (``FrameError.reason``) 
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import cv2
 import numpy as np
@@ -55,6 +57,8 @@ class FrameInfo:
     image_format: str  # "jpeg" | "png"
     width: int
     height: int
+    dc: np.ndarray | None = field(default=None, compare=False, repr=False)
+    """JPEG: per-MCU DC planes for the neighbour test (:mod:`costmap_data.bags.jpegcheck`); None otherwise."""
 
 
 def inspect_compressed(data: bytes | memoryview, *, decode: bool = True) -> FrameInfo:
@@ -71,26 +75,38 @@ def inspect_compressed(data: bytes | memoryview, *, decode: bool = True) -> Fram
         raise FrameError("corrupt_image", str(err)) from err
     info = FrameInfo(fmt, width, height)
     if decode:
-        check_decodes(data, info)
+        return FrameInfo(fmt, width, height, check_decodes(data, info))
     return info
 
 
-def check_decodes(data: bytes | memoryview, info: FrameInfo) -> None:
+def check_decodes(data: bytes | memoryview, info: FrameInfo) -> np.ndarray | None:
     """Decode ``data`` once and raise ``FrameError("corrupt_image")`` on any decoder error *or warning*.
 
-    JPEG: libjpeg-turbo via simplejpeg with ``strict=True`` (a recoverable error such as "Corrupt JPEG data:
-    premature end of data segment" raises instead of yielding a half-grey image), to grey at 1/8 scale (Huffman
-    decoding of every MCU, no full IDCT: cheaper than OpenCV's reduced decode). PNG: OpenCV (libpng rejects a
-    bad CRC). The decoded size must match the header's.
+    JPEG: the Huffman and quantisation tables must be ones an encoder writes
+    (:func:`~costmap_data.bags.jpegcheck.jpeg_layout`); then libjpeg-turbo via simplejpeg with ``strict=True`` (a
+    recoverable error such as "Corrupt JPEG data: premature end of data segment" raises instead of yielding a
+    half-grey image), at 1/8 scale (Huffman decoding of every MCU, no full IDCT: cheaper than OpenCV's reduced
+    decode), in colour for a 3-component JPEG. Returns the per-MCU DC planes of that decode for the neighbour test
+    (:func:`~costmap_data.bags.jpegcheck.dc_planes`). PNG: OpenCV (libpng rejects a bad CRC); returns None. The
+    decoded size must match the header's.
     """
+    planes = None
     if info.image_format == "jpeg":
         import simplejpeg
 
+        from costmap_data.bags.jpegcheck import TableError, dc_planes, jpeg_layout
+
         try:
-            img = simplejpeg.decode_jpeg(data, "GRAY", min_height=1, min_width=1, min_factor=8, strict=True)
+            layout = jpeg_layout(data)
+        except TableError as err:
+            raise FrameError("corrupt_image", str(err)) from err
+        try:
+            img = simplejpeg.decode_jpeg(data, "RGB" if layout.components == 3 else "GRAY", min_height=1,
+                                         min_width=1, min_factor=8, strict=True)
         except ValueError as err:
             raise FrameError("corrupt_image", f"JPEG does not decode cleanly ({str(err).strip()})") from err
         scale = 8
+        planes = dc_planes(img, layout)
     else:
         img = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED)
         if img is None:
@@ -100,6 +116,7 @@ def check_decodes(data: bytes | memoryview, info: FrameInfo) -> None:
     if img.shape[:2] != expect:
         got, want = f"{img.shape[1]}x{img.shape[0]}", f"{expect[1]}x{expect[0]}"
         raise FrameError("corrupt_image", f"decoded size {got} does not match the header ({want} at 1/{scale})")
+    return planes
 
 
 def raw_to_array(

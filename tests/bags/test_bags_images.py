@@ -39,8 +39,8 @@ def test_damaged_tables_caught_only_by_decode() -> None:
     dht = jpg.index(b"\xff\xc4")
     jpg[dht + 5: dht + 21] = b"\xff" * 16  # marker structure intact, Huffman table invalid
     assert inspect_compressed(bytes(jpg), decode=False).width == 64
-    with pytest.raises(FrameError, match="does not decode"):
-        inspect_compressed(bytes(jpg), decode=True)
+    with pytest.raises(FrameError, match="header is damaged .Huffman table class 0 id 0 with 4080 symbols"):
+        inspect_compressed(bytes(jpg), decode=True)  # the table check (bags/jpegcheck.py) before libjpeg's
 
 
 @pytest.mark.parametrize("encoding,code", [

@@ -147,3 +147,43 @@ def extract_clean(logs: dict[str, Path], out: Path) -> dict[str, Clean]:
         clean[fmt] = Clean(frozenset(frame_digests(Path(run.out_dir))),
                            {t: e["extracted"] for t, e in report["topics"].items()})
     return clean
+
+
+def _scan_start(data: bytes) -> int:
+    pos = 2
+    while data[pos + 1] != 0xDA:
+        pos += 2 + int.from_bytes(data[pos + 2:pos + 4], "big")
+    return pos + 2 + int.from_bytes(data[pos + 2:pos + 4], "big")
+
+
+def clean_decoding_damage(data: bytes, seed: int, min_offset: float) -> bytes:
+    """The first copy of ``data`` (a deterministic search from ``seed``) with 64 random bytes in its scan that
+    decodes with strict libjpeg-turbo without a warning, while the bottom row of MCUs is offset by at least
+    ``min_offset`` grey levels in Y, starting mid-row and above the last row of MCUs: the damage the strict check
+    cannot see, where the neighbour test can."""
+    import simplejpeg
+
+    from costmap_data.bags.images import FrameError, inspect_compressed
+    from costmap_data.bags.jpegcheck import MIN_SEGMENT
+
+    rng = np.random.default_rng(seed)
+    start = _scan_start(data)
+    ref = inspect_compressed(data).dc
+    assert ref is not None
+    for _ in range(5000):
+        at = int(rng.integers(start, len(data) - 66))
+        bad = bytearray(data)
+        bad[at:at + 64] = rng.integers(0, 256, 64, np.uint8).tobytes()
+        try:
+            simplejpeg.decode_jpeg(bytes(bad), "RGB", min_height=1, min_width=1, min_factor=8, strict=True)
+            planes = inspect_compressed(bytes(bad)).dc
+        except (ValueError, FrameError):
+            continue
+        assert planes is not None
+        shift = np.median(planes[0, -1] - ref[0, -1])
+        changed = np.argwhere(np.abs(planes[0] - ref[0]) > 0.5)
+        rows, cols = planes.shape[1:]
+        if abs(shift) >= min_offset and changed.size and 1 <= changed[0][0] <= rows - 2 and (
+                MIN_SEGMENT <= changed[0][1] <= cols - MIN_SEGMENT):
+            return bytes(bad)
+    raise AssertionError("no clean-decoding damage found")  # pragma: no cover - the seeds below find one

@@ -1,0 +1,135 @@
+"""JPEG damage that libjpeg decodes without a warning: impossible tables, and the DC offset over a raster suffix
+that the neighbour test (:class:`OffsetCheck`) catches, while clean frames (motion, exposure steps, a flash, a
+passing shadow) are kept."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+
+from costmap_data.bags.images import FrameError, check_decodes, inspect_compressed
+from costmap_data.bags.jpegcheck import THRESHOLDS, OffsetCheck, jpeg_layout, staircase_scores
+from tests.reliability.damage import clean_decoding_damage
+
+H, W = 128, 192
+
+
+def _texture() -> np.ndarray:
+    rng = np.random.default_rng(0)
+    tex = cv2.GaussianBlur(rng.normal(0, 40, (H, W + 800)).astype(np.float32), (0, 0), 2.0)
+    return np.clip(tex, -60, 60)
+
+
+TEXTURE = _texture()
+
+
+def scene(t: int, shift: int = 2, gain: float = 1.0, add: float = 0.0, shadow_from: int | None = None) -> bytes:
+    """Frame ``t`` of a small driving-like scene (static sky and buildings, textured ground moving ``shift`` px
+    per frame), as a quality-90 JPEG like the synth camera's."""
+    y = np.arange(H, dtype=np.float32)[:, None]
+    sky = np.broadcast_to(210 - 0.4 * y, (H, W)).copy()
+    sky[20:48, 30:70] = 90
+    sky[28:48, 120:150] = 140
+    ground = 120 + TEXTURE[:, t * shift:t * shift + W] + 0.3 * (y - 48)
+    lum = np.where(y < 48, sky, ground) * gain + add
+    if shadow_from is not None:
+        lum[shadow_from:] -= 35
+    tint = np.where(y < 48, np.array([1.15, 1.0, 0.85])[:, None, None], np.array([0.8, 0.95, 1.1])[:, None, None])
+    bgr = np.clip(lum[None] * tint, 0, 255).astype(np.uint8).transpose(1, 2, 0)
+    ok, buf = cv2.imencode(".jpg", bgr, [cv2.IMWRITE_JPEG_QUALITY, 90])
+    assert ok
+    return buf.tobytes()
+
+
+def verdicts(frames: list[bytes]) -> list[str | None]:
+    """OffsetCheck's decision for every frame, in order."""
+    check = OffsetCheck()
+    out: list[tuple[int, str | None]] = []
+    for i, data in enumerate(frames):
+        out += check.push(inspect_compressed(data).dc, i)
+    out += check.finish()
+    assert [i for i, _ in out] == list(range(len(frames)))
+    return [why for _, why in out]
+
+
+@pytest.mark.parametrize("seed", [1, 2, 3])
+def test_clean_decoding_damage_is_caught_by_its_neighbours(seed: int) -> None:
+    frames = [scene(t) for t in range(10)]
+    frames[5] = clean_decoding_damage(frames[5], seed, min_offset=8)
+    check_decodes(frames[5], inspect_compressed(frames[5], decode=False))  # the strict decode sees nothing
+    got = verdicts(frames)
+    assert got[5] is not None and "offset from the frames before and after it" in got[5]
+    assert got[:5] == [None] * 5 and got[6:] == [None] * 4  # the neighbours of the corrupt frame are kept
+    scores, _ = staircase_scores(inspect_compressed(frames[5]).dc, [inspect_compressed(frames[4]).dc,
+                                                                   inspect_compressed(frames[6]).dc])
+    assert (scores > THRESHOLDS).any()
+
+
+def test_damage_in_the_first_frame_is_judged_against_the_two_after_it() -> None:
+    frames = [scene(t) for t in range(6)]
+    frames[0] = clean_decoding_damage(frames[0], 4, min_offset=20)
+    got = verdicts(frames)
+    assert got[0] is not None and "the two frames after it" in got[0]
+    assert got[1:] == [None] * 5
+
+
+@pytest.mark.parametrize("kind", ["slow", "fast", "exposure_step", "flash", "shadow", "shadow_one_frame"])
+def test_clean_frames_are_kept(kind: str) -> None:
+    frames = []
+    for t in range(12):
+        if kind == "fast":
+            frames.append(scene(t, shift=9))
+        elif kind == "exposure_step":
+            frames.append(scene(t, gain=1.35 if t >= 6 else 1.0))
+        elif kind == "flash":
+            frames.append(scene(t, add=45.0 if t == 6 else 0.0))
+        elif kind == "shadow":  # a shadow edge moving up through the image
+            frames.append(scene(t, shadow_from=H - 8 * t))
+        elif kind == "shadow_one_frame":  # the lower part darker in one frame only, its edge mid-MCU-row
+            frames.append(scene(t, shadow_from=72 if t == 6 else None))
+        else:
+            frames.append(scene(t))
+    assert verdicts(frames) == [None] * 12
+
+
+def test_a_lone_frame_or_a_pair_is_not_judged() -> None:
+    bad = clean_decoding_damage(scene(0), 1, min_offset=8)
+    assert verdicts([bad]) == [None]
+    assert verdicts([bad, scene(1)]) == [None, None]
+
+
+def test_impossible_huffman_symbols_and_zero_quant_steps_are_corrupt() -> None:
+    good = scene(0)
+    assert jpeg_layout(good).testable and (jpeg_layout(good).mcu_h, jpeg_layout(good).mcu_w) == (2, 2)
+    dht = good.index(b"\xff\xc4")
+    count = sum(good[dht + 5:dht + 21])
+    symbols = dht + 21
+    dup = bytearray(good)
+    dup[symbols + count - 1] = dup[symbols]  # the table's last symbol repeats its first
+    with pytest.raises(FrameError, match="lists a symbol twice") as err:
+        inspect_compressed(bytes(dup))
+    assert err.value.reason == "corrupt_image"
+    ac = good.index(b"\xff\xc4\x00\xb5\x10")  # the luminance AC table of libjpeg's standard set
+    impossible = bytearray(good)
+    impossible[ac + 21 + 161] = 0x3B  # run 3, size 11: no 8-bit coefficient has that size
+    with pytest.raises(FrameError, match="impossible symbol 0x3b"):
+        inspect_compressed(bytes(impossible))
+    dqt = good.index(b"\xff\xdb")
+    zero = bytearray(good)
+    zero[dqt + 5 + 10] = 0
+    with pytest.raises(FrameError, match="zero step"):
+        inspect_compressed(bytes(zero))
+
+
+def test_layouts_the_offset_test_skips_or_adapts_to() -> None:
+    img = cv2.imdecode(np.frombuffer(scene(0), np.uint8), cv2.IMREAD_COLOR)
+    grey = cv2.imencode(".jpg", cv2.cvtColor(img, cv2.COLOR_BGR2GRAY))[1].tobytes()
+    assert jpeg_layout(grey) == jpeg_layout(grey) and jpeg_layout(grey).components == 1
+    assert inspect_compressed(grey).dc.shape == (1, H // 8, W // 8)  # type: ignore[union-attr]
+    full = cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_SAMPLING_FACTOR, cv2.IMWRITE_JPEG_SAMPLING_FACTOR_444])
+    assert inspect_compressed(full[1].tobytes()).dc.shape == (3, H // 8, W // 8)  # type: ignore[union-attr]
+    restart = cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_RST_INTERVAL, 4])[1].tobytes()
+    progressive = cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_PROGRESSIVE, 1])[1].tobytes()
+    for data in (restart, progressive):  # DC predictors reset at restarts / refined in passes: not modelled
+        assert not jpeg_layout(data).testable and inspect_compressed(data).dc is None
