@@ -34,14 +34,16 @@ import numpy as np
 THRESHOLDS = np.array([5.5, 4.5, 4.5], np.float32)
 """Score (a robust z: the weakest of the ten tests against both neighbours) above which a frame is corrupt, for Y,
 Cb, Cr. The highest scores of clean frames were 4.1 / 2.9 / 3.2 (28,664 frames judged: synth at 8 and 40 Hz, and
-40 Hz taken every 5th frame; built-in and randomised worlds; 640x512, 320x256, 96x64; BENCHMARKS.md,
-reliability); corrupt frames reach hundreds."""
+40 Hz taken every 5th frame; built-in and randomised worlds; 640x512, 320x256, 96x64; 1280x1024 binned: 3.8 / 2.1
+/ 2.3 of 2,852; BENCHMARKS.md, reliability); corrupt frames reach hundreds."""
 ONE_SIDED = np.array([15.0, 8.5, 11.0], np.float32)
 """The same for the first and last frame of a topic, judged against the two frames on its one side (clean maxima
 11.4 / 6.4 / 8.6 over the same frames, each judged so)."""
 MIN_SEGMENT = 2
 """MCUs on each side of a candidate split within a row."""
 RATIO = 3.0
+MAX_COLUMNS = 40
+"""Wider grids of MCUs are binned (:func:`dc_planes`)."""
 """The estimates of one offset (five tests against each neighbour) may differ by this factor at most."""
 _SOF_BASELINE = frozenset({0xC0, 0xC1})
 _SOF_OTHER = frozenset({0xC2, 0xC3, 0xC5, 0xC6, 0xC7, 0xC9, 0xCA, 0xCB, 0xCD, 0xCE, 0xCF})
@@ -164,7 +166,12 @@ def _header_layout(header: bytes) -> Layout:
 
 def dc_planes(img: np.ndarray, layout: Layout) -> np.ndarray | None:
     """Per-MCU means (float32, shape (channels, rows, cols)) of Y or Y/Cb/Cr of a 1/8-scale decode; None when the
-    layout is not testable or the image is smaller than 2x4 MCUs."""
+    layout is not testable or the image is smaller than 3x4 MCUs.
+
+    Images over MAX_COLUMNS MCUs wide are binned by whole squares of MCUs to at most that many columns, so every
+    image size is judged on a grid like the one the thresholds were measured on (640x512: 40x32 MCUs); an offset
+    starting inside a bin then shows as part of it (the tests allow estimates a factor RATIO apart).
+    """
     if not layout.testable:
         return None
     h, w = img.shape[:2]
@@ -174,7 +181,9 @@ def dc_planes(img: np.ndarray, layout: Layout) -> np.ndarray | None:
         return None
     import cv2
 
-    crop = np.ascontiguousarray(img[:rows * mh, :cols * mw], np.float32)
+    f = max(1, cols // MAX_COLUMNS)
+    rows, cols = rows // f, cols // f
+    crop = np.ascontiguousarray(img[:rows * mh * f, :cols * mw * f], np.float32)
     px = cv2.resize(crop, (cols, rows), interpolation=cv2.INTER_AREA)  # exact means of whole blocks
     if px.ndim == 3 and px.shape[2] == 3:
         return np.ascontiguousarray(cv2.transform(px, _YCC).transpose(2, 0, 1))
@@ -352,5 +361,6 @@ def _judge(planes: np.ndarray | None, before: list[np.ndarray | None],
         return None
     names = ("Y", "Cb", "Cr")[:scores.size]
     worst = ", ".join(f"{names[i]} score {scores[i]:.0f}" for i in np.nonzero(over)[0])
-    return (f"JPEG decodes without error, but from MCU row {r}, column {c} on it is offset from {how} "
+    return (f"JPEG decodes without error, but from row {r}, column {c} of its {planes.shape[1]}x{planes.shape[2]} "
+            f"grid of MCUs on it is offset from {how} "
             f"({worst}): damaged entropy-coded data")

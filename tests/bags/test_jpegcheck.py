@@ -133,3 +133,11 @@ def test_layouts_the_offset_test_skips_or_adapts_to() -> None:
     progressive = cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_PROGRESSIVE, 1])[1].tobytes()
     for data in (restart, progressive):  # DC predictors reset at restarts / refined in passes: not modelled
         assert not jpeg_layout(data).testable and inspect_compressed(data).dc is None
+
+
+def test_wide_images_are_binned_to_the_measured_grid() -> None:
+    """Over 40 MCUs wide, whole squares of MCUs are averaged (the thresholds were measured on 40x32 MCUs)."""
+    wide = cv2.imencode(".jpg", np.full((256, 1280, 3), 90, np.uint8))[1].tobytes()  # 80x16 MCUs of 16x16
+    assert inspect_compressed(wide).dc.shape == (3, 8, 40)  # type: ignore[union-attr]
+    narrow = cv2.imencode(".jpg", np.full((256, 1264, 3), 90, np.uint8))[1].tobytes()  # 79 MCUs: not binned
+    assert inspect_compressed(narrow).dc.shape == (3, 16, 79)  # type: ignore[union-attr]
