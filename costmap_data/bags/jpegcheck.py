@@ -317,16 +317,16 @@ class OffsetCheck:
         self.window.append(_Entry(planes, item))
         out = []
         while len(self.window) >= 3 or (len(self.window) == 2 and self.index > 0):
-            out.append(self._decide(final=False))
+            out.append(self._decide())
         return out
 
     def finish(self) -> list[tuple[Any, str | None]]:
         out = []
         while self.window:
-            out.append(self._decide(final=True))
+            out.append(self._decide())
         return out
 
-    def _decide(self, final: bool) -> tuple[Any, str | None]:
+    def _decide(self) -> tuple[Any, str | None]:
         entry = self.window.popleft()
         after = [e.planes for e in list(self.window)[:2]]
         before = list(self.prev)[::-1]  # nearest first
