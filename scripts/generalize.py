@@ -50,10 +50,19 @@ def run(cmd: list[str], times: dict[str, float], key: str) -> None:
 def heldout(args: argparse.Namespace) -> None:
     out = Path(args.out)
     runs = out / "runs"
+    missing = [s for s in args.survey if not Path(s).exists()]
+    if missing:
+        raise SystemExit(f"ERROR: held-out survey not found: {', '.join(map(str, missing))}")
+    drives = _Drives()
+    try:
+        _heldout_surveys(args, out, runs, drives)
+    finally:
+        drives.wait()  # a drive still running finishes (and is reported) before any error leaves
+
+
+def _heldout_surveys(args: argparse.Namespace, out: Path, runs: Path, drives: _Drives) -> None:
     for i, survey in enumerate(args.survey):
         survey = Path(survey)
-        if not survey.exists():
-            raise SystemExit(f"ERROR: held-out survey not found: {survey}")
         name = survey_name(survey)
         base = out / "heldout" / name
         world, data = base / "world", base / "data"
@@ -74,10 +83,39 @@ def heldout(args: argparse.Namespace) -> None:
                      str(base / "eval" / target), "--config", str(HERE / "generalize" / "evaluate.yaml")],
                     times, f"evaluate_{target}")
         if args.laps > 0 and (runs / "topdown").is_dir():
-            run([CLI, "drive", str(runs / "topdown"), "--costmap", "model", "--track", str(survey), "--speed",
-                 str(args.speed), "--laps", str(args.laps), *shlex.split(args.drive_args), "--out",
-                 str(base / "drive" / "topdown")], times, "drive")
-        (base / "times.json").write_text(json.dumps({"survey": str(survey), **times}, indent=1) + "\n")
+            drives.start([CLI, "drive", str(runs / "topdown"), "--costmap", "model", "--track", str(survey),
+                          "--speed", str(args.speed), "--laps", str(args.laps), *shlex.split(args.drive_args),
+                          "--out", str(base / "drive" / "topdown")], times, base, survey)
+        else:
+            _write_times(base, survey, times)
+
+
+def _write_times(base: Path, survey: Path, times: dict[str, float]) -> None:
+    (base / "times.json").write_text(json.dumps({"survey": str(survey), **times}, indent=1) + "\n")
+
+
+class _Drives:
+    """The closed-loop drives, each in its own process (one torch thread) beside the next survey's data work: a
+    drive is one core's work for minutes, so on two cores it overlaps the next survey's synth and evaluation."""
+
+    def __init__(self) -> None:
+        self.running: list[tuple[subprocess.Popen[bytes], float, dict[str, float], Path, Path]] = []
+
+    def start(self, cmd: list[str], times: dict[str, float], base: Path, survey: Path) -> None:
+        print("+ (background)", " ".join(shlex.quote(c) for c in cmd), flush=True)
+        env = {**os.environ, "OMP_NUM_THREADS": "1"}
+        self.running.append((subprocess.Popen(cmd, env=env), time.monotonic(), times, base, survey))
+
+    def wait(self) -> None:
+        failed = []
+        for proc, t0, times, base, survey in self.running:
+            rc = proc.wait()
+            times["drive"] = time.monotonic() - t0
+            _write_times(base, survey, times)
+            if rc:
+                failed.append(f"{survey_name(survey)} (exit {rc})")
+        if failed:
+            raise SystemExit(f"ERROR: drive failed on {', '.join(failed)}")
 
 
 # ----------------------------------------------------------------------------------------------- the report
