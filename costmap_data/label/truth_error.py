@@ -53,20 +53,13 @@ class LabelError:
     csv: Path
 
 
-def _labelled_frame_indices(run_dir: Path) -> np.ndarray:
-    rows = []
-    for path in list_shards(run_dir, layout.SHARD):
-        with open_shard(path, layout.LABELED) as shard:
-            rows.append(np.asarray(shard["frame_index"][:], np.int64))
-    return np.concatenate(rows) if rows else np.zeros(0, np.int64)
-
-
-def _raw_header_stamps(raw_dir: Path) -> np.ndarray:
-    stamps = []
-    for path in list_shards(raw_dir, layout.FRAMES):
-        with open_shard(path, layout.RAW_FRAMES) as shard:
-            stamps.append(np.asarray(shard["header_stamp_ns"][:], np.int64))
-    return np.concatenate(stamps) if stamps else np.zeros(0, np.int64)
+def _column(folder: Path, pattern: str, schema: str, name: str) -> np.ndarray:
+    """int64 column ``name`` of every shard of ``folder`` (``pattern``, ``schema``), concatenated in shard order."""
+    parts = []
+    for path in list_shards(folder, pattern):
+        with open_shard(path, schema) as shard:
+            parts.append(np.asarray(shard[name][:], np.int64))
+    return np.concatenate(parts) if parts else np.zeros(0, np.int64)
 
 
 def _truth_rows(truth: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
@@ -85,8 +78,8 @@ def run_label_error(data_dir: Path, run: str, truth: Path) -> LabelError | None:
     if rows is None:
         return None
     t_stamp, err_m, err_px = rows
-    frame_index = _labelled_frame_indices(data_dir / "labeled" / run)
-    headers = _raw_header_stamps(data_dir / "raw" / run)
+    frame_index = _column(data_dir / "labeled" / run, layout.SHARD, layout.LABELED, "frame_index")
+    headers = _column(data_dir / "raw" / run, layout.FRAMES, layout.RAW_FRAMES, "header_stamp_ns")
     if len(frame_index) and (frame_index.max() >= len(headers) or frame_index.min() < 0):
         raise InputError(f"labelled frames of run {run!r} point past its raw frames", path=data_dir / "raw" / run,
                          hint="re-run extract, sync and label")
