@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from dataclasses import asdict
 from pathlib import Path
 
 import typer
@@ -81,12 +82,10 @@ def label_command(
     with StageProgress(console, "label", "frames") as bar:
         result = label(LabelInputs(data, survey, camera, extrinsics, truth=truth), cfg, bar.update,
                        allow_missing=allow_missing, executor=stage_executor(executor, ray_address, cfg.workers))
-    errors = {e.run: {"frames": e.frames, "matched": e.matched, "median_m": e.median_m, "p90_m": e.p90_m,
-                      "worst_p90_m": e.worst_p90_m, "median_px": e.median_px, "csv": e.csv}
-              for e in result.label_error}
     if as_json:
         emit_json({"manifest": result.manifest, "labelled": result.labelled, "skipped_frames": result.skipped_frames,
-                   "up_to_date": result.up_to_date, "no_op": result.no_op, "label_error": errors})
+                   "up_to_date": result.up_to_date, "no_op": result.no_op,
+                   "label_error": {e.run: asdict(e) for e in result.label_error}})
     for e in result.label_error:
         console.print(f"label error {e.run}: median {e.median_m:.3f} m, 90th percentile {e.p90_m:.3f} m "
                       f"(worst frame {e.worst_p90_m:.3f} m), median {e.median_px:.1f} px over {e.matched}/{e.frames} "

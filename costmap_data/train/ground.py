@@ -10,8 +10,8 @@ same wherever the track bends.
 For native top-down cell ``(R, C)`` (the grid over 4, the network's own output resolution) the cell centre is the
 centre of fine pixels ``4R .. 4R+3`` x ``4C .. 4C+3``, i.e. fine ``(4R + 1.5, 4C + 1.5)``, the point that bilinear
 upsampling with ``align_corners=False`` puts there. Its base_link ground point ``(x, y, 0)`` goes through
-``camera_T_base`` and the plumb-bob model (OpenCV ``projectPoints``) to image pixels ``(u, v)`` at the size ``K``
-refers to, then to ``grid_sample``'s normalised coordinates with ``align_corners=False``:
+``camera_T_base`` and the plumb-bob model (``CameraModel.project``, equal to OpenCV's) to image pixels ``(u, v)``
+at the size ``K`` refers to, then to ``grid_sample``'s normalised coordinates with ``align_corners=False``:
 ``((u + 0.5) / W) * 2 - 1``, independent of the feature map's size. A cell is *seen* when its point lies in front
 of the camera (depth > 0.05 m) and inside the image; unseen cells sample zeros and are flagged in a channel.
 """
@@ -24,6 +24,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
 from costmap_data.errors import ConfigError
+from costmap_data.geometry.rotations import invert_se3
 
 if TYPE_CHECKING:
     from costmap_data.geometry.camera import CameraModel
@@ -62,16 +63,15 @@ class GroundWarp(BaseModel):
                    td_size=attrs.td_size, td_resolution=attrs.td_resolution)
 
     def native_points(self, factor: int = 4) -> np.ndarray:
-        """base_link ground points ``(H/f, W/f, 2)`` (x forward, y left; m) of the native cell centres."""
+        """base_link ground points ``(H/f, W/f, 2)`` (x forward, y left; m) of the native cell centres: the means
+        of the :class:`~costmap_data.geometry.topdown.TopdownGrid` pixel centres of each ``f x f`` block."""
+        from costmap_data.geometry.topdown import TopdownGrid
+
         w, h = self.td_size
         if w % factor or h % factor:
             raise ConfigError(f"top-down size {self.td_size} is not divisible by the network's factor {factor}")
-        off = (factor - 1) / 2
-        r = np.arange(h // factor, dtype=np.float64) * factor + off
-        c = np.arange(w // factor, dtype=np.float64) * factor + off
-        rr, cc = np.meshgrid(r, c, indexing="ij")
-        s = self.td_resolution
-        return np.stack([(h - 1 - rr) * s, ((w - 1) / 2 - cc) * s], axis=-1)
+        fine = TopdownGrid(w, h, self.td_resolution).base_points()
+        return fine.reshape(h // factor, factor, w // factor, factor, 2).mean(axis=(1, 3))
 
     def camera(self) -> CameraModel:
         """The camera model at ``image_size`` (no distortion when ``camera_D`` is empty)."""
@@ -88,7 +88,7 @@ class GroundWarp(BaseModel):
         pts = self.native_points(factor)
         hn, wn = pts.shape[:2]
         ground = np.concatenate([pts.reshape(-1, 2), np.zeros((hn * wn, 1))], axis=1)
-        camera_T_base = np.linalg.inv(np.asarray(self.base_T_camera, np.float64))
+        camera_T_base = invert_se3(np.asarray(self.base_T_camera, np.float64))
         cam = ground @ camera_T_base[:3, :3].T + camera_T_base[:3, 3]
         model = self.camera()
         uv, valid = model.project(cam)

@@ -14,6 +14,13 @@ from costmap_data.bags.extract import extract
 from tests.reliability.damage import Case, Clean, damage, frame_digests
 
 
+def _extract_one(log: Path, out: Path) -> tuple[Path, dict]:
+    """Extract one log with the defaults; (its run folder, its extract_report.json), the run asserted done."""
+    run = extract([log], out, ExtractConfig(), workers=1).runs[0]
+    assert run.status == "done", run.error
+    return Path(run.out_dir), json.loads((Path(run.out_dir) / "extract_report.json").read_text())
+
+
 def test_damaged_ros1_chunk_costs_only_its_messages(tiny_logs: dict[str, Path], clean: dict[str, Clean],
                                                     tmp_path: Path) -> None:
     from rosbags.rosbag1 import Reader
@@ -90,11 +97,9 @@ def test_ros1_without_a_usable_index_is_read_by_walking_its_chunks(tiny_logs: di
                                                                     kind: str) -> None:
     """A bag cut off half-way (no index at its end) or with a zeroed index: every whole chunk is still read."""
     log = damage(tiny_logs["ros1"], Case("ros1", kind, 0.5, 64, 0), tmp_path / "in")
-    run = extract([log], tmp_path / "out", ExtractConfig(), workers=1).runs[0]
-    assert run.status == "done", run.error
-    report = json.loads((Path(run.out_dir) / "extract_report.json").read_text())
+    out_dir, report = _extract_one(log, tmp_path / "out")
     assert any("read by walking its records" in w for w in report["warnings"])
-    kept = frame_digests(Path(run.out_dir))
+    kept = frame_digests(out_dir)
     assert set(kept) <= clean["ros1"].frames
     if kind == "truncate":
         assert 0.3 * len(clean["ros1"].frames) < len(kept) < 0.6 * len(clean["ros1"].frames)
@@ -108,30 +113,26 @@ def test_damaged_sqlite_is_read_row_by_row(tiny_logs: dict[str, Path], clean: di
                                            tmp_path: Path) -> None:
     """A damaged page makes rosbags refuse the whole .db3; the rows around it are still read, the loss reported."""
     log = damage(tiny_logs["ros2"], Case("ros2", "random_bytes", 0.5, 512, 0), tmp_path / "in")
-    run = extract([log], tmp_path / "out", ExtractConfig(), workers=1).runs[0]
-    assert run.status == "done", run.error
-    report = json.loads((Path(run.out_dir) / "extract_report.json").read_text())
+    out_dir, report = _extract_one(log, tmp_path / "out")
     assert any("read row by row around the damaged pages" in w for w in report["warnings"])
     assert report["damaged"] and report["damaged"][0]["where"].startswith("rows ")
     lost = sum(e["reasons"].get("not_yielded", 0) for e in report["topics"].values())
     got = sum(e["extracted"] for e in report["topics"].values())
     assert 0 < lost < 0.05 * (lost + got)
-    assert set(frame_digests(Path(run.out_dir))) <= clean["ros2"].frames
+    assert set(frame_digests(out_dir)) <= clean["ros2"].frames
 
 
 def test_damaged_mcap_is_read_up_to_the_damage(tiny_logs: dict[str, Path], clean: dict[str, Clean],
                                                tmp_path: Path) -> None:
     """A record length of garbage makes rosbags stop the MCAP; the records before it are still read."""
     log = damage(tiny_logs["mcap"], Case("mcap", "random_bytes", 0.2, 512, 0), tmp_path / "in")
-    run = extract([log], tmp_path / "out", ExtractConfig(), workers=1).runs[0]
-    assert run.status == "done", run.error
-    report = json.loads((Path(run.out_dir) / "extract_report.json").read_text())
+    out_dir, report = _extract_one(log, tmp_path / "out")
     assert any("read chunk by chunk" in w for w in report["warnings"])
     assert report["damaged"] and report["damaged"][0]["byte_range"][0] > 0
     got = sum(e["extracted"] for e in report["topics"].values())
     assert 0 < got < sum(clean["mcap"].extracted.values())
     assert all(e["messages"] == e["extracted"] + e["dropped"] for e in report["topics"].values())
-    assert set(frame_digests(Path(run.out_dir))) <= clean["mcap"].frames
+    assert set(frame_digests(out_dir)) <= clean["mcap"].frames
 
 
 def test_unused_topic_promised_but_not_yielded_is_reported() -> None:
