@@ -83,23 +83,29 @@ def check_decodes(data: bytes | memoryview, info: FrameInfo) -> np.ndarray | Non
     """Decode ``data`` once and raise ``FrameError("corrupt_image")`` on any decoder error *or warning*.
 
     JPEG: the Huffman and quantisation tables must be ones an encoder writes
-    (:func:`~costmap_data.bags.jpegcheck.jpeg_layout`); then libjpeg-turbo via simplejpeg with ``strict=True`` (a
-    recoverable error such as "Corrupt JPEG data: premature end of data segment" raises instead of yielding a
-    half-grey image), at 1/8 scale (Huffman decoding of every MCU, no full IDCT: cheaper than OpenCV's reduced
-    decode), in colour for a 3-component JPEG. Returns the per-MCU DC planes of that decode for the neighbour test
-    (:func:`~costmap_data.bags.jpegcheck.dc_planes`). PNG: OpenCV (libpng rejects a bad CRC); returns None. The
+    (:func:`~costmap_data.bags.jpegcheck.jpeg_layout`), the entropy-coded data must not hold a run of zero bytes
+    that those tables decode to blocks no encoder writes (:func:`~costmap_data.bags.jpegcheck.find_zero_run`);
+    then libjpeg-turbo via simplejpeg with ``strict=True`` (a recoverable error such as "Corrupt JPEG data:
+    premature end of data segment" raises instead of yielding a half-grey image), at 1/8 scale (Huffman decoding
+    of every MCU, no full IDCT: cheaper than OpenCV's reduced decode), in colour for a 3-component JPEG. Returns
+    the per-MCU DC planes of that decode for the neighbour test (:func:`~costmap_data.bags.jpegcheck.dc_planes`).
+    PNG: OpenCV (libpng rejects a bad CRC); returns None. The
     decoded size must match the header's.
     """
     planes = None
     if info.image_format == "jpeg":
         import simplejpeg
 
-        from costmap_data.bags.jpegcheck import TableError, dc_planes, jpeg_layout
+        from costmap_data.bags.jpegcheck import TableError, dc_planes, find_zero_run, jpeg_layout
 
         try:
             layout = jpeg_layout(data)
         except TableError as err:
             raise FrameError("corrupt_image", str(err)) from err
+        at = find_zero_run(data, layout)
+        if at >= 0:
+            raise FrameError("corrupt_image", f"JPEG data holds {layout.zero_run} or more zero bytes in a row at byte "
+                             f"{at}, which its Huffman tables decode to blocks no encoder writes: zeroed data")
         try:
             img = simplejpeg.decode_jpeg(data, "RGB" if layout.components == 3 else "GRAY", min_height=1,
                                          min_width=1, min_factor=8, strict=True)

@@ -8,7 +8,8 @@ in raster order, is shifted by a constant per colour component. This module catc
 
 - :func:`jpeg_layout` checks the tables a decoder uses without validating them: Huffman tables with repeated or
   impossible symbols (libjpeg accepts any AC symbol) and zero quantisation steps. No encoder writes those, so the
-  check is sound; and it returns the MCU layout of the scan.
+  check is sound; and it returns the MCU layout of the scan, with the shortest run of zero bytes in the scan that
+  proves damage (:func:`zero_run_bytes`; :func:`find_zero_run` looks for it).
 - :func:`dc_planes` turns the 1/8-scale decode that the strict check makes anyway into per-MCU means of Y, Cb and
   Cr (the DC coefficients, unclipped where the image is not saturated).
 - :class:`OffsetCheck` compares each frame with the frames before and after it on the same topic (the frames that
@@ -65,6 +66,8 @@ class Layout:
     mcu_h: int
     mcu_w: int
     testable: bool  # sequential Huffman, one interleaved scan, no restart intervals
+    scan_start: int = 0  # offset of the entropy-coded data (the header's length)
+    zero_run: int = 0  # zero bytes in a row that no encoder writes under these tables (0: no such bound)
 
 
 class TableError(ValueError):
@@ -75,7 +78,9 @@ def _corrupt(detail: str) -> TableError:
     return TableError(f"JPEG header is damaged ({detail})")
 
 
-def _check_dht(seg: bytes, progressive: bool, precision: int) -> None:
+def _check_dht(seg: bytes, progressive: bool, precision: int, zero_codes: dict[tuple[int, int], tuple[int, int]]
+               ) -> None:
+    """Refuse impossible tables; record each table's all-zero code as (class, id) -> (length in bits, symbol)."""
     pos = 0
     while pos < len(seg):
         if pos + 17 > len(seg):
@@ -92,6 +97,8 @@ def _check_dht(seg: bytes, progressive: bool, precision: int) -> None:
         if not allowed.issuperset(symbols):
             s = min(set(symbols) - allowed)
             raise _corrupt(f"Huffman table class {tc} id {th} holds the impossible symbol 0x{s:02x}")
+        if n:  # canonical codes: the first symbol of the shortest length has the code 0...0
+            zero_codes[(tc, th)] = (next(i for i, c in enumerate(counts) if c) + 1, symbols[0])
         pos += 17 + n
 
 
@@ -134,6 +141,7 @@ def _header_layout(header: bytes) -> Layout:
     pos, n = 2, len(header)
     dht: list[bytes] = []
     sof: bytes | None = None
+    sos = b""
     progressive = restart = False
     while pos + 4 <= n and header[pos] == 0xFF:
         marker = header[pos + 1]
@@ -148,20 +156,91 @@ def _header_layout(header: bytes) -> Layout:
             _check_dqt(seg)
         elif marker == 0xDD:
             restart = len(seg) >= 2 and (seg[0] << 8 | seg[1]) > 0
+        elif marker == 0xDA:
+            sos = seg
         elif marker in _SOF_BASELINE or marker in _SOF_OTHER:
             sof, progressive = seg, marker not in _SOF_BASELINE
         pos += 2 + length
     precision = sof[0] if sof else 8
+    zero_codes: dict[tuple[int, int], tuple[int, int]] = {}
     for seg in dht:
-        _check_dht(seg, progressive, precision)
+        _check_dht(seg, progressive, precision, zero_codes)
     if sof is None or len(sof) < 6 + 3 * sof[5]:
-        return Layout(0, 1, 1, False)
+        return Layout(0, 1, 1, False, n)
     comps = sof[5]
     factors = [(sof[7 + 3 * i] >> 4, sof[7 + 3 * i] & 15) for i in range(comps)]
     h = max(f[0] for f in factors) if comps > 1 else 1
     v = max(f[1] for f in factors) if comps > 1 else 1
     testable = not progressive and not restart and comps in (1, 3) and 0 < h <= 4 and 0 < v <= 4
-    return Layout(comps, v, h, testable)
+    zero_run = 0
+    if sof is not None and not progressive and sos and len(sos) >= 1 + 2 * sos[0] and sos[0] == comps:
+        ids = [sof[6 + 3 * i] for i in range(comps)]
+        blocks = []  # (DC table, AC table) of every block of an MCU, in decoding order
+        for i in range(comps):
+            cid, tables = sos[1 + 2 * i], sos[2 + 2 * i]
+            if cid not in ids:
+                break
+            hv = factors[ids.index(cid)]
+            blocks += [(zero_codes.get((0, tables >> 4)), zero_codes.get((1, tables & 15)))] * (
+                hv[0] * hv[1] if comps > 1 else 1)
+        else:
+            zero_run = zero_run_bytes(blocks)
+    return Layout(comps, v, h, testable, n, zero_run)
+
+
+_MAX_SYMBOL_BITS = 16 + 15
+"""The longest Huffman code (16 bits) and the most value bits a symbol carries (15, 12-bit DC)."""
+
+
+def zero_run_bytes(blocks: list[tuple[tuple[int, int] | None, tuple[int, int] | None]]) -> int:
+    """The number of zero bytes in a row (0: none) that decode, wherever they start, to at least one whole block
+    from zero bits only, where the AC table's all-zero code is not end-of-block; ``blocks`` holds the all-zero
+    (code length, symbol) of the DC and AC table of every block of an MCU, in decoding order.
+
+    From zeros, such a block is a DC difference of the all-zero category and then that AC symbol over and over,
+    with zero value bits, up to the block's end: for the standard luminance table (symbol 0x01) 63 coefficients
+    of -1, for a zero-run symbol (0xF0) sixteen zeros four times past the end of the block. No encoder writes
+    either: a run this long is damage (zeroed bytes). Where every AC table maps the all-zero code to
+    end-of-block (optimised tables may), zero bits are flat blocks, which an encoder does write: no bound (0).
+    """
+    full, rest, flat = [], [], []
+    for dc, ac in blocks:
+        if dc is None or ac is None:
+            return 0
+        length, symbol = ac
+        if symbol == 0x00:  # end of block: a flat block, which encoders write
+            ac_bits = length
+        elif symbol == 0xF0:
+            ac_bits = 4 * length
+        else:
+            ac_bits = -(-63 // ((symbol >> 4) + 1)) * (length + (symbol & 15))
+        full.append(dc[0] + dc[1] + ac_bits)
+        rest.append(ac_bits)
+        flat.append(symbol == 0x00)
+    if all(flat):
+        return 0
+    n, worst = len(blocks), 0
+    for i in range(n):  # the run starts inside block i; the next impossible block must fit in it whole
+        bits, j = _MAX_SYMBOL_BITS + rest[i], (i + 1) % n
+        while flat[j]:
+            bits, j = bits + full[j], (j + 1) % n
+        worst = max(worst, bits + full[j])
+    return -(-worst // 8) + 1  # whole bytes, and one more for a stuffed 0x00 after 0xFF
+
+
+def find_zero_run(data: bytes | memoryview, layout: Layout) -> int:
+    """Offset of the first run of ``layout.zero_run`` zero bytes in the entropy-coded data (up to the last EOI
+    marker: padding after it is not the scan's), or -1."""
+    if not layout.zero_run:
+        return -1
+    raw = data if isinstance(data, bytes) else bytes(data)
+    end = raw.rfind(b"\xff\xd9", layout.scan_start)
+    return raw.find(_zeros(layout.zero_run), layout.scan_start, len(raw) if end < 0 else end)
+
+
+@functools.lru_cache(maxsize=8)
+def _zeros(n: int) -> bytes:
+    return bytes(n)
 
 
 def dc_planes(img: np.ndarray, layout: Layout) -> np.ndarray | None:

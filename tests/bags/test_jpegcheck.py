@@ -9,7 +9,14 @@ import numpy as np
 import pytest
 
 from costmap_data.bags.images import FrameError, check_decodes, inspect_compressed
-from costmap_data.bags.jpegcheck import THRESHOLDS, OffsetCheck, jpeg_layout, staircase_scores
+from costmap_data.bags.jpegcheck import (
+    THRESHOLDS,
+    OffsetCheck,
+    find_zero_run,
+    jpeg_layout,
+    staircase_scores,
+    zero_run_bytes,
+)
 from tests.reliability.damage import clean_decoding_damage
 
 H, W = 128, 192
@@ -141,3 +148,64 @@ def test_wide_images_are_binned_to_the_measured_grid() -> None:
     assert inspect_compressed(wide).dc.shape == (3, 8, 40)  # type: ignore[union-attr]
     narrow = cv2.imencode(".jpg", np.full((256, 1264, 3), 90, np.uint8))[1].tobytes()  # 79 MCUs: not binned
     assert inspect_compressed(narrow).dc.shape == (3, 16, 79)  # type: ignore[union-attr]
+
+
+def test_zero_run_bound_follows_the_files_own_huffman_tables() -> None:
+    """libjpeg's standard tables map the all-zero code to DC category 0 and to AC symbol 0x01 (one coefficient
+    of -1) for luminance, end-of-block for chrominance: 2 + 63 * 3 = 191 zero bits make a whole luminance block
+    of 63 coefficients of -1. The bound allows the run to start anywhere: 31 bits to finish a symbol, the rest of
+    a luminance block (189), two flat chroma blocks (4 + 4), one whole luminance block (191): 419 bits, 53 bytes,
+    plus one for a stuffed zero."""
+    assert zero_run_bytes([((2, 0), (2, 0x01))] * 4 + [((2, 0), (2, 0x00))] * 2) == 54
+    assert jpeg_layout(scene(0)).zero_run == 54
+    img = cv2.imdecode(np.frombuffer(scene(0), np.uint8), cv2.IMREAD_COLOR)
+    grey = cv2.imencode(".jpg", cv2.cvtColor(img, cv2.COLOR_BGR2GRAY))[1].tobytes()
+    assert jpeg_layout(grey).zero_run == -(-(31 + 189 + 191) // 8) + 1 == 53
+    assert zero_run_bytes([((2, 0), (2, 0xF0))]) == -(-(31 + 8 + 10) // 8) + 1  # sixteen zeros, four times
+    assert zero_run_bytes([((2, 0), (2, 0x00))] * 3) == 0  # zeros are flat blocks: encoders write those
+    progressive = cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_PROGRESSIVE, 1])[1].tobytes()
+    assert jpeg_layout(progressive).zero_run == 0  # end-of-band runs: not bounded here
+
+
+def test_optimised_tables_that_map_zeros_to_end_of_block_keep_long_zero_runs() -> None:
+    """A flat image with optimised tables is hundreds of zero bytes long in its scan, legitimately."""
+    import io
+
+    from PIL import Image
+
+    buf = io.BytesIO()
+    Image.fromarray(np.full((256, 320, 3), 120, np.uint8)).save(buf, "JPEG", quality=90, optimize=True)
+    flat = buf.getvalue()
+    layout = jpeg_layout(flat)
+    assert layout.zero_run == 0 and flat.find(bytes(400), layout.scan_start) > 0
+    check_decodes(flat, inspect_compressed(flat, decode=False))  # kept
+
+
+def _zeroed_cleanly(data: bytes, n: int) -> bytes:
+    """``data`` with ``n`` zero bytes at the first place in its scan after which it still decodes strictly."""
+    import simplejpeg
+
+    start = jpeg_layout(data).scan_start
+    for at in range(start + (len(data) - start) // 3, len(data) - n - 2):
+        bad = data[:at] + bytes(n) + data[at + n:]
+        try:
+            simplejpeg.decode_jpeg(bad, "RGB", min_height=1, min_width=1, min_factor=8, strict=True)
+        except ValueError:
+            continue
+        return bad
+    raise AssertionError("no clean-decoding zeroed copy")  # pragma: no cover
+
+
+def test_zeroed_bytes_in_the_scan_are_corrupt_although_libjpeg_decodes_them() -> None:
+    good = scene(3)
+    layout = jpeg_layout(good)
+    assert find_zero_run(good, layout) == -1
+    bad = _zeroed_cleanly(good, 64)
+    assert find_zero_run(bad, layout) > layout.scan_start
+    with pytest.raises(FrameError, match="54 or more zero bytes in a row") as err:
+        inspect_compressed(bad)
+    assert err.value.reason == "corrupt_image"
+    shorter = _zeroed_cleanly(good, layout.zero_run - 1)  # under the bound: not this check's to refuse
+    assert find_zero_run(shorter, layout) == -1
+    padded = good + bytes(256)  # zero padding after the end-of-image marker is not scan data
+    assert find_zero_run(padded, layout) == -1
