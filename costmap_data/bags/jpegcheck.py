@@ -40,12 +40,15 @@ Cb, Cr. The highest scores of clean frames were 4.1 / 2.9 / 3.2 (28,664 frames j
 ONE_SIDED = np.array([15.0, 8.5, 11.0], np.float32)
 """The same for the first and last frame of a topic, judged against the two frames on its one side (clean maxima
 11.4 / 6.4 / 8.6 over the same frames, each judged so)."""
+LAST_ROW = np.array([8.0, 12.0, 11.0], np.float32)
+"""The same for an offset that starts in the last MCU row, judged against the frames before and after it by the
+within-row tests alone (:func:`last_row_scores`): clean maxima 5.4 / 7.9 / 7.2 over the same frames (1.5x)."""
 MIN_SEGMENT = 2
 """MCUs on each side of a candidate split within a row."""
 RATIO = 3.0
+"""The estimates of one offset (five tests against each neighbour) may differ by this factor at most."""
 MAX_COLUMNS = 40
 """Wider grids of MCUs are binned (:func:`dc_planes`)."""
-"""The estimates of one offset (five tests against each neighbour) may differ by this factor at most."""
 _SOF_BASELINE = frozenset({0xC0, 0xC1})
 _SOF_OTHER = frozenset({0xC2, 0xC3, 0xC5, 0xC6, 0xC7, 0xC9, 0xCA, 0xCB, 0xCD, 0xCE, 0xCF})
 _DC_SYMBOLS = (frozenset(range(12)), frozenset(range(16)))
@@ -282,17 +285,8 @@ def staircase_z(field: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     at most). Both arrays are (channels, 5, R-2, C-2*MIN_SEGMENT+1), for r = 1..R-2 and c = MIN_SEGMENT..
     C-MIN_SEGMENT.
     """
-    _, _, cols = field.shape
-    k10, k90 = cols // 10, cols - 1 - cols // 10
-    part = np.partition(field, (k10, k90), axis=2)
-    lo, hi = part[:, :, k10:k10 + 1], part[:, :, k90:k90 + 1]
-    half = (cols - 1) // 2
-    sig = _MAD * np.partition(np.abs(np.diff(field, axis=2)), half, axis=2)[:, :, half] + 0.25
-    clipped = np.clip(field, lo - 4 * sig[..., None], hi + 4 * sig[..., None])
-    cum = np.cumsum(clipped, axis=2)
-    cs = np.arange(MIN_SEGMENT, cols - MIN_SEGMENT + 1)
-    pre = cum[:, :, cs - 1] / cs
-    suf = (cum[:, :, -1:] - cum[:, :, cs - 1]) / (cols - cs)
+    pre, suf, sig, cs = _segments(field)
+    cols = field.shape[2]
     s0, s1, s2 = sig[:, :-2, None] ** 2, sig[:, 1:-1, None] ** 2, sig[:, 2:, None] ** 2
     a = suf[:, 1:-1] - suf[:, :-2]
     b = pre[:, 2:] - pre[:, 1:-1]
@@ -305,6 +299,41 @@ def staircase_z(field: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     z = np.stack([za, zb, zc, *(np.broadcast_to(v[..., None], shape) for v in rows_z)], axis=1)
     v = np.stack([a, b, c, *(np.broadcast_to(v[..., None], shape) for v in rows_v)], axis=1)
     return z, v
+
+
+def _segments(field: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Per row of ``field`` (channels, R, C), winsorised as :func:`staircase_z` says: the means of the prefix
+    [:c] and of the suffix [c:] for c = MIN_SEGMENT..C-MIN_SEGMENT, the row's robust sigma, and those c."""
+    cols = field.shape[2]
+    k10, k90 = cols // 10, cols - 1 - cols // 10
+    part = np.partition(field, (k10, k90), axis=2)
+    lo, hi = part[:, :, k10:k10 + 1], part[:, :, k90:k90 + 1]
+    half = (cols - 1) // 2
+    sig = _MAD * np.partition(np.abs(np.diff(field, axis=2)), half, axis=2)[:, :, half] + 0.25
+    clipped = np.clip(field, lo - 4 * sig[..., None], hi + 4 * sig[..., None])
+    cum = np.cumsum(clipped, axis=2)
+    cs = np.arange(MIN_SEGMENT, cols - MIN_SEGMENT + 1)
+    pre = cum[:, :, cs - 1] / cs
+    suf = (cum[:, :, -1:] - cum[:, :, cs - 1]) / (cols - cs)
+    return pre, suf, sig, cs
+
+
+def last_row_scores(frame: np.ndarray, others: list[np.ndarray]) -> tuple[np.ndarray, int]:
+    """Per channel, the best candidate in the last MCU row: the weakest of A and C of :func:`staircase_z` (no
+    row below to test) against every one of ``others``, as :func:`staircase_scores` combines them; and the
+    column of the best candidate of the channel scoring highest over LAST_ROW."""
+    zs, vs = [], []
+    for other in others:
+        pre, suf, sig, cs = _segments(frame[:, -2:] - other[:, -2:])
+        cols = frame.shape[2]
+        a, c = suf[:, 1] - suf[:, 0], suf[:, 1] - pre[:, 1]
+        zs += [a / np.sqrt((sig[:, :1] ** 2 + sig[:, 1:] ** 2) / (cols - cs)),
+               c / np.sqrt(sig[:, 1:] ** 2 * (1 / cs + 1 / (cols - cs)))]
+        vs += [a, c]
+    weakest = _weakest(np.stack(zs, axis=1), np.stack(vs, axis=1))  # (channels, candidates)
+    scores = weakest.max(axis=1)
+    ch = int(np.argmax(scores / LAST_ROW[:scores.size]))
+    return scores, int(np.argmax(weakest[ch])) + MIN_SEGMENT
 
 
 _MAD = 1.4826 / np.sqrt(2)
@@ -436,6 +465,10 @@ def _judge(planes: np.ndarray | None, before: list[np.ndarray | None],
         limits, how = ONE_SIDED, f"the two frames {side} it"
     scores, (r, c) = staircase_scores(planes, others)
     over = scores > limits[:scores.size]
+    if not over.any() and limits is THRESHOLDS:
+        scores, c = last_row_scores(planes, others)
+        r, limits = planes.shape[1] - 1, LAST_ROW
+        over = scores > limits[:scores.size]
     if not over.any():
         return None
     names = ("Y", "Cb", "Cr")[:scores.size]

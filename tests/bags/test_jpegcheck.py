@@ -10,10 +10,12 @@ import pytest
 
 from costmap_data.bags.images import FrameError, check_decodes, inspect_compressed
 from costmap_data.bags.jpegcheck import (
+    LAST_ROW,
     THRESHOLDS,
     OffsetCheck,
     find_zero_run,
     jpeg_layout,
+    last_row_scores,
     staircase_scores,
     zero_run_bytes,
 )
@@ -71,6 +73,24 @@ def test_clean_decoding_damage_is_caught_by_its_neighbours(seed: int) -> None:
     scores, _ = staircase_scores(inspect_compressed(frames[5]).dc, [inspect_compressed(frames[4]).dc,
                                                                    inspect_compressed(frames[6]).dc])
     assert (scores > THRESHOLDS).any()
+
+
+@pytest.mark.parametrize("seed", [1, 2])
+def test_damage_starting_in_the_last_mcu_row_is_caught_by_the_within_row_tests(seed: int) -> None:
+    frames = [scene(t) for t in range(8)]
+    frames[4] = clean_decoding_damage(frames[4], seed, min_offset=25, last_row=True)
+    planes = [inspect_compressed(f).dc for f in frames]
+    assert planes[4] is not None and planes[3] is not None and planes[5] is not None
+    scores, _ = staircase_scores(planes[4], [planes[3], planes[5]])
+    assert not (scores > THRESHOLDS).any()  # no row below it: the tests over rows do not see it
+    last, _ = last_row_scores(planes[4], [planes[3], planes[5]])
+    assert (last > LAST_ROW).any()
+    got = verdicts(frames)
+    assert got[4] is not None and f"from row {H // 16 - 1}," in got[4]
+    assert got[:4] == [None] * 4 and got[5:] == [None] * 3
+    clean = [p for p in planes if p is not None]
+    assert all((last_row_scores(clean[i], [clean[i - 1], clean[i + 1]])[0] <= LAST_ROW).all()
+               for i in (1, 2, 5, 6))
 
 
 def test_damage_in_the_first_frame_is_judged_against_the_two_after_it() -> None:

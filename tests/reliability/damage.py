@@ -156,11 +156,11 @@ def _scan_start(data: bytes) -> int:
     return pos + 2 + int.from_bytes(data[pos + 2:pos + 4], "big")
 
 
-def clean_decoding_damage(data: bytes, seed: int, min_offset: float) -> bytes:
+def clean_decoding_damage(data: bytes, seed: int, min_offset: float, *, last_row: bool = False) -> bytes:
     """The first copy of ``data`` (a deterministic search from ``seed``) with 64 random bytes in its scan that
     decodes with strict libjpeg-turbo without a warning, while the bottom row of MCUs is offset by at least
-    ``min_offset`` grey levels in Y, starting mid-row and above the last row of MCUs: the damage the strict check
-    cannot see, where the neighbour test can."""
+    ``min_offset`` grey levels in Y, starting mid-row and above the last row of MCUs (``last_row``: in it): the
+    damage the strict check cannot see, where the neighbour test can."""
     import simplejpeg
 
     from costmap_data.bags.images import FrameError, inspect_compressed
@@ -170,8 +170,9 @@ def clean_decoding_damage(data: bytes, seed: int, min_offset: float) -> bytes:
     start = _scan_start(data)
     ref = inspect_compressed(data).dc
     assert ref is not None
+    first = len(data) - (len(data) - start) // 6 if last_row else start
     for _ in range(5000):
-        at = int(rng.integers(start, len(data) - 66))
+        at = int(rng.integers(first, len(data) - 66))
         bad = bytearray(data)
         bad[at:at + 64] = rng.integers(0, 256, 64, np.uint8).tobytes()
         try:
@@ -183,7 +184,8 @@ def clean_decoding_damage(data: bytes, seed: int, min_offset: float) -> bytes:
         shift = np.median(planes[0, -1] - ref[0, -1])
         changed = np.argwhere(np.abs(planes[0] - ref[0]) > 0.5)
         rows, cols = planes.shape[1:]
-        if abs(shift) >= min_offset and changed.size and 1 <= changed[0][0] <= rows - 2 and (
+        in_rows = changed.size and (changed[0][0] == rows - 1 if last_row else 1 <= changed[0][0] <= rows - 2)
+        if abs(shift) >= min_offset and in_rows and (
                 MIN_SEGMENT <= changed[0][1] <= cols - MIN_SEGMENT):
             return bytes(bad)
     raise AssertionError("no clean-decoding damage found")  # pragma: no cover - the seeds below find one
