@@ -43,6 +43,9 @@ ONE_SIDED = np.array([15.0, 8.5, 11.0], np.float32)
 LAST_ROW = np.array([8.0, 12.0, 11.0], np.float32)
 """The same for an offset that starts in the last MCU row, judged against the frames before and after it by the
 within-row tests alone (:func:`last_row_scores`): clean maxima 5.4 / 7.9 / 7.2 over the same frames (1.5x)."""
+LAST_GATE = 2.0
+"""Those tests run only where the row tests of the row above the last (which see part of such an offset) score
+over this in some channel: 8-13 % of clean frames, so the cost stays small."""
 MIN_SEGMENT = 2
 """MCUs on each side of a candidate split within a row."""
 RATIO = 3.0
@@ -322,17 +325,18 @@ def last_row_scores(frame: np.ndarray, others: list[np.ndarray]) -> tuple[np.nda
     """Per channel, the best candidate in the last MCU row: the weakest of A and C of :func:`staircase_z` (no
     row below to test) against every one of ``others``, as :func:`staircase_scores` combines them; and the
     column of the best candidate of the channel scoring highest over LAST_ROW."""
-    zs, vs = [], []
-    for other in others:
-        pre, suf, sig, cs = _segments(frame[:, -2:] - other[:, -2:])
-        cols = frame.shape[2]
-        a, c = suf[:, 1] - suf[:, 0], suf[:, 1] - pre[:, 1]
-        zs += [a / np.sqrt((sig[:, :1] ** 2 + sig[:, 1:] ** 2) / (cols - cs)),
-               c / np.sqrt(sig[:, 1:] ** 2 * (1 / cs + 1 / (cols - cs)))]
-        vs += [a, c]
-    weakest = _weakest(np.stack(zs, axis=1), np.stack(vs, axis=1))  # (channels, candidates)
+    n_ch, _, cols = frame.shape
+    fields = frame[None, :, -2:] - np.stack([o[:, -2:] for o in others])  # (others, channels, 2, C)
+    pre, suf, sig, cs = _segments(fields.reshape(-1, 2, cols))
+    a, c = suf[:, 1] - suf[:, 0], suf[:, 1] - pre[:, 1]
+    za = a / np.sqrt((sig[:, :1] ** 2 + sig[:, 1:] ** 2) / (cols - cs))
+    zc = c / np.sqrt(sig[:, 1:] ** 2 * (1 / cs + 1 / (cols - cs)))
+    shape = (len(others), n_ch, cs.size)
+    z = np.concatenate([za.reshape(shape), zc.reshape(shape)]).transpose(1, 0, 2)  # (channels, tests, C')
+    v = np.concatenate([a.reshape(shape), c.reshape(shape)]).transpose(1, 0, 2)
+    weakest = _weakest(z, v)
     scores = weakest.max(axis=1)
-    ch = int(np.argmax(scores / LAST_ROW[:scores.size]))
+    ch = int(np.argmax(scores / LAST_ROW[:n_ch]))
     return scores, int(np.argmax(weakest[ch])) + MIN_SEGMENT
 
 
@@ -375,10 +379,11 @@ def _weakest(z: np.ndarray, v: np.ndarray) -> np.ndarray:
 
 
 def staircase_scores(frame: np.ndarray, others: list[np.ndarray], *,
-                     full: bool = False) -> tuple[np.ndarray, tuple[int, int]]:
+                     full: bool = False) -> tuple[np.ndarray, tuple[int, int], np.ndarray]:
     """Per channel, the best candidate's weakest test of ``frame`` against every one of ``others`` (tests of
-    opposite signs, or estimates of the offset more than RATIO apart, score 0); and the (row, col) MCU of the best
-    candidate of the channel scoring highest over its threshold.
+    opposite signs, or estimates of the offset more than RATIO apart, score 0); the (row, col) MCU of the best
+    candidate of the channel scoring highest over its threshold; and per channel the bound below of the last
+    row above the bottom one (the gate of :func:`last_row_scores`).
 
     The row tests G and T alone bound every candidate of a row from above, so the full tests run only where that
     bound is over the threshold (or with ``full``); otherwise the scores returned are those bounds.
@@ -392,14 +397,14 @@ def staircase_scores(frame: np.ndarray, others: list[np.ndarray], *,
     scores = bound.max(axis=1)
     limits = THRESHOLDS[:n_ch]
     if not full and not (scores > limits).any():
-        return scores, (int(np.argmax(bound.max(axis=0))) + 1, MIN_SEGMENT)
+        return scores, (int(np.argmax(bound.max(axis=0))) + 1, MIN_SEGMENT), bound[:, -1]
     tests = [staircase_z(f) for f in fields]
     weakest = _weakest(np.concatenate([t[0] for t in tests], axis=1), np.concatenate([t[1] for t in tests], axis=1))
     flat = weakest.reshape(n_ch, -1)
     scores = flat.max(axis=1)
     ch = int(np.argmax(scores / limits))
     r, c = np.unravel_index(int(np.argmax(flat[ch])), weakest.shape[1:])
-    return scores, (int(r) + 1, int(c) + MIN_SEGMENT)
+    return scores, (int(r) + 1, int(c) + MIN_SEGMENT), bound[:, -1]
 
 
 @dataclass
@@ -463,9 +468,9 @@ def _judge(planes: np.ndarray | None, before: list[np.ndarray | None],
         if len(others) < 2:
             return None
         limits, how = ONE_SIDED, f"the two frames {side} it"
-    scores, (r, c) = staircase_scores(planes, others)
+    scores, (r, c), gate = staircase_scores(planes, others)
     over = scores > limits[:scores.size]
-    if not over.any() and limits is THRESHOLDS:
+    if not over.any() and limits is THRESHOLDS and (gate > LAST_GATE).any():
         scores, c = last_row_scores(planes, others)
         r, limits = planes.shape[1] - 1, LAST_ROW
         over = scores > limits[:scores.size]

@@ -10,6 +10,7 @@ import pytest
 
 from costmap_data.bags.images import FrameError, check_decodes, inspect_compressed
 from costmap_data.bags.jpegcheck import (
+    LAST_GATE,
     LAST_ROW,
     THRESHOLDS,
     OffsetCheck,
@@ -70,7 +71,7 @@ def test_clean_decoding_damage_is_caught_by_its_neighbours(seed: int) -> None:
     got = verdicts(frames)
     assert got[5] is not None and "offset from the frames before and after it" in got[5]
     assert got[:5] == [None] * 5 and got[6:] == [None] * 4  # the neighbours of the corrupt frame are kept
-    scores, _ = staircase_scores(inspect_compressed(frames[5]).dc, [inspect_compressed(frames[4]).dc,
+    scores, _, _ = staircase_scores(inspect_compressed(frames[5]).dc, [inspect_compressed(frames[4]).dc,
                                                                    inspect_compressed(frames[6]).dc])
     assert (scores > THRESHOLDS).any()
 
@@ -81,8 +82,9 @@ def test_damage_starting_in_the_last_mcu_row_is_caught_by_the_within_row_tests(s
     frames[4] = clean_decoding_damage(frames[4], seed, min_offset=25, last_row=True)
     planes = [inspect_compressed(f).dc for f in frames]
     assert planes[4] is not None and planes[3] is not None and planes[5] is not None
-    scores, _ = staircase_scores(planes[4], [planes[3], planes[5]])
+    scores, _, gate = staircase_scores(planes[4], [planes[3], planes[5]])
     assert not (scores > THRESHOLDS).any()  # no row below it: the tests over rows do not see it
+    assert (gate > LAST_GATE).any()  # but they see part of it in the row above: the last-row tests run
     last, _ = last_row_scores(planes[4], [planes[3], planes[5]])
     assert (last > LAST_ROW).any()
     got = verdicts(frames)
