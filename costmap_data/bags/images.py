@@ -83,8 +83,8 @@ def check_decodes(data: bytes | memoryview, info: FrameInfo) -> np.ndarray | Non
     """Decode ``data`` once and raise ``FrameError("corrupt_image")`` on any decoder error *or warning*.
 
     JPEG: the Huffman and quantisation tables must be ones an encoder writes
-    (:func:`~costmap_data.bags.jpegcheck.jpeg_layout`), the entropy-coded data must not hold a run of zero bytes
-    that those tables decode to blocks no encoder writes (:func:`~costmap_data.bags.jpegcheck.find_zero_run`);
+    (:func:`~costmap_data.bags.jpegheader.jpeg_layout`), the entropy-coded data must not hold a run of zero bytes
+    that those tables decode to blocks no encoder writes (:func:`~costmap_data.bags.jpegheader.find_zero_run`);
     then libjpeg-turbo via simplejpeg with ``strict=True`` (a recoverable error such as "Corrupt JPEG data:
     premature end of data segment" raises instead of yielding a half-grey image), at 1/8 scale (Huffman decoding
     of every MCU, no full IDCT: cheaper than OpenCV's reduced decode), in colour for a 3-component JPEG. Returns
@@ -96,7 +96,8 @@ def check_decodes(data: bytes | memoryview, info: FrameInfo) -> np.ndarray | Non
     if info.image_format == "jpeg":
         import simplejpeg
 
-        from costmap_data.bags.jpegcheck import TableError, dc_planes, find_zero_run, jpeg_layout
+        from costmap_data.bags.jpegcheck import dc_planes
+        from costmap_data.bags.jpegheader import TableError, find_zero_run, jpeg_layout
 
         try:
             layout = jpeg_layout(data)

@@ -9,17 +9,8 @@ import numpy as np
 import pytest
 
 from costmap_data.bags.images import FrameError, check_decodes, inspect_compressed
-from costmap_data.bags.jpegcheck import (
-    LAST_GATE,
-    LAST_ROW,
-    THRESHOLDS,
-    OffsetCheck,
-    find_zero_run,
-    jpeg_layout,
-    last_row_scores,
-    staircase_scores,
-    zero_run_bytes,
-)
+from costmap_data.bags.jpegcheck import LAST_GATE, LAST_ROW, THRESHOLDS, OffsetCheck, last_row_scores, staircase_scores
+from costmap_data.bags.jpegheader import find_zero_run, jpeg_layout, zero_run_bytes
 from tests.reliability.damage import clean_decoding_damage
 
 H, W = 128, 192
