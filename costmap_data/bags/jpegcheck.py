@@ -45,9 +45,9 @@ ONE_SIDED = np.array([15.0, 8.5, 11.0], np.float32)
 LAST_ROW = np.array([8.0, 12.0, 11.0], np.float32)
 """The same for an offset that starts in the last MCU row, judged against the frames before and after it by the
 within-row tests alone (:func:`last_row_scores`): clean maxima 5.4 / 7.9 / 7.2 over the same frames (1.5x)."""
-LAST_GATE = 2.0
+LAST_GATE = 3.0
 """Those tests run only where the row tests of the row above the last (which see part of such an offset) score
-over this in some channel: 8-13 % of clean frames, so the cost stays small."""
+over this in some channel: 2-5 % of clean frames, so the cost stays small."""
 MIN_SEGMENT = 2
 """MCUs on each side of a candidate split within a row."""
 RATIO = 3.0

@@ -206,7 +206,11 @@ def find_zero_run(data: bytes | memoryview, layout: Layout) -> int:
         return -1
     raw = data if isinstance(data, bytes) else bytes(data)
     end = raw.rfind(b"\xff\xd9", layout.scan_start)
-    return raw.find(_zeros(layout.zero_run), layout.scan_start, len(raw) if end < 0 else end)
+    end = len(raw) if end < 0 else end
+    step = layout.zero_run // 3  # such a run holds three consecutive samples taken this far apart
+    if raw[layout.scan_start:end:step].find(b"\0\0\0") < 0:
+        return -1
+    return raw.find(_zeros(layout.zero_run), layout.scan_start, end)
 
 
 @functools.lru_cache(maxsize=8)

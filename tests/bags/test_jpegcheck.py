@@ -222,3 +222,15 @@ def test_zeroed_bytes_in_the_scan_are_corrupt_although_libjpeg_decodes_them() ->
     assert find_zero_run(shorter, layout) == -1
     padded = good + bytes(256)  # zero padding after the end-of-image marker is not scan data
     assert find_zero_run(padded, layout) == -1
+
+
+def test_zero_run_search_finds_every_run_of_the_bound_wherever_it_lies() -> None:
+    """The search samples the scan before it looks closely: a run exactly as long as the bound is found at every
+    offset, one byte shorter nowhere."""
+    good = scene(0)
+    layout = jpeg_layout(good)
+    body = good.replace(b"\x00", b"\x01")  # no zero bytes at all
+    for at in range(layout.scan_start + 100, layout.scan_start + 100 + layout.zero_run):
+        for n, want in ((layout.zero_run, at), (layout.zero_run - 1, -1)):
+            data = body[:at] + bytes(n) + body[at + n:]
+            assert find_zero_run(data, layout) == want
