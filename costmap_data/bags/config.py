@@ -19,11 +19,16 @@ class ImageCheck(str, Enum):
     """How CompressedImage bytes are validated before they are kept as-is.
 
     ``decode``: the structure is parsed (size from the JPEG SOF / PNG IHDR header) *and* the image is decoded
-    once with OpenCV (reduced size for JPEG); ``header``: only the structure is parsed (markers, size, end of
-    image), which is several times faster but misses damage inside the entropy-coded data.
+    once, strictly (JPEG with libjpeg-turbo at 1/8 scale, plus the table, zeroed-data and neighbour tests of
+    :mod:`costmap_data.bags.jpegcheck`); ``full``: all of that plus a strict full-resolution decode of each JPEG
+    and the garbage-block test of :mod:`costmap_data.bags.jpegblocks` (catches most of the damage that decodes
+    without a complaint and ``decode`` lets through, for about 2.7x its CPU time); ``header``: only the structure
+    is parsed (markers, size, end of image), which is several times faster but misses damage inside the
+    entropy-coded data.
     """
 
     decode = "decode"
+    full = "full"
     header = "header"
 
 

@@ -229,10 +229,11 @@ def _frame_sink(cam: Any, out: Path, config: ExtractConfig, hashing: Future[Any]
         return ShardSetWriter(folder, FRAMES, RAW_FRAMES, config=config, inputs=hashing.result(),
                               max_shard_bytes=config.max_shard_bytes, attrs=attrs)
 
-    decode = config.image_check.value == "decode"
+    decode = config.image_check.value in ("decode", "full")
+    full = config.image_check.value == "full"
     heavy = decode or cam.msgtype != COMPRESSED  # decoding JPEGs or encoding PNGs: use threads
     return FrameSink(out, cam.topic, cam.msgtype, config.use_log_time, decode, make_writer,
-                     threads=min(4, os.cpu_count() or 1) if heavy else 1, ready=hashing.done)
+                     threads=min(4, os.cpu_count() or 1) if heavy else 1, ready=hashing.done, full=full)
 
 
 def _read(reader: Any, run_id: str, sinks: dict[str, Any], collectors: dict[str, Any], progress: ProgressFn | None,

@@ -83,8 +83,9 @@ def parse_compressed(raw: bytes | memoryview, is_ros1: bool) -> CompressedView:
     return CompressedView(sec * 1_000_000_000 + nsec, frame_id, buf[start:start + n])
 
 
-def process_image(msgtype: str, msg: Any, decode: bool) -> tuple[bytes, FrameInfo]:
-    """Encoded bytes to keep and their info: CompressedImage bytes as logged, raw Image as PNG.
+def process_image(msgtype: str, msg: Any, decode: bool, full: bool = False) -> tuple[bytes, FrameInfo]:
+    """Encoded bytes to keep and their info: CompressedImage bytes as logged, raw Image as PNG (``decode`` and
+    ``full``: :func:`~costmap_data.bags.images.inspect_compressed`).
 
     Raises :class:`FrameError` for a frame that cannot be kept (OpenCV's own errors included).
     """
@@ -93,10 +94,10 @@ def process_image(msgtype: str, msg: Any, decode: bool) -> tuple[bytes, FrameInf
     try:
         if isinstance(msg, CompressedView):
             data = msg.data.tobytes()
-            return data, inspect_compressed(data, decode=decode)
+            return data, inspect_compressed(data, decode=decode, full=full)
         if msgtype == COMPRESSED:
             data = msg.data.tobytes() if isinstance(msg.data, np.ndarray) else bytes(msg.data)
-            return data, inspect_compressed(data, decode=decode)
+            return data, inspect_compressed(data, decode=decode, full=full)
         return raw_to_png(str(msg.encoding), int(msg.width), int(msg.height), int(msg.step),
                           bool(msg.is_bigendian), msg.data)
     except cv2.error as err:
@@ -116,6 +117,7 @@ class FrameSink:
     threads: int = 2
     ready: Callable[[], bool] = lambda: True
     max_buffer_bytes: int = 256 << 20
+    full: bool = False  # the ``full`` image check: also the garbage-block test at full resolution
     dropped: Counter[str] = field(default_factory=Counter)
     first_error: dict[str, str] = field(default_factory=dict)
     out_of_order: int = 0
@@ -149,10 +151,10 @@ class FrameSink:
             self.frame_id = msg.frame_id if isinstance(msg, CompressedView) else str(msg.header.frame_id)
         job: Future[tuple[bytes, FrameInfo]] | tuple[bytes, FrameInfo] | FrameError
         if self.pool is not None:
-            job = self.pool.submit(process_image, self.msgtype, msg, self.decode)
+            job = self.pool.submit(process_image, self.msgtype, msg, self.decode, self.full)
         else:
             try:
-                job = process_image(self.msgtype, msg, self.decode)
+                job = process_image(self.msgtype, msg, self.decode, self.full)
             except FrameError as err:
                 job = err
         self.queue.append((job, stamp, header, log_ns, self.seen))
@@ -167,7 +169,10 @@ class FrameSink:
                 raise job
             data, info = job.result() if isinstance(job, Future) else job
         except FrameError as err:
-            self._drop(err.reason, err.detail)
+            if err.warn:
+                self._corrupt(index, stamp, err.detail)
+            else:
+                self._drop(err.reason, err.detail)
             return
         for item, reason in self.offsets.push(info.dc, (stamp, header, log_ns, data, info, index)):
             self._judged(item, reason)
@@ -179,11 +184,15 @@ class FrameSink:
     def _judged(self, item: tuple[int, int, int, bytes, FrameInfo, int], reason: str | None) -> None:
         stamp, header, log_ns, data, info, index = item
         if reason is not None:
-            self._drop("corrupt_image", f"frame {index} (stamp {stamp}): {reason}")
-            if len(self.notes) < MAX_NOTES:
-                self.notes.append(f"{self.topic}: frame {index} (stamp {stamp} ns) dropped as corrupt_image: {reason}")
+            self._corrupt(index, stamp, reason)
             return
         self._accept(stamp, header, log_ns, data, replace(info, dc=None))
+
+    def _corrupt(self, index: int, stamp: int, reason: str) -> None:
+        """Drop a frame that decoded but is corrupt (neighbour or garbage-block test), with a warning."""
+        self._drop("corrupt_image", f"frame {index} (stamp {stamp}): {reason}")
+        if len(self.notes) < MAX_NOTES:
+            self.notes.append(f"{self.topic}: frame {index} (stamp {stamp} ns) dropped as corrupt_image: {reason}")
 
     def _accept(self, stamp: int, header: int, log_ns: int, data: bytes, info: FrameInfo) -> None:
         if self.sorted and self.last is not None and stamp <= self.last:

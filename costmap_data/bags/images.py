@@ -42,11 +42,16 @@ SUPPORTED_ENCODINGS = tuple(sorted([*_LAYOUT, *_ALIASES]))
 
 
 class FrameError(ValueError):
-    """One frame cannot be kept; ``reason`` is a short code (``corrupt_image``, ``unsupported_encoding`` …)."""
+    """One frame cannot be kept; ``reason`` is a short code (``corrupt_image``, ``unsupported_encoding`` …).
 
-    def __init__(self, reason: str, detail: str) -> None:
+    ``warn``: the frame decoded but a test found it corrupt, so the frame sink warns about it by index and stamp
+    (as for the neighbour test) instead of only counting it.
+    """
+
+    def __init__(self, reason: str, detail: str, *, warn: bool = False) -> None:
         self.reason = reason
         self.detail = detail
+        self.warn = warn
         super().__init__(f"{reason}: {detail}")
 
 
@@ -61,10 +66,11 @@ class FrameInfo:
     """JPEG: per-MCU DC planes for the neighbour test (:mod:`costmap_data.bags.jpegcheck`); None otherwise."""
 
 
-def inspect_compressed(data: bytes | memoryview, *, decode: bool = True) -> FrameInfo:
+def inspect_compressed(data: bytes | memoryview, *, decode: bool = True, full: bool = False) -> FrameInfo:
     """Format and size of CompressedImage bytes (JPEG or PNG, recognised by their magic, not the format field).
 
-    With ``decode`` the bytes are also decoded once, strictly (:func:`check_decodes`).
+    With ``decode`` the bytes are also decoded once, strictly (:func:`check_decodes`); with ``full`` too (the
+    ``full`` image check), a JPEG is also decoded at full resolution for the garbage-block test.
     """
     fmt = image_format(data)
     if fmt is None:
@@ -75,11 +81,11 @@ def inspect_compressed(data: bytes | memoryview, *, decode: bool = True) -> Fram
         raise FrameError("corrupt_image", str(err)) from err
     info = FrameInfo(fmt, width, height)
     if decode:
-        return FrameInfo(fmt, width, height, check_decodes(data, info))
+        return FrameInfo(fmt, width, height, check_decodes(data, info, full=full))
     return info
 
 
-def check_decodes(data: bytes | memoryview, info: FrameInfo) -> np.ndarray | None:
+def check_decodes(data: bytes | memoryview, info: FrameInfo, *, full: bool = False) -> np.ndarray | None:
     """Decode ``data`` once and raise ``FrameError("corrupt_image")`` on any decoder error *or warning*.
 
     JPEG: the Huffman and quantisation tables must be ones an encoder writes
@@ -89,6 +95,9 @@ def check_decodes(data: bytes | memoryview, info: FrameInfo) -> np.ndarray | Non
     premature end of data segment" raises instead of yielding a half-grey image), at 1/8 scale (Huffman decoding
     of every MCU, no full IDCT: cheaper than OpenCV's reduced decode), in colour for a 3-component JPEG. Returns
     the per-MCU DC planes of that decode for the neighbour test (:func:`~costmap_data.bags.jpegcheck.dc_planes`).
+    With ``full``, a JPEG is decoded a second time, strictly, at full resolution in grey (libjpeg then skips the
+    chroma IDCT; cheaper than one full-resolution colour decode from which the DC planes would be computed), and
+    a block of garbage (:func:`~costmap_data.bags.jpegblocks.garbage_block`) rejects the frame.
     PNG: OpenCV (libpng rejects a bad CRC); returns None. The
     decoded size must match the header's.
     """
@@ -114,6 +123,8 @@ def check_decodes(data: bytes | memoryview, info: FrameInfo) -> np.ndarray | Non
             raise FrameError("corrupt_image", f"JPEG does not decode cleanly ({str(err).strip()})") from err
         scale = 8
         planes = dc_planes(img, layout)
+        if full:
+            _check_blocks(data, info)
     else:
         img = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED)
         if img is None:
@@ -124,6 +135,24 @@ def check_decodes(data: bytes | memoryview, info: FrameInfo) -> np.ndarray | Non
         got, want = f"{img.shape[1]}x{img.shape[0]}", f"{expect[1]}x{expect[0]}"
         raise FrameError("corrupt_image", f"decoded size {got} does not match the header ({want} at 1/{scale})")
     return planes
+
+
+def _check_blocks(data: bytes | memoryview, info: FrameInfo) -> None:
+    """The ``full`` image check: a strict full-resolution grey decode and the garbage-block test."""
+    import simplejpeg
+
+    from costmap_data.bags.jpegblocks import describe, garbage_block
+
+    try:
+        y = simplejpeg.decode_jpeg(data, "GRAY", strict=True)
+    except ValueError as err:  # pragma: no cover - the 1/8-scale decode reads the same entropy-coded data
+        raise FrameError("corrupt_image", f"JPEG does not decode cleanly ({str(err).strip()})") from err
+    if y.shape[:2] != (info.height, info.width):
+        raise FrameError("corrupt_image", f"decoded size {y.shape[1]}x{y.shape[0]} does not match the header "
+                         f"({info.width}x{info.height})")
+    hit = garbage_block(y[..., 0])
+    if hit is not None:
+        raise FrameError("corrupt_image", describe(hit), warn=True)
 
 
 def raw_to_array(

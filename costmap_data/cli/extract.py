@@ -40,7 +40,9 @@ def register(app: typer.Typer) -> None:
             None, "--use-log-time/--use-header-stamp", help="Stamp with the log time instead of header.stamp."
         ),
         image_check: str | None = typer.Option(
-            None, "--image-check", help="decode (default: decode every JPEG/PNG once) or header (parse only)."
+            None, "--image-check", help="decode (default: decode every JPEG/PNG once, strictly), full (decode and "
+            "a full-resolution test for garbage blocks: slower, for when no corrupt frame may pass) or header "
+            "(parse only)."
         ),
         camera_topic: CameraTopic = None,
         camera_info_topic: CameraInfoTopic = None,

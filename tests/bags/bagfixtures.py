@@ -76,13 +76,15 @@ class Synth:
     steering: list[float] = field(default_factory=list)
 
 
-def messages(store: Any, n_frames: int = 6, corrupt_index: int = 2) -> tuple[list[tuple[str, int, Any]], Synth]:
-    """(topic, log time, message) in log order, and the expected content."""
+def messages(store: Any, n_frames: int = 6, corrupt_index: int = 2, images: list[bytes] | None = None
+             ) -> tuple[list[tuple[str, int, Any]], Synth]:
+    """(topic, log time, message) in log order, and the expected content (``images``: the camera frames' bytes
+    instead of :func:`jpeg`'s)."""
     out: list[tuple[str, int, Any]] = []
     syn = Synth(Path())
     for i in range(n_frames):
         t = T0 + i * 50_000_000
-        data = jpeg(i)
+        data = images[i] if images is not None else jpeg(i)
         if i == corrupt_index:
             data = data[: len(data) // 2]  # truncated JPEG: must be dropped
             syn.corrupt += 1

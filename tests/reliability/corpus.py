@@ -1,6 +1,6 @@
 """Run extract over a corpus of damaged copies and classify every outcome (used by the tests and for the
-reliability table in BENCHMARKS.md: ``python -m tests.reliability.corpus N [WxH]`` prints it for N seeds per
-place, camera images of WxH pixels)."""
+reliability table in BENCHMARKS.md: ``python -m tests.reliability.corpus N [WxH [CHECK]]`` prints it for N seeds
+per place, camera images of WxH pixels, extract's ``image_check`` CHECK: decode, the default, or full)."""
 
 from __future__ import annotations
 
@@ -45,8 +45,10 @@ class Tally:
     errors: Counter[str] = field(default_factory=Counter)
 
 
-def run_corpus(logs: dict[str, Path], clean: dict[str, Clean], work: Path, chosen: list[Case]) -> dict[str, Tally]:
-    """Damage a copy per case into ``work/in``, extract them all (with the undamaged logs) and classify."""
+def run_corpus(logs: dict[str, Path], clean: dict[str, Clean], work: Path, chosen: list[Case],
+               image_check: str = "decode") -> dict[str, Tally]:
+    """Damage a copy per case into ``work/in``, extract them all (with the undamaged logs; ``image_check`` as
+    extract's) and classify."""
     from costmap_data.bags.config import ExtractConfig
     from costmap_data.bags.extract import extract
 
@@ -55,7 +57,8 @@ def run_corpus(logs: dict[str, Path], clean: dict[str, Clean], work: Path, chose
     for case in chosen:
         damage(logs[case.fmt], case, inputs)
         by_run[case.name] = case
-    result = extract([inputs, *logs.values()], work / "out", ExtractConfig(), workers=1)
+    config = ExtractConfig(image_check=image_check)  # type: ignore[arg-type]  # pydantic converts the str
+    result = extract([inputs, *logs.values()], work / "out", config, workers=1)
     tallies = {fmt: Tally() for fmt in logs}
     for run in result.runs:
         case = next((c for rid, c in by_run.items() if run.run_id.endswith(rid)), None)
@@ -113,11 +116,12 @@ if __name__ == "__main__":  # pragma: no cover - produces the BENCHMARKS.md tabl
 
     seeds = int(sys.argv[1]) if len(sys.argv) > 1 else 3
     size = tuple(int(v) for v in sys.argv[2].split("x")) if len(sys.argv) > 2 else (96, 64)
+    check = sys.argv[3] if len(sys.argv) > 3 else "decode"
     with tempfile.TemporaryDirectory() as tmp:
         root = Path(tmp)
         logs = make_logs(root / "logs", (size[0], size[1]))
         ref = extract_clean(logs, root / "clean")
-        tallies = run_corpus(logs, ref, root / "corpus", cases(tuple(logs), seeds))
+        tallies = run_corpus(logs, ref, root / "corpus", cases(tuple(logs), seeds), check)
         print(table(tallies))
         for fmt, t in tallies.items():
             print(fmt, dict(t.errors.most_common(8)))
