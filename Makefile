@@ -96,12 +96,13 @@ table1-map-topdown table1-map-imageplane: table1-map-%: install
 
 # Generalisation: both networks trained on randomised worlds (a procedural track, scenery and harder camera per run),
 # scored and driven on surveys no training world used (AutoRally's Marietta and Gazebo, plus GENERALIZE_SURVEY).
-# Sized for 2 cores (see BENCHMARKS.md "generalize"): 64 worlds x 15 s at 10 Hz = 9,600 training frames (many short
-# worlds: what generalises is the number of tracks and appearances, not frames of one). The networks' settings are
+# Sized for 2 cores (see BENCHMARKS.md "generalize"): 256 worlds x 4 s at 10 Hz = 10,240 training frames (many short
+# worlds: what generalises is the number of tracks and appearances, not frames of one; 64 worlds x 15 s, about as
+# many frames, scored lower on both held-out surveys). The networks' settings are
 # scripts/generalize/train-<target>.yaml (top-down: the ground-warp variant; both: mirror augmentation).
 GENERALIZE_OUT ?= generalize-out
-GENERALIZE_RUNS ?= 64
-GENERALIZE_SECONDS ?= 15
+GENERALIZE_RUNS ?= 256
+GENERALIZE_SECONDS ?= 4
 GENERALIZE_HZ ?= 10
 GENERALIZE_HELDOUT_RUNS ?= 4
 GENERALIZE_HELDOUT_SECONDS ?= 30
