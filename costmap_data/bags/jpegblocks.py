@@ -11,13 +11,15 @@ inside the block (56 pairs each). A frame is corrupt when some block is over :da
 1-3 MCUs (at most 12 luminance blocks of 4:2:0), while the texture of a real image that reaches such values is
 spread over many blocks (a photograph, line drawings and text).
 
-Evidence (BENCHMARKS.md, reliability): clean synth frames (22,320 frames: 96x64 to 1280x1024, both worlds, 8 and
-40 Hz) reach at most 80.0; JPEG files found on the machine and Pillow encodes of a photograph reach 187 (class
-diagrams) and 139 (the photograph), but those blocks are at most 1.49x the frame's 24th most active block, where
-clean-decoding damage is at least 2x (median 4.5-7). The full-resolution decode costs about 1.4 ms more per
-640x512 frame, which is why it is not the default. Not caught: garbage that stays within the frame's texture
-(small coefficients, or damage in a busy part of the image); a real image with one small isolated patch of very
-fine texture (a distant checkerboard) could be taken for garbage.
+Evidence (BENCHMARKS.md, reliability): clean synth frames (all 20,880 frames of 32 logs: 96x64 to 1280x1024,
+both worlds, 8 and 40 Hz) reach at most 80.0; JPEG files found on the machine and Pillow encodes of a photograph
+reach 187 (class diagrams) and 139 (the photograph), but those blocks are at most 1.51x the frame's 24th most
+active block, while every clean-decoding damaged synth frame measured with a block over 120 was over 2x too
+(median 6.6-7.7). On the 10-seed fault corpus ``full`` keeps 1 / 0 / 0 corrupt frames (ROS1 / sqlite3 / MCAP, 237
+damaged logs each) at 320x256 and 2 / 0 / 0 at 96x64, where ``decode`` keeps 5 / 5 / 0 and 10 / 0 / 0. The
+full-resolution decode costs about 1.4 ms more per 640x512 frame, which is why it is not the default. Not caught:
+garbage that stays within the frame's texture (small coefficients, or damage in a busy part of the image); a real
+image with one small isolated patch of very fine texture (a distant checkerboard) could be taken for garbage.
 
 Output depends on the frame's bytes only (no state), so it does not depend on threads or workers.
 """
@@ -30,7 +32,7 @@ THRESHOLD = 120.0
 """Block activity above which a block may be garbage: 1.5x the highest block of every clean synth frame (80.0)."""
 RATIO = 2.0
 """... and above this many times the frame's RANK-th most active block: real JPEGs with blocks over THRESHOLD
-reach 1.49 (a photograph at quality 50-100), 1.11 (class diagrams), 1.09 (a line drawing)."""
+reach 1.51 (a photograph at quality 50-100), 1.11 (class diagrams), 1.09 (a line drawing)."""
 RANK = 24
 """Twice the luminance blocks that 3 garbage MCUs of 4:2:0 hold."""
 BLOCK = 8
