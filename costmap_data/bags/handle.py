@@ -77,6 +77,10 @@ def _holds_mcap(source: BagSource) -> bool:
     return any(p.suffix == ".mcap" or (p.is_dir() and any(p.glob("*.mcap"))) for p in source.paths)
 
 
+def _holds_db3(source: BagSource) -> bool:
+    return any(p.suffix == ".db3" or (p.is_dir() and any(p.glob("*.db3"))) for p in source.paths)
+
+
 def explain(source: BagSource, err: BaseException) -> BagReadError:
     """Turn a library error into one clear sentence about ``source`` with what to do."""
     text = " ".join(str(a) for a in err.args) if err.args else type(err).__name__
@@ -107,6 +111,10 @@ def explain(source: BagSource, err: BaseException) -> BagReadError:
         msg, hint = f"the rosbag2 metadata is incomplete ({text})", "run `ros2 bag reindex` on the folder"
     elif "database disk image is malformed" in low or "not a database" in low:
         msg, hint = f"the SQLite storage file is corrupt ({text})", "copy it again; a cut-off copy cannot be read"
+    elif isinstance(err, _PARSE_ERRORS) and _holds_db3(source):
+        msg = (f"the SQLite storage file is damaged: one of its topic or message records does not parse "
+               f"({type(err).__name__}: {text[:120]})")
+        hint = "copy it again; the damaged rows cannot be read, and a good copy reads in full"
     else:
         msg = f"cannot be read: {type(err).__name__}: {text}"
         hint = "check that it is a complete ROS1 bag, rosbag2 recording or ROS MCAP file; copy it again if cut off"

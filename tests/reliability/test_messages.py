@@ -42,6 +42,21 @@ def test_garbage_bag_is_not_called_an_mcap(tmp_path: Path) -> None:
     assert "not a ROS1 bag" in error and "MCAP" not in error
 
 
+def test_undecodable_text_in_a_sqlite_log_is_explained_not_dumped(tmp_path: Path) -> None:
+    from costmap_data.bags.discover import BagKind, BagSource
+    from costmap_data.bags.handle import explain
+
+    folder = tmp_path / "rec"
+    folder.mkdir()
+    (folder / "rec_0.db3").write_bytes(b"")
+    source = BagSource("rec", BagKind.rosbag2, folder, (folder,))
+    err = explain(source, UnicodeDecodeError("utf-8", b"\xff\xfe" * 200, 0, 1, "invalid start byte"))
+    text = str(err)
+    assert "SQLite storage file is damaged" in text and "does not parse" in text
+    assert "copy it again" in text and str(folder) in text
+    assert len(text) < 400  # the raw bytes of the record are not dumped
+
+
 def test_sync_without_extrinsics_warns(tiny_logs: dict[str, Path], clean: object, tmp_path: Path,
                                        caplog: pytest.LogCaptureFixture) -> None:
     from costmap_data.bags.config import ExtractConfig
