@@ -31,7 +31,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from costmap_data.bags.config import ExtractConfig
+from costmap_data.bags.config import ExtractConfig, ImageCheck
 from costmap_data.bags.detect import RoleChoice, choose_roles, extra_cameras
 from costmap_data.bags.discover import BagSource, discover
 from costmap_data.errors import CostmapDataError
@@ -229,8 +229,8 @@ def _frame_sink(cam: Any, out: Path, config: ExtractConfig, hashing: Future[Any]
         return ShardSetWriter(folder, FRAMES, RAW_FRAMES, config=config, inputs=hashing.result(),
                               max_shard_bytes=config.max_shard_bytes, attrs=attrs)
 
-    decode = config.image_check.value in ("decode", "full")
-    full = config.image_check.value == "full"
+    decode = config.image_check is not ImageCheck.header
+    full = config.image_check is ImageCheck.full
     heavy = decode or cam.msgtype != COMPRESSED  # decoding JPEGs or encoding PNGs: use threads
     return FrameSink(out, cam.topic, cam.msgtype, config.use_log_time, decode, make_writer,
                      threads=min(4, os.cpu_count() or 1) if heavy else 1, ready=hashing.done, full=full)

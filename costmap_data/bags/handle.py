@@ -73,12 +73,9 @@ _PARSE_ERRORS = (AssertionError, OverflowError, struct.error, KeyError, IndexErr
 """What a parser raises on damaged bytes (a length field of garbage, a record cut short)."""
 
 
-def _holds_mcap(source: BagSource) -> bool:
-    return any(p.suffix == ".mcap" or (p.is_dir() and any(p.glob("*.mcap"))) for p in source.paths)
-
-
-def _holds_db3(source: BagSource) -> bool:
-    return any(p.suffix == ".db3" or (p.is_dir() and any(p.glob("*.db3"))) for p in source.paths)
+def _holds(source: BagSource, suffix: str) -> bool:
+    """Whether ``source`` is or holds a storage file ending in ``suffix`` (``".mcap"``, ``".db3"``)."""
+    return any(p.suffix == suffix or (p.is_dir() and any(p.glob("*" + suffix))) for p in source.paths)
 
 
 def explain(source: BagSource, err: BaseException) -> BagReadError:
@@ -98,7 +95,7 @@ def explain(source: BagSource, err: BaseException) -> BagReadError:
         msg = "not a ROS1 bag: the file does not start with '#ROSBAG V2.0' (garbage, or another format named .bag)"
         hint = "copy the file again; a .bag must be a ROS1 bag written by rosbag record"
     elif ("end magic" in low or "magic is invalid" in low or type(err).__module__.startswith("mcap")
-          or (isinstance(err, _PARSE_ERRORS) and _holds_mcap(source))):
+          or (isinstance(err, _PARSE_ERRORS) and _holds(source, ".mcap"))):
         msg = f"the MCAP file is truncated or corrupt ({type(err).__name__}: {text})"
         hint = "copy it again; `mcap recover` (the MCAP CLI) can salvage the messages of a cut-off recording"
     elif "hash mismatch" in low:
@@ -111,7 +108,7 @@ def explain(source: BagSource, err: BaseException) -> BagReadError:
         msg, hint = f"the rosbag2 metadata is incomplete ({text})", "run `ros2 bag reindex` on the folder"
     elif "database disk image is malformed" in low or "not a database" in low:
         msg, hint = f"the SQLite storage file is corrupt ({text})", "copy it again; a cut-off copy cannot be read"
-    elif isinstance(err, _PARSE_ERRORS) and _holds_db3(source):
+    elif isinstance(err, _PARSE_ERRORS) and _holds(source, ".db3"):
         msg = (f"the SQLite storage file is damaged: one of its topic or message records does not parse "
                f"({type(err).__name__}: {text[:120]})")
         hint = "copy it again; the damaged rows cannot be read, and a good copy reads in full"

@@ -49,7 +49,7 @@ def run_corpus(logs: dict[str, Path], clean: dict[str, Clean], work: Path, chose
                image_check: str = "decode") -> dict[str, Tally]:
     """Damage a copy per case into ``work/in``, extract them all (with the undamaged logs; ``image_check`` as
     extract's) and classify."""
-    from costmap_data.bags.config import ExtractConfig
+    from costmap_data.bags.config import ExtractConfig, ImageCheck
     from costmap_data.bags.extract import extract
 
     inputs = work / "in"
@@ -57,7 +57,7 @@ def run_corpus(logs: dict[str, Path], clean: dict[str, Clean], work: Path, chose
     for case in chosen:
         damage(logs[case.fmt], case, inputs)
         by_run[case.name] = case
-    config = ExtractConfig(image_check=image_check)  # type: ignore[arg-type]  # pydantic converts the str
+    config = ExtractConfig(image_check=ImageCheck(image_check))
     result = extract([inputs, *logs.values()], work / "out", config, workers=1)
     tallies = {fmt: Tally() for fmt in logs}
     for run in result.runs:
