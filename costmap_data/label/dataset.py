@@ -192,7 +192,7 @@ class LabeledShard:
     # ---------------------------------------------------------------- per row, as stored
     def encoded_image(self, row: int) -> np.ndarray:
         """The encoded frame ``row`` as a uint8 array."""
-        return np.asarray(self.shard[IMAGE][row], np.uint8)
+        return np.frombuffer(self.shard.read(IMAGE, row), np.uint8)
 
     def image_bytes(self, row: int) -> bytes:
         """The encoded frame ``row`` as bytes."""

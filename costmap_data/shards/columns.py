@@ -11,6 +11,7 @@ import numpy as np
 from costmap_data.errors import ShardError
 from costmap_data.shards import digest as dg
 from costmap_data.shards.layout import StoragePolicy
+from costmap_data.shards.packed import PackedWriter
 
 
 @dataclass
@@ -27,10 +28,9 @@ class Column:
         return int(np.prod(self.trail, dtype=np.int64)) * self.dtype.itemsize if self.kind == dg.FIXED else 0
 
     def h5_dtype(self) -> Any:
+        """The h5py dtype of a fixed or str column (bytes columns are packed: :mod:`costmap_data.shards.packed`)."""
         import h5py
 
-        if self.kind == dg.BYTES:
-            return h5py.vlen_dtype(np.uint8)
         if self.kind == dg.STR:
             return h5py.string_dtype("utf-8")
         return self.dtype
@@ -97,21 +97,22 @@ def normalise(col: Column, values: Any) -> tuple[Any, int]:
 
 
 def write_rows(ds: Any, a: int, col: Column, values: Any) -> None:
-    """Write rows ``a : a + len(values)`` of ``ds`` (vlen bytes through write_direct: h5py's slice assignment
-    mistakes equal-length elements for a 2-D array)."""
+    """Write rows ``a : a + len(values)`` of ``ds`` (grown as needed): a :class:`PackedWriter` for bytes columns
+    (appended in order), an h5py dataset otherwise (vlen strings through an object array)."""
     n = len(values)
     if n == 0:
         return
+    if col.kind == dg.BYTES:
+        ds.write(a, values)
+        return
+    if ds.shape[0] < a + n:
+        ds.resize(a + n, axis=0)
     if col.kind == dg.FIXED:
         ds[a : a + n] = values
         return
-    out = np.empty(n, dtype=ds.dtype if col.kind == dg.BYTES else object)
-    for i, v in enumerate(values):
-        out[i] = np.frombuffer(bytes(v), dtype=np.uint8) if col.kind == dg.BYTES else v
-    if col.kind == dg.BYTES:
-        ds.write_direct(out, dest_sel=np.s_[a : a + n])
-    else:
-        ds[a : a + n] = out
+    out = np.empty(n, dtype=object)
+    out[:] = values
+    ds[a : a + n] = out
 
 
 def row_bytes_of(cols: Mapping[str, Column], batch: Mapping[str, Any], n: int) -> np.ndarray:
@@ -123,7 +124,10 @@ def row_bytes_of(cols: Mapping[str, Column], batch: Mapping[str, Any], n: int) -
 
 
 def create_dataset(group: Any, col: Column, policy: StoragePolicy, n: int) -> Any:
-    """Create a dataset of ``n`` rows, resizable along the frame axis, chunked and filtered by ``policy``."""
+    """Create a dataset of ``n`` rows, resizable along the frame axis, chunked and filtered by ``policy``; for a
+    bytes column the :class:`PackedWriter` of its extents and blob (0 rows: :func:`write_rows` appends them)."""
+    if col.kind == dg.BYTES:
+        return PackedWriter(group, col.name, policy)
     if col.kind == dg.FIXED:
         chunks = (policy.chunk_frames(col.row_bytes),) + col.trail
         kwargs = policy.filter_kwargs()

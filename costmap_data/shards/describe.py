@@ -11,6 +11,7 @@ from pathlib import Path
 from typing import Any
 
 from costmap_data.shards import digest as dg
+from costmap_data.shards.packed import BLOBS, blob_path, is_packed, kind_of
 from costmap_data.shards.reader import py_value
 
 # HDF5 filter ids -> codec names (hdf5plugin registers the plugin ones)
@@ -54,12 +55,16 @@ def _attrs(obj: Any) -> dict[str, Any]:
 def describe_dataset(ds: Any) -> dict[str, Any]:
     """``{"dtype", "shape", "chunks", "codec", "stored_bytes", "nbytes", "ratio", "attrs"}`` of one dataset.
 
-    ``nbytes`` is the uncompressed payload recorded by the writer (for vlen data: the bytes of every element);
-    ``stored_bytes`` the space of its chunks in the file (for vlen data only the heap references, so ``ratio``
-    is ``None`` there: the element bytes live in the global heap).
+    ``nbytes`` is the uncompressed payload recorded by the writer (for bytes and str: the bytes of every
+    element); ``stored_bytes`` the space of its chunks in the file (for str only the heap references, so ``ratio``
+    is ``None`` there: the text lives in the global heap). A packed bytes column is described as one dataset of
+    dtype ``packed-uint8`` and shape ``[frames]``: ``chunks`` and ``codec`` are its blob's, ``stored_bytes`` those
+    of the extents and the blob together, and ``blob`` names the blob.
     """
+    if is_packed(ds):
+        return _describe_packed(ds)
     attrs = _attrs(ds)
-    kind = dg.kind_of_dtype(ds.dtype)
+    kind = kind_of(ds)
     stored = int(ds.id.get_storage_size())
     nbytes = attrs.get("nbytes")
     if nbytes is None and kind == dg.FIXED:
@@ -77,6 +82,28 @@ def describe_dataset(ds: Any) -> dict[str, Any]:
     }
 
 
+def _describe_packed(ds: Any) -> dict[str, Any]:
+    import h5py
+
+    attrs = _attrs(ds)
+    where = blob_path(ds)
+    blob = ds.file.get(where) if where else None
+    blob = blob if isinstance(blob, h5py.Dataset) else None  # validate reports a missing blob
+    stored = int(ds.id.get_storage_size()) + (int(blob.id.get_storage_size()) if blob is not None else 0)
+    nbytes = attrs.get("nbytes")
+    return {
+        "dtype": dg.dtype_name(ds.dtype, packed=True),
+        "shape": [int(ds.shape[0])] if ds.shape else [],
+        "chunks": [int(c) for c in blob.chunks] if blob is not None and blob.chunks else None,
+        "codec": codec_of(blob) if blob is not None else "none",
+        "stored_bytes": stored,
+        "nbytes": int(nbytes) if nbytes is not None else None,
+        "ratio": round(nbytes / stored, 3) if stored and isinstance(nbytes, int) else None,
+        "blob": where,
+        "attrs": attrs,
+    }
+
+
 def _members(group: Any) -> tuple[dict[str, Any], dict[str, Any]]:
     import h5py
 
@@ -84,7 +111,7 @@ def _members(group: Any) -> tuple[dict[str, Any], dict[str, Any]]:
     for name, obj in group.items():
         if isinstance(obj, h5py.Dataset):
             datasets[name] = describe_dataset(obj)
-        elif isinstance(obj, h5py.Group):
+        elif isinstance(obj, h5py.Group) and name != BLOBS:  # blobs are described with their packed columns
             sub_d, sub_g = _members(obj)
             groups[name] = {"attrs": _attrs(obj), "datasets": sub_d}
             if sub_g:

@@ -3,13 +3,15 @@
 A dataset is one of three kinds:
 
 * ``fixed``: a numeric or bool numpy array, first axis = frame;
-* ``bytes``: variable-length bytes per frame (``h5py.vlen_dtype(np.uint8)``), e.g. encoded JPEG images;
+* ``bytes``: variable-length bytes per frame, e.g. encoded JPEG images, stored packed (schema major 2: an extents
+  table and one uint8 blob, :mod:`costmap_data.shards.packed`; major 1 used ``h5py.vlen_dtype(np.uint8)``);
 * ``str``: variable-length UTF-8 text per frame.
 
 The digest of a dataset is a hash over its logical content in frame order: for ``fixed`` the little-endian
 C-order bytes of the array in the dataset's dtype (bool as one byte 0/1); for ``bytes`` and ``str`` each element
 as its length (8-byte little-endian) followed by its bytes (UTF-8 for ``str``). It does not depend on chunking or
-compression, so it is computed while writing and re-computed by ``validate`` from what reads back.
+compression nor on the bytes' layout, so it is computed while writing and re-computed by ``validate`` from what
+``Shard.read`` returns.
 
 The hash is BLAKE3 (schema minor version 1.1 and later; ~5-10x faster than sha256 on one core) or sha256 (1.0
 files, or when the ``blake3`` package is missing). The dataset attribute's *name* records the algorithm: a
@@ -35,10 +37,13 @@ ALGORITHMS = (BLAKE3, SHA256)
 FIXED = "fixed"
 BYTES = "bytes"
 STR = "str"
+PACKED_UINT8 = "packed-uint8"
+"""dtype name of a packed bytes column (:mod:`costmap_data.shards.packed`)."""
 
 
 def kind_of_dtype(dtype: np.dtype) -> str:
-    """The kind of an h5py dataset dtype."""
+    """The kind of an h5py dataset dtype (a packed bytes column's extents are int64: its kind comes from its
+    layout attribute, :func:`costmap_data.shards.packed.kind_of`)."""
     import h5py
 
     if h5py.check_string_dtype(dtype) is not None:
@@ -48,11 +53,13 @@ def kind_of_dtype(dtype: np.dtype) -> str:
     return FIXED
 
 
-def dtype_name(dtype: np.dtype) -> str:
-    """Stable dtype name used in descriptions and JSON Schemas: ``int64``, ``float16``, ``bool``, ``vlen-uint8``,
-    ``str``."""
+def dtype_name(dtype: np.dtype, *, packed: bool = False) -> str:
+    """Stable dtype name used in descriptions and JSON Schemas: ``int64``, ``float16``, ``bool``, ``str``,
+    ``packed-uint8`` (``packed``: the extents of a packed bytes column), ``vlen-uint8`` (schema 1 bytes)."""
     import h5py
 
+    if packed:
+        return PACKED_UINT8
     if h5py.check_string_dtype(dtype) is not None:
         return "str"
     base = h5py.check_vlen_dtype(dtype)

@@ -58,15 +58,21 @@ def labeled_target_columns(target: str) -> tuple[str, str, str, str]:
 
 
 SCHEMAS: dict[str, tuple[int, int]] = {
-    RAW_FRAMES: (1, 2),
+    RAW_FRAMES: (2, 0),
     RAW_SERIES: (1, 2),
     SYNCED: (1, 2),
-    LABELED: (1, 2),
+    LABELED: (2, 0),
     TRUTH_SCHEMA: (1, 2),
 }
 """Schema name -> (major, minor) this version of the package writes and reads. Minor 1: dataset digests are
 BLAKE3 (attribute ``blake3``) instead of sha256 (``sha256``, 1.0). Minor 2: the input records' digests are
-BLAKE3 too (``{"path", "blake3", "size"}``; 1.0 and 1.1: ``"sha256"``). Readers and ``validate`` accept both."""
+BLAKE3 too (``{"path", "blake3", "size"}``; 1.0 and 1.1: ``"sha256"``). Readers and ``validate`` accept both.
+
+Major 2 (raw-frames and labeled, the schemas whose shards hold a bytes column, ``image``): bytes columns are
+stored packed, an int64 ``(frames, 2)`` table of ``[start, stop)`` extents plus one uint8 blob ``blobs/NAME``
+(:mod:`costmap_data.shards.packed`) instead of HDF5 variable-length uint8; the digests and the 1.2 input records
+are unchanged. Major-1 files of those schemas are refused (re-run the stage); the others, which hold no bytes
+column, stay at 1.2."""
 
 SCHEMA_FILES: dict[str, str] = {name: name.split("/", 1)[1] + ".schema.json" for name in SCHEMAS}
 """Schema name -> JSON Schema file name inside the ``costmap_data/schemas`` package folder."""
@@ -119,7 +125,7 @@ def pattern_regex(pattern: str) -> re.Pattern[str]:
 
 
 class Codec(str, Enum):
-    """Compression of fixed-size datasets (variable-length bytes are stored as they come)."""
+    """Compression of fixed-size datasets (the blobs of packed bytes are stored as they come)."""
 
     none = "none"
     lz4 = "lz4"
@@ -134,8 +140,9 @@ class StoragePolicy:
     Rows (one frame of a dataset) of at least ``frame_chunk_bytes`` get one chunk per frame: a random read
     decodes exactly one frame. Smaller rows (scalars, poses, 3x3 homographies) are packed
     ``chunk_bytes // row_bytes`` frames to a chunk, capped at ``max_chunk_frames``. ``vlen_chunk_frames``: frames
-    per chunk of variable-length datasets (a chunk holds only heap references; the bytes live in the file's global
-    heap, uncompressed: JPEG bytes do not compress further).
+    per chunk of variable-length strings (a chunk holds only heap references; the text lives in the file's global
+    heap). ``blob_chunk_bytes``: chunk of the blob of a packed bytes column (:mod:`costmap_data.shards.packed`),
+    stored unfiltered: JPEG bytes do not compress further.
 
     Defaults (BENCHMARKS.md ``## shards``): LZ4 without shuffle, one frame per chunk for 160x128 targets. It wrote
     and random-read faster than uncompressed h5py on target data, at a ratio of ~8.6; Zstd reached ~15 but wrote
@@ -149,6 +156,7 @@ class StoragePolicy:
     frame_chunk_bytes: int = 4 << 10
     max_chunk_frames: int = 4096
     vlen_chunk_frames: int = 64
+    blob_chunk_bytes: int = 1 << 20
 
     def filter_kwargs(self) -> dict[str, Any]:
         """Keyword arguments for ``h5py.Group.create_dataset`` implementing the codec."""

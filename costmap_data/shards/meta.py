@@ -28,7 +28,7 @@ RESERVED_ATTRS = frozenset(
 )  # fmt: skip
 """Root attributes the writers own; caller ``attrs`` must not use these names."""
 
-DATASET_ATTRS = frozenset({"blake3", "sha256", "nbytes"})
+DATASET_ATTRS = frozenset({"blake3", "sha256", "nbytes", "layout", "blob"})
 """Dataset attributes the writers own."""
 
 

@@ -39,6 +39,7 @@ from costmap_data.shards.layout import (
     pattern_glob,
     pattern_regex,
 )
+from costmap_data.shards.packed import PackedReader, is_packed, kind_of
 
 RERUN = "re-run the stage that wrote it"
 
@@ -205,22 +206,32 @@ class Shard:
         return obj
 
     def _dataset(self, name: str) -> tuple[Any, str]:
-        """Cached (dataset, kind) of this process's handle: per-frame reads skip the name lookup."""
+        """Cached (dataset, kind) of this process's handle: per-frame reads skip the name lookup. For a bytes
+        column the dataset is its :class:`~costmap_data.shards.packed.PackedReader` (extents loaded once)."""
         if self._file is None or self._pid != os.getpid():
             self.file  # noqa: B018  (reopens and clears the cache)
         hit = self._handles.get(name)
         if hit is None:
             ds = self[name]
-            hit = self._handles[name] = (ds, dg.kind_of_dtype(ds.dtype))
+            kind = kind_of(ds)
+            if kind == dg.BYTES:
+                if not is_packed(ds):
+                    raise ShardError(f"{name}: bytes stored as HDF5 vlen (the schema 1 layout), not packed: {RERUN}",
+                                     path=self.path)
+                ds = PackedReader(ds, self.path)
+            hit = self._handles[name] = (ds, kind)
         return hit
 
     def read(self, name: str, index: Any = slice(None)) -> Any:
-        """Read ``name[index]``: a numpy array, or ``bytes``/``list[bytes]`` (vlen bytes), ``str``/``list[str]``.
+        """Read ``name[index]``: a numpy array, or ``bytes``/``list[bytes]`` (bytes), ``str``/``list[str]``.
 
         ``index``: an int, a slice, or a list / 1-D array of ints in any order and with repeats (a sampler's batch);
         h5py itself only takes increasing indices, so those are read sorted and put back in the asked order.
+        Bytes columns read a contiguous run of frames with one blob read (:mod:`costmap_data.shards.packed`).
         """
         ds, kind = self._dataset(name)
+        if kind == dg.BYTES:
+            return ds.read(index)
         if isinstance(index, list) or (isinstance(index, np.ndarray) and index.ndim == 1 and index.dtype.kind in "iu"):
             rows = np.asarray(index, dtype=np.int64)
             if rows.size and (rows.min() < -ds.shape[0] or rows.max() >= ds.shape[0]):
@@ -231,16 +242,12 @@ class Shard:
             return got[back] if kind == dg.FIXED else [got[i] for i in back]
         return self._read(ds, kind, index)
 
-    def _read(self, ds: Any, kind: str, index: Any) -> Any:
+    @staticmethod
+    def _read(ds: Any, kind: str, index: Any) -> Any:
         if kind == dg.FIXED:
             return ds[index]
-        if kind == dg.STR:
-            data = ds.asstr()[index]
-            return data if isinstance(data, str) else list(data)
-        data = ds[index]
-        if isinstance(data, np.ndarray) and data.dtype != object:
-            return data.tobytes()
-        return [np.asarray(x).tobytes() for x in data]
+        data = ds.asstr()[index]
+        return data if isinstance(data, str) else list(data)
 
     def __len__(self) -> int:
         return self.frames

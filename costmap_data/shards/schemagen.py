@@ -3,7 +3,7 @@
 The schemas describe the *description* of a shard that :func:`costmap_data.shards.describe.describe` builds::
 
     {"attrs": {root attributes; config/inputs parsed from JSON},
-     "datasets": {name: {"dtype": "int64"|"float16"|"bool"|"vlen-uint8"|"str"|…, "shape": [N, …],
+     "datasets": {name: {"dtype": "int64"|"float16"|"bool"|"packed-uint8"|"str"|…, "shape": [N, …],
                          "chunks": [...]|null, "codec": "zstd"|…, "attrs": {"sha256", "nbytes", …}}},
      "groups": {name: {"attrs": {...}, "datasets": {...}}}}
 
@@ -18,6 +18,7 @@ import json
 from pathlib import Path
 from typing import Any
 
+from costmap_data.shards.digest import PACKED_UINT8
 from costmap_data.shards.layout import (
     LABELED,
     LABELED_TARGETS,
@@ -43,7 +44,7 @@ Spec = dict[str, tuple[list[str], tuple[int | None, ...]]]
 def _dataset(dtypes: list[str], trail: tuple[int | None, ...]) -> dict[str, Any]:
     items: list[dict[str, Any]] = [{"type": "integer", "minimum": 0}]
     items += [{"type": "integer", "minimum": 0} if d is None else {"const": d} for d in trail]
-    return {
+    out: dict[str, Any] = {
         "type": "object",
         "required": ["dtype", "shape", "attrs"],
         "properties": {
@@ -52,6 +53,11 @@ def _dataset(dtypes: list[str], trail: tuple[int | None, ...]) -> dict[str, Any]
             "attrs": {"$ref": "#/$defs/dataset_attrs"},
         },
     }
+    if dtypes == [PACKED_UINT8]:  # a packed bytes column: its blob named in the description and the attributes
+        out["required"] = ["dtype", "shape", "attrs", "blob"]
+        out["properties"]["blob"] = STR
+        out["properties"]["attrs"] = {"allOf": [{"$ref": "#/$defs/dataset_attrs"}, PACKED_ATTRS]}
+    return out
 
 
 def _datasets(required: Spec, optional: Spec | None = None) -> dict[str, Any]:
@@ -69,6 +75,9 @@ def _attrs(required: dict[str, Any]) -> dict[str, Any]:
 
 
 STR = {"type": "string"}
+PACKED_ATTRS = {"type": "object", "required": ["layout", "blob"],
+                "properties": {"layout": {"const": "packed-bytes"}, "blob": STR}}
+"""Attributes of a packed bytes column's extents (:mod:`costmap_data.shards.packed`)."""
 INTEGER = {"type": "integer"}
 NUMBER = {"type": "number"}
 SIZE2 = {"type": "array", "items": {"type": "integer", "minimum": 1}, "minItems": 2, "maxItems": 2}
@@ -108,7 +117,7 @@ RAW_FRAMES_DATASETS: Spec = {
     "stamp_ns": (I8, ()),
     "header_stamp_ns": (I8, ()),
     "log_time_ns": (I8, ()),
-    "image": (["vlen-uint8"], ()),
+    "image": ([PACKED_UINT8], ()),
     "image_format": (["str"], ()),
     "width": (["int32"], ()),
     "height": (["int32"], ()),
@@ -191,7 +200,7 @@ _GRID = (None, None)
 LABELED_DATASETS: Spec = {
     "stamp_ns": (I8, ()),
     "frame_index": (INT, ()),
-    "image": (["vlen-uint8"], ()),
+    "image": ([PACKED_UINT8], ()),
     **{column: (dtypes, _GRID) for target in LABELED_TARGETS
        for column, dtypes in zip(labeled_target_columns(target), (["float16"], MASK, MASK, MASK), strict=True)},
     "img_H_map": (F8, (3, 3)),

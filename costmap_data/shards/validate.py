@@ -31,6 +31,7 @@ from costmap_data.shards.layout import (
     pattern_glob,
     pattern_regex,
 )
+from costmap_data.shards.packed import is_packed, kind_of, packed_digest, packed_problems, referenced_blobs
 from costmap_data.shards.reader import RERUN, open_shard, py_value
 
 BLOCK_BYTES = 32 << 20
@@ -131,8 +132,11 @@ def _walk(group: Any, prefix: str = "") -> Iterable[tuple[str, Any]]:
 
 
 def dataset_digest(ds: Any, algorithm: str = dg.SHA256) -> str:
-    """Recompute a dataset's content digest (``blake3`` or ``sha256``) from what reads back (block by block)."""
-    kind = dg.kind_of_dtype(ds.dtype)
+    """Recompute a dataset's content digest (``blake3`` or ``sha256``) from what reads back (block by block); a
+    packed bytes column through its blob (raises :class:`ShardError` when its extents are damaged)."""
+    if is_packed(ds):
+        return packed_digest(ds, algorithm, BLOCK_BYTES)
+    kind = kind_of(ds)
     n = ds.shape[0] if ds.shape else 0
     if kind == dg.FIXED:
         row = int(np.prod(ds.shape[1:], dtype=np.int64)) * ds.dtype.itemsize
@@ -145,10 +149,15 @@ def dataset_digest(ds: Any, algorithm: str = dg.SHA256) -> str:
     return h.hexdigest()
 
 
-def checksum_problems(path: Path, h5: Any) -> list[str]:
-    """Datasets whose recorded digest (``blake3`` or ``sha256``) is missing or differs from their content."""
+def checksum_problems(path: Path, h5: Any, skip: Iterable[str] = ()) -> list[str]:
+    """Datasets whose recorded digest (``blake3`` or ``sha256``) is missing or differs from their content. The
+    blobs of packed columns are checked through their column's digest; ``skip``: datasets not to recompute (those
+    already reported unsound)."""
     out = []
+    blobs, skipped = referenced_blobs(h5), set(skip)
     for name, ds in _walk(h5):
+        if name in blobs or name in skipped:
+            continue
         recorded = dg.stored_digest({k: py_value(ds.attrs.get(k)) for k in dg.ALGORITHMS})
         if recorded is None:
             out.append(f"{path}: {name}: no recorded blake3 or sha256: cannot check its content; {RERUN}")
@@ -158,6 +167,9 @@ def checksum_problems(path: Path, h5: Any) -> list[str]:
             found = dataset_digest(ds, algorithm)
         except OSError as err:
             out.append(f"{path}: {name}: unreadable content ({_short(str(err))}): {RERUN}")
+            continue
+        except ShardError as err:
+            out.append(err.message)
             continue
         if found != stored:
             out.append(
@@ -214,8 +226,10 @@ def _validate_shard(path: Path | str, checksums: bool) -> list[str]:
         problems = schema_problems(p, shard.schema, doc)
         problems += frame_problems(p, doc)
         problems += kind_problems(p, shard.schema, doc, shard.file)
+        unsound = packed_problems(p, shard.file)
+        problems += list(unsound.values())
         if checksums:
-            problems += checksum_problems(p, shard.file)
+            problems += checksum_problems(p, shard.file, skip=unsound)
     return problems
 
 

@@ -10,8 +10,8 @@ temporaries, which no reader accepts and the next writer of the same set removes
 :func:`write_file` writes one whole file (``series.h5``, ``poses.h5``, truth) from arrays in memory.
 
 Value kinds (see :mod:`costmap_data.shards.digest`): numpy arrays / numbers / bools -> fixed-size datasets whose
-dtype and trailing shape come from the first frame; ``bytes`` -> ``h5py.vlen_dtype(np.uint8)``; ``str`` ->
-variable-length UTF-8.
+dtype and trailing shape come from the first frame; ``bytes`` -> a packed column (extents ``NAME`` plus the blob
+``blobs/NAME``, :mod:`costmap_data.shards.packed`); ``str`` -> variable-length UTF-8.
 """
 
 from __future__ import annotations
@@ -84,7 +84,7 @@ class _Open:
     digests: dict[str, Any] | None = None
     hashing: list[Future[None]] | None = None
     nbytes: dict[str, int] | None = None
-    datasets: dict[str, Any] | None = None  # open h5py handles: a lookup by name costs ~0.5 ms each time
+    datasets: dict[str, Any] | None = None  # open handles (PackedWriter for bytes): a lookup costs ~0.5 ms
 
 
 class ShardSetWriter:
@@ -335,9 +335,7 @@ class ShardSetWriter:
         for name, col in cols.items():
             parts = [piece[name] for piece, _ in self._pending]
             values = np.concatenate(parts) if col.kind == dg.FIXED else [v for p in parts for v in p]
-            ds = cur.datasets[name]
-            ds.resize(b, axis=0)
-            write_rows(ds, a, col, values)
+            write_rows(cur.datasets[name], a, col, values)
             if self.digest_algorithm == dg.BLAKE3:  # ~5 GB/s: inline costs less than a thread hand-off
                 dg.update_digest(cur.digests[name], col.kind, values)
             else:  # sha256 releases the GIL: a helper thread overlaps the HDF5 write (one thread: blocks in order)

@@ -14,7 +14,8 @@ from costmap_data.shards.verify import verify_shards
 
 
 def _corrupt_one(shard: Path) -> str:
-    """Change one value of the first numeric dataset in place (its recorded digest is left as it was)."""
+    """Change one value of the first numeric dataset in place (its recorded digest is left as it was); returns the
+    dataset the checksum names: for a packed column's blob (``blobs/image``, one image byte) the column itself."""
     with h5py.File(shard, "r+") as h5:
         names: list[str] = []
         h5.visititems(lambda n, o: names.append(n) if isinstance(o, h5py.Dataset) and o.dtype.kind in "iuf"
@@ -22,7 +23,8 @@ def _corrupt_one(shard: Path) -> str:
         ds = h5[names[0]]
         row = ds[0]
         ds[0] = np.asarray(row) + 1
-        return names[0]
+        owners = {str(h5[n].attrs["blob"]): n for n in names if h5[n].attrs.get("layout") == "packed-bytes"}
+        return owners.get(names[0], names[0])
 
 
 def test_train_refuses_a_corrupt_shard_by_name(tiny_labelled: Path, tmp_path: Path, one_torch_thread: None) -> None:

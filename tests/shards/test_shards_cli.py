@@ -28,7 +28,7 @@ def test_inspect_shows_schema_frames_datasets_and_provenance(tmp_path: Path) -> 
     assert res.exit_code == 0, res.output
     text = res.stdout
     assert f"{out / 'shard-00000.h5'}" in text and f"{out / 'shard-00001.h5'}" in text
-    assert "costmap-data/labeled 1.2   frames 2   (shard 0 of 2: frames 0..1 of 3)" in text
+    assert "costmap-data/labeled 2.0   frames 2   (shard 0 of 2: frames 0..1 of 3)" in text
     assert "frames 1   (shard 1 of 2: frames 2..2 of 3)" in text
     assert f"{bag}  blake3 " in text and '{"td": 0.1}' in text
     row = next(line for line in text.splitlines() if line.startswith("topdown"))
@@ -36,7 +36,9 @@ def test_inspect_shows_schema_frames_datasets_and_provenance(tmp_path: Path) -> 
     assert row.split()[8] == "lz4" and row.rstrip().endswith("x")
     assert float(row.split()[-1].rstrip("x")) > 50  # zeros compress well
     image_row = next(line for line in text.splitlines() if line.startswith("image"))
-    assert "vlen-uint8" in image_row and "none" in image_row and "(heap)" in image_row and " 4 B " in image_row
+    # packed: the blob's chunk (one 4 KiB chunk for this tiny shard), no codec, the stored size of extents + blob
+    assert image_row.split()[:4] == ["image", "(2)", "packed-uint8", "(4096)"]
+    assert "none" in image_row and " 4 B " in image_row and "(heap)" not in image_row
 
 
 def test_inspect_json_and_unreadable_files(tmp_path: Path) -> None:

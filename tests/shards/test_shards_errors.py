@@ -31,21 +31,21 @@ def _set_attr(path: Path, key: str, value: object) -> None:
 
 def test_newer_major_version_says_upgrade(tmp_path: Path) -> None:
     p = _shard(tmp_path)
-    _set_attr(p, "schema_version", "2.0")
+    _set_attr(p, "schema_version", "3.0")
     with pytest.raises(SchemaError) as info:
         open_shard(p)
     msg = str(info.value)
     assert msg.startswith(f"{p}:")
-    assert "written by a newer costmap-data (schema 2.0); upgrade costmap-data" in msg
+    assert "written by a newer costmap-data (schema 3.0); upgrade costmap-data" in msg
     assert info.value.exit_code == 3
 
 
 def test_newer_minor_version_is_read(tmp_path: Path) -> None:
     p = _shard(tmp_path)
-    _set_attr(p, "schema_version", "1.7")
-    assert open_shard(p).schema_version == (1, 7)
-    _set_attr(p, "schema_version", np.array([1, 2]))
-    assert open_shard(p).schema_version == (1, 2)
+    _set_attr(p, "schema_version", "2.7")
+    assert open_shard(p).schema_version == (2, 7)
+    _set_attr(p, "schema_version", np.array([2, 0]))
+    assert open_shard(p).schema_version == (2, 0)
 
 
 def test_older_major_version_says_rerun(tmp_path: Path) -> None:
@@ -53,6 +53,25 @@ def test_older_major_version_says_rerun(tmp_path: Path) -> None:
     _set_attr(p, "schema_version", "0.3")
     with pytest.raises(SchemaError, match=r"written by an older costmap-data \(schema 0\.3\); re-run the stage"):
         open_shard(p)
+
+
+@pytest.mark.parametrize("schema", [LABELED, RAW_FRAMES])
+def test_schema_1_bytes_layout_is_refused_with_rerun(tmp_path: Path, schema: str) -> None:
+    """A 1.x labeled or raw-frames file (bytes as HDF5 vlen) is refused by the major check: re-run the stage."""
+    p = tmp_path / "shard-00000.h5"
+    with h5py.File(p, "w") as h5:  # what costmap-data 1.x wrote: vlen uint8 image
+        h5.attrs.update({"schema": schema, "schema_version": "1.2", "frames": 2, "complete": True})
+        ds = h5.create_dataset("image", shape=(2,), dtype=h5py.vlen_dtype(np.uint8))
+        ds[0], ds[1] = np.frombuffer(b"ab", np.uint8), np.frombuffer(b"c", np.uint8)
+    with pytest.raises(SchemaError) as info:
+        open_shard(p)
+    assert str(info.value) == (
+        f"{p}: schema '{schema} 1.2' is not supported; expected {schema} 2.x (written by an older costmap-data "
+        "(schema 1.2); re-run the stage that wrote it with this version)"
+    )
+    from costmap_data.shards.validate import validate_shard
+
+    assert validate_shard(p) == [str(info.value)]
 
 
 def test_unknown_and_wrong_kind_of_schema(tmp_path: Path) -> None:
@@ -82,7 +101,7 @@ def test_malformed_version_and_missing_marker(tmp_path: Path) -> None:
     _set_attr(p, "schema_version", "one")
     with pytest.raises(ShardError, match="malformed or missing schema_version 'one'"):
         open_shard(p)
-    _set_attr(p, "schema_version", "1.0")
+    _set_attr(p, "schema_version", "2.0")
     _set_attr(p, "complete", None)
     with pytest.raises(ShardError, match="incomplete shard \\(no 'complete' marker\\)"):
         open_shard(p)

@@ -115,13 +115,13 @@ def test_provenance_attributes(tmp_path: Path) -> None:
     with ShardSetWriter(out, "frames-{index:05d}.h5", RAW_FRAMES, config=config, inputs=[bag], attrs=attrs) as w:
         w.append({"stamp_ns": 5})
     s = open_shard(out / "frames-00000.h5", RAW_FRAMES)
-    assert s.schema == RAW_FRAMES and s.schema_version == (1, 2)
+    assert s.schema == RAW_FRAMES and s.schema_version == (2, 0)
     assert s.config == {"a": "x", "b": [1, 2]}
     assert s.inputs == [{"path": str(bag), "blake3": rec.digest, "size": 9}]
     assert s.attrs["producer"].startswith("costmap-data ") and s.producer_version
     assert s.attrs["topic"] == "/cam/image/compressed" and s.attrs["size"] == [640, 512]
     assert json.loads(s.attrs["codes"]) == {"0": "ok"}
-    assert s.attrs["complete"] is True and s.attrs["schema_version"] == "1.2"
+    assert s.attrs["complete"] is True and s.attrs["schema_version"] == "2.0"
 
 
 def test_write_file_groups_and_frames(tmp_path: Path) -> None:

@@ -53,24 +53,45 @@ def test_corrupted_content_is_detected_by_checksum(tmp_path: Path) -> None:
     assert validate_shard(path, checksums=False) == []
 
 
+def _logical_bytes(h5: h5py.File, name: str) -> list[bytes]:
+    """A packed column's elements cut straight from its extents and blob (not through the reader)."""
+    blob = h5[h5[name].attrs["blob"]][...].tobytes()
+    return [blob[a:b] for a, b in h5[name][...].tolist()]
+
+
 def test_schema_1_0_sha256_digests_still_validate(tmp_path: Path) -> None:
-    """A 1.0 shard records sha256 digests; validate recomputes sha256 for it and still catches corruption."""
+    """A 1.0 shard records sha256 digests; validate recomputes sha256 for it and still catches corruption. The
+    schemas without bytes columns still read 1.0 (synced); a 2.x shard with sha256 digests (a writer without the
+    blake3 package) validates too, its packed image hashed by the logical definition."""
     import hashlib
 
     from costmap_data.shards import digest as dg
 
-    (path,) = fx.labeled(tmp_path, n=2)
-    with h5py.File(path, "r+") as h5:
-        h5.attrs["schema_version"] = "1.0"
-        for ds in h5.values():
-            assert len(ds.attrs["blake3"]) == 64
-            h = hashlib.sha256()
-            dg.update_digest(h, dg.kind_of_dtype(ds.dtype), ds[...])
-            del ds.attrs["blake3"]
-            ds.attrs["sha256"] = h.hexdigest()
-    assert validate_shard(path) == []
+    poses = fx.synced(tmp_path / "synced")
+    (path,) = fx.labeled(tmp_path / "labeled", n=2)
+    for p in (poses, path):
+        with h5py.File(p, "r+") as h5:
+            if p == poses:
+                h5.attrs["schema_version"] = "1.0"
+            for name, ds in h5.items():
+                if not isinstance(ds, h5py.Dataset):
+                    continue
+                assert len(ds.attrs["blake3"]) == 64
+                h = hashlib.sha256()
+                if ds.attrs.get("layout") == "packed-bytes":
+                    for b in _logical_bytes(h5, name):
+                        h.update(len(b).to_bytes(8, "little") + b)
+                else:
+                    dg.update_digest(h, dg.kind_of_dtype(ds.dtype), ds[...])
+                del ds.attrs["blake3"]
+                ds.attrs["sha256"] = h.hexdigest()
+    assert validate_shard(poses) == [] and validate_shard(path) == []
+    with h5py.File(poses, "r+") as h5:
+        h5["yaw_rate"][0] = 0.5
     with h5py.File(path, "r+") as h5:
         h5["topdown"][0, 0, 0] = np.float16(0.5)
+    (problem,) = validate_shard(poses)
+    assert problem.startswith(f"{poses}: yaw_rate: content sha256")
     (problem,) = validate_shard(path)
     assert problem.startswith(f"{path}: topdown: content sha256")
 
