@@ -264,7 +264,7 @@ def bench_images(tmp: Path, n: int, reads: int, repeat: int) -> None:
         ("h5py vlen uint8 chunk=64", lambda: w_vlen(64), r_vlen),
         ("h5py vlen uint8 chunk=1024", lambda: w_vlen(1024), r_vlen),
         ("h5py concat uint8 + offsets", w_concat, r_concat),
-        ("ShardSetWriter/Shard.read (vlen+sha256)", w_writer, r_reader),
+        ("ShardSetWriter/Shard.read (packed)", w_writer, r_reader),
     ):
         t_w, _ = best(w, repeat)
         t_r, _ = best(r, repeat)

@@ -142,7 +142,9 @@ class StoragePolicy:
     ``chunk_bytes // row_bytes`` frames to a chunk, capped at ``max_chunk_frames``. ``vlen_chunk_frames``: frames
     per chunk of variable-length strings (a chunk holds only heap references; the text lives in the file's global
     heap). ``blob_chunk_bytes``: chunk of the blob of a packed bytes column (:mod:`costmap_data.shards.packed`),
-    stored unfiltered: JPEG bytes do not compress further.
+    stored unfiltered: JPEG bytes do not compress further. 256 KiB: HDF5 reads a whole chunk for any part of it,
+    so a random single-frame read of ~120 KB JPEG took 0.08-0.10 ms at 64-256 KiB, 0.2 ms at 1 MiB, 0.6 ms at 4
+    MiB, while writing ran at the same ~1 GB/s from 128 KiB to 1 MiB (BENCHMARKS.md ``## extract``, round 5).
 
     Defaults (BENCHMARKS.md ``## shards``): LZ4 without shuffle, one frame per chunk for 160x128 targets. It wrote
     and random-read faster than uncompressed h5py on target data, at a ratio of ~8.6; Zstd reached ~15 but wrote
@@ -156,7 +158,7 @@ class StoragePolicy:
     frame_chunk_bytes: int = 4 << 10
     max_chunk_frames: int = 4096
     vlen_chunk_frames: int = 64
-    blob_chunk_bytes: int = 1 << 20
+    blob_chunk_bytes: int = 256 << 10
 
     def filter_kwargs(self) -> dict[str, Any]:
         """Keyword arguments for ``h5py.Group.create_dataset`` implementing the codec."""
