@@ -217,6 +217,10 @@ class PackedReader:
             if step == 1:
                 return self.run(a, max(a, b))
             index = np.arange(a, b, step)
+        elif isinstance(index, np.ndarray) and index.dtype == bool:  # a frame mask, as h5py takes it
+            if index.shape != (n,):
+                raise ShardError(f"{self.name}: a mask of shape {index.shape} for {n} frames", path=self.path)
+            index = np.flatnonzero(index)
         return self.take(_rows(index, n, self.name, self.path))
 
     def run(self, a: int, b: int) -> list[bytes]:

@@ -66,6 +66,8 @@ def test_round_trip_over_several_shards_and_flushes(tmp_path: Path) -> None:
             rows = np.random.default_rng(1).permutation(np.r_[np.arange(n), [0, 3, 3, n - 1]])
             assert s.read("image", rows) == [mine[r] for r in rows]
             assert s.read("image", [4, -1, 4, -n]) == [mine[4], mine[-1], mine[4], mine[0]]
+            mask = np.arange(n) % 4 == 1
+            assert s.read("image", mask) == [v for v, m in zip(mine, mask, strict=True) if m]
             for bad in ([n], [-n - 1], n, -n - 1):
                 with pytest.raises(ShardError, match=f"image: index out of range for {n} frames"):
                     s.read("image", bad)
