@@ -55,6 +55,8 @@ def label_chunk(setup: RunSetup, start: int, stop: int, config: LabelConfig, rig
                 batch: int = 64) -> int:
     """Label usable frames ``start..stop`` of a run into the fresh folder ``out_dir``; returns the frame count."""
     from costmap_data.geometry.rotations import pose_matrix
+    from costmap_data.label.config import ImageStorage
+    from costmap_data.label.rawframes import RawFrames
     from costmap_data.label.targets import TargetBuilder
     from costmap_data.shards import layout
     from costmap_data.shards.reader import open_shard
@@ -65,18 +67,18 @@ def label_chunk(setup: RunSetup, start: int, stop: int, config: LabelConfig, rig
         usable = np.flatnonzero(shard["usable"][:].astype(bool))[start:stop]
         cols = {k: shard[k][:][usable] for k in POSE_COLUMNS}
     poses = pose_matrix(cols["position"], cols["quaternion"])  # (N, 4, 4) map_T_base
-    raw = RawFrames(setup.raw_dir)
+    raw = RawFrames(setup.raw_dir) if config.images is ImageStorage.copy else None
     try:
-        with ShardSetWriter(out_dir, layout.SHARD, "costmap-data/labeled", config=config, inputs=list(setup.inputs),
-                            max_shard_bytes=config.max_shard_bytes, attrs=setup.attrs) as writer:
+        with ShardSetWriter(out_dir, layout.SHARD, layout.LABELED, config=config, inputs=list(setup.inputs),
+                            max_shard_bytes=config.max_shard_bytes, attrs=setup.attrs,
+                            dataset_attrs=mask_attrs(config.td_size[0], config.output_size[0])) as writer:
             for a in range(0, len(usable), batch):
                 b = min(a + batch, len(usable))
-                frames = _targets_batch(builder, poses[a:b], config)
                 rows = {
                     "stamp_ns": cols["stamp_ns"][a:b].astype(np.int64),
                     "frame_index": cols["frame_index"][a:b].astype(np.int64),
-                    "image": raw.images(cols["frame_index"][a:b]),
-                    **frames,
+                    **({"image": raw.images(cols["frame_index"][a:b])} if raw is not None else {}),
+                    **_targets_batch(builder, poses[a:b], config),
                     "position": cols["position"][a:b].astype(np.float64),
                     "quaternion": cols["quaternion"][a:b].astype(np.float64),
                     "rpy": cols["rpy"][a:b].astype(np.float64),
@@ -87,7 +89,8 @@ def label_chunk(setup: RunSetup, start: int, stop: int, config: LabelConfig, rig
                 }
                 writer.append_batch(_ordered(rows))
     finally:
-        raw.close()
+        if raw is not None:
+            raw.close()
     return len(usable)
 
 
@@ -95,37 +98,38 @@ COLUMN_ORDER = ("stamp_ns", "frame_index", "image",
                 *(column for target in LABELED_TARGETS for column in labeled_target_columns(target)),
                 "img_H_map", "img_H_base", "position", "quaternion", "rpy", "velocity_body", "yaw_rate", "gap_ns",
                 "gps_status")
-"""Dataset order of a labelled shard (creation order in the file)."""
+"""Dataset order of a labelled shard (creation order in the file; ``image`` only with ``images: copy``)."""
 
 
 def _ordered(rows: dict[str, Any]) -> dict[str, Any]:
-    return {k: rows[k] for k in COLUMN_ORDER}
+    return {k: rows[k] for k in COLUMN_ORDER if k in rows}
+
+
+def mask_attrs(td_width: int, ip_width: int) -> dict[str, dict[str, int]]:
+    """``dataset_attrs`` of a labelled shard writer: each bit-packed mask column's unpacked ``width`` (pixels)."""
+    widths = {"topdown": int(td_width), "imageplane": int(ip_width)}
+    return {column: {"width": widths[t]} for t in LABELED_TARGETS for column in labeled_target_columns(t)[1:]}
+
+
+def target_columns(target: str, values: np.ndarray, score: np.ndarray, known: np.ndarray) -> dict[str, np.ndarray]:
+    """The stored columns of ``target`` for a batch of (N, H, W) frames: the values as float16, the {0, 1} score
+    and known masks bit-packed (:func:`~costmap_data.label.masks.pack_masks`)."""
+    from costmap_data.label.masks import pack_masks
+
+    name, score_name, known_name = labeled_target_columns(target)
+    return {name: to_float16(values), score_name: pack_masks(score), known_name: pack_masks(known)}
 
 
 def _targets_batch(builder: Any, poses: np.ndarray, config: LabelConfig) -> dict[str, np.ndarray]:
-    """Targets, known/score/loss masks and homographies of a batch of poses, as stacked arrays."""
-    from costmap_data.label.masks import loss_masks, score_mask
+    """Targets (float16), bit-packed score and known masks, and homographies of a batch of poses, stacked."""
+    from costmap_data.label.masks import track_mask
 
-    n = len(poses)
-    gw, gh = config.td_size
-    ow, oh = config.output_size
-    td = np.empty((n, gh, gw), np.float32)
-    td_known = np.empty((n, gh, gw), np.uint8)
-    ip = np.empty((n, oh, ow), np.float32)
-    ip_known = np.empty((n, oh, ow), np.uint8)
-    h_map = np.empty((n, 3, 3))
-    h_base = np.empty((n, 3, 3))
-    for j in range(n):
-        t = builder.build(poses[j])
-        td[j], td_known[j], ip[j], ip_known[j] = t.topdown, t.topdown_known, t.imageplane, t.imageplane_known
-        h_map[j], h_base[j] = t.img_H_map, t.img_H_base
-    out: dict[str, np.ndarray] = {}
-    for target, values, known in (("topdown", td, td_known), ("imageplane", ip, ip_known)):
-        score = score_mask(values, known)
-        name, loss_name, score_name, known_name = labeled_target_columns(target)
-        out |= {name: to_float16(values), loss_name: loss_masks(score, config.loss_band_px),
-                score_name: score, known_name: known}
-    return out | {"img_H_map": h_map, "img_H_base": h_base}
+    td, td_known = builder.topdown_batch(poses)
+    ip, ip_known = builder.imageplane_batch(poses)
+    h_map, h_base = builder.homographies_batch(poses)
+    return {**target_columns("topdown", td, track_mask(td, td_known), td_known),
+            **target_columns("imageplane", ip, track_mask(ip, ip_known), ip_known),
+            "img_H_map": h_map, "img_H_base": h_base}
 
 
 def to_float16(values: np.ndarray) -> np.ndarray:
@@ -138,38 +142,6 @@ def to_float16(values: np.ndarray) -> np.ndarray:
     if values.size == 0 or np.isnan(flat.max()):
         return values.astype(np.float16)
     return np.asarray(cv2.multiply(flat, 1.0, dtype=cv2.CV_16F)).reshape(values.shape)
-
-
-class RawFrames:
-    """Random access to a run's raw frames by global frame index across its numbered shards."""
-
-    def __init__(self, raw_dir: Path) -> None:
-        from costmap_data.shards import layout
-        from costmap_data.shards.reader import list_shards, open_shard
-
-        self.shards = [open_shard(p, "costmap-data/raw-frames") for p in list_shards(raw_dir, layout.FRAMES)]
-        self.starts = np.cumsum([0] + [s.frames for s in self.shards])
-
-    def images(self, indices: Sequence[int] | np.ndarray) -> list[bytes]:
-        """JPEG bytes of frames ``indices`` (global, in any order): one read per shard and batch, not per frame."""
-        idx = np.asarray(indices, dtype=np.int64)
-        out: list[bytes] = [b""] * len(idx)
-        owner = np.searchsorted(self.starts, idx, side="right") - 1
-        for k in np.unique(owner):
-            pos = np.flatnonzero(owner == k)
-            local = idx[pos] - self.starts[k]
-            lo, hi = int(local.min()), int(local.max())
-            if hi - lo + 1 == len(local) and np.all(np.diff(local) == 1):  # a contiguous run: one slice read
-                got = self.shards[int(k)].read("image", slice(lo, hi + 1))
-            else:
-                got = self.shards[int(k)].read("image", local)
-            for p, data in zip(pos, got, strict=True):  # bytes once: the writer's size, digest and write take
-                out[int(p)] = data.tobytes() if isinstance(data, np.ndarray) else bytes(data)  # them without copies
-        return out
-
-    def close(self) -> None:
-        for s in self.shards:
-            s.close()
 
 
 def assemble(chunk_dirs: Sequence[Path], out_dir: Path, set_id: str) -> list[Path]:

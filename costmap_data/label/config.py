@@ -16,6 +16,16 @@ class LabelMethod(str, Enum):
     """The paper's flat-ground projection: map ground plane -> image through K [r1 r2 t], distortion exact."""
 
 
+class ImageStorage(str, Enum):
+    """Where a labelled frame's camera image lives."""
+
+    reference = "reference"
+    """In the run's raw shards (``DATA/raw/<run>``), found by ``frame_index``: nothing copied, the raw set's id is
+    recorded and checked on read (a re-extracted run needs a re-label)."""
+    copy = "copy"
+    """A copy of the logged bytes in every labelled shard: the labelled folder alone is a training set."""
+
+
 class SplitBy(str, Enum):
     """Unit of the train/val/test split: never one unit in two splits."""
 
@@ -34,6 +44,9 @@ class LabelConfig(StageConfig):
     td_size: tuple[int, int] = Field((160, 128), description="top-down target size (width, height), pixels")
     td_resolution: float = Field(0.1, gt=0, description="top-down target resolution, metres per pixel")
     loss_band_px: int = Field(10, ge=0, description="loss mask: track pixels plus this band around them, px")
+    images: ImageStorage = Field(
+        ImageStorage.reference, description="camera images referenced in the raw shards, or copied into the labelled"
+    )
     max_ground_range: float = Field(60.0, gt=0, description="ground points farther than this (m) count as unseen")
     split_by: SplitBy = Field(SplitBy.run, description="split unit: whole runs, or whole days of runs")
     test_fraction: float = Field(0.2, ge=0, lt=1, description="fraction of split units held out for test")

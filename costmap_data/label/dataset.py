@@ -4,11 +4,13 @@ columns and root attributes (the target and mask column names are ``shards/layou
 - :class:`LabeledAttrs`: a shard's root attributes (grid, camera, sizes) as typed values.
 - :class:`LabeledShard`: one open ``costmap-data/labeled`` shard; reads targets, masks, images, poses and
   kinematics by row (``target``, ``score_mask``, ``loss_mask``, ``encoded_image``, ``pose`` ...), and whole frames
-  (:meth:`LabeledShard.frame` -> :class:`LabeledFrame`).
+  (:meth:`LabeledShard.frame` -> :class:`LabeledFrame`). Schema 2 stores the score and known masks bit-packed and
+  no loss mask (the reader unpacks, and dilates the score mask by the config's ``loss_band_px``, giving exactly the
+  mask schema 1 stored), and by default no image: it is read from the run's raw shards by ``frame_index``
+  (``images: reference``; the raw set's ``set_id`` must be the one labelled).
 - :func:`split_frames`: "the frames of a split" of a DATA folder through the typed :class:`Manifest`.
 
-Arrays come back exactly as stored (targets float16, masks uint8) unless a method says otherwise, so consumers
-that convert (``astype(np.float32)``, ``astype(bool)``) get the same bits as reading the file directly.
+Arrays come back as stored (targets float16) or unpacked (masks uint8 {0, 1}) unless a method says otherwise.
 """
 
 from __future__ import annotations
@@ -29,27 +31,27 @@ if TYPE_CHECKING:
     from costmap_data.geometry.camera import CameraModel
     from costmap_data.geometry.topdown import TopdownGrid
     from costmap_data.label.manifest import Manifest
+    from costmap_data.label.rawframes import RawFrames
     from costmap_data.shards.reader import Shard
 
 TARGETS = LABELED_TARGETS
 """The two targets a labelled frame carries (each with loss mask, score mask and known mask)."""
 IMAGE = "image"
-"""Encoded camera frame (vlen uint8: the logged JPEG or PNG bytes)."""
-
-
-def loss_mask_column(target: str) -> str:
-    """Name of ``target``'s loss mask (the track plus a band: pixels the loss is taken over)."""
-    return labeled_target_columns(_target(target))[1]
+"""Encoded camera frame (the logged JPEG or PNG bytes): a column only with ``images: copy``."""
+RAW_FRAMES_ATTR = "raw_frames"
+"""Root attribute: the run's raw-frames folder, relative to the shard's folder (POSIX; ``../../raw/<run>``)."""
+RAW_SET_ATTR = "raw_set_id"
+"""Root attribute: ``set_id`` of the raw shard set the frames were labelled from."""
 
 
 def score_mask_column(target: str) -> str:
-    """Name of ``target``'s score mask (track pixels: ground truth not white)."""
-    return labeled_target_columns(_target(target))[2]
+    """Name of ``target``'s score mask (track pixels: ground truth not white), bit-packed."""
+    return labeled_target_columns(_target(target))[1]
 
 
 def known_column(target: str) -> str:
-    """Name of ``target``'s known mask (pixels whose ground point the survey's cost map covers)."""
-    return labeled_target_columns(_target(target))[3]
+    """Name of ``target``'s known mask (pixels whose ground point the survey's cost map covers), bit-packed."""
+    return labeled_target_columns(_target(target))[2]
 
 
 def _target(target: str) -> str:
@@ -161,6 +163,13 @@ class LabeledShard:
         self.path = shard.path
         self.frames = int(shard.frames)
         self.attrs = LabeledAttrs.from_attrs(shard.attrs, shard.path)
+        band = shard.config.get("loss_band_px")
+        if not isinstance(band, int) or band < 0:
+            raise InputError(f"labelled shard's config has no valid loss_band_px ({band!r})", path=shard.path,
+                             hint="re-run costmap-data label")
+        self.loss_band_px = band
+        self._raw: RawFrames | None = None
+        self._frame_index: np.ndarray | None = None
 
     @classmethod
     def open(cls, path: Path | str) -> LabeledShard:
@@ -171,6 +180,12 @@ class LabeledShard:
 
     def close(self) -> None:
         self.shard.close()
+        if self._raw is not None:
+            self._raw.close()
+            self._raw = None
+
+    def __getstate__(self) -> dict[str, Any]:
+        return {**self.__dict__, "_raw": None}  # a worker opens its own raw shards
 
     def __enter__(self) -> LabeledShard:
         return self
@@ -180,8 +195,10 @@ class LabeledShard:
 
     def require(self, target: str, shape: tuple[int, int] | None = None) -> None:
         """Raise :class:`InputError` unless the shard has ``target``, its masks and images (of ``shape`` (H, W))."""
-        names = [_target(target), loss_mask_column(target), score_mask_column(target), IMAGE]
+        names = [_target(target), score_mask_column(target), known_column(target), "frame_index"]
         missing = [n for n in names if n not in self.shard]
+        if not missing and IMAGE not in self.shard:
+            self._raw_frames()  # the raw shards the images are read from, checked now
         if missing:
             raise InputError(f"labelled shard lacks {missing}", path=self.path, hint="re-run costmap-data label")
         found = tuple(self.shard[_target(target)].shape[1:])
@@ -189,26 +206,79 @@ class LabeledShard:
             raise InputError(f"{target} frames are {found}, expected {shape}", path=self.path,
                              hint=f"label with output_size {shape[1]}x{shape[0]}")
 
-    # ---------------------------------------------------------------- per row, as stored
-    def encoded_image(self, row: int) -> np.ndarray:
-        """The encoded frame ``row`` as a uint8 array."""
-        return np.frombuffer(self.shard.read(IMAGE, row), np.uint8)
+    # ---------------------------------------------------------------- images
+    def _raw_frames(self) -> RawFrames:
+        """The run's raw frames the images are read from (``images: reference``), opened and checked once."""
+        if self._raw is None:
+            from costmap_data.label.rawframes import RawFrames
+
+            rel = self.shard.attrs.get(RAW_FRAMES_ATTR)
+            if not isinstance(rel, str) or not rel:
+                raise InputError(f"labelled shard holds no images and no {RAW_FRAMES_ATTR!r} attribute",
+                                 path=self.path, hint="re-run costmap-data label")
+            raw_dir = (self.path.parent / rel).resolve()
+            raw = RawFrames(raw_dir)
+            want = str(self.shard.attrs.get(RAW_SET_ATTR, ""))
+            if raw.frames == 0 or raw.set_id != want:
+                raw.close()
+                found = f"raw set {raw.set_id}" if raw.frames else "no raw frames"
+                raise InputError(
+                    f"the images of this labelled shard are read from {raw_dir}, which holds {found}, not the raw "
+                    f"set {want} it was labelled from", path=self.path,
+                    hint="keep DATA/raw beside DATA/labeled (re-run costmap-data label after a new extract), "
+                         "or label with --images copy for labelled shards that travel alone")
+            self._raw = raw
+        return self._raw
+
+    def _raw_index(self, rows: Sequence[int]) -> np.ndarray:
+        if self._frame_index is None:
+            self._frame_index = np.asarray(self.shard.read("frame_index"), np.int64)
+        return self._frame_index[np.asarray(rows, np.int64)]
 
     def image_bytes(self, row: int) -> bytes:
         """The encoded frame ``row`` as bytes."""
-        return bytes(self.shard.read(IMAGE, row))
+        return self.images_bytes([row])[0]
 
+    def images_bytes(self, rows: Sequence[int]) -> list[bytes]:
+        """Encoded frames of ``rows`` as bytes (one read per raw shard and batch)."""
+        if IMAGE in self.shard:
+            got = self.shard.read(IMAGE, list(rows))
+            return [bytes(g) for g in got]
+        try:
+            return self._raw_frames().images(self._raw_index(rows))
+        except IndexError as err:
+            raise InputError(f"{err}: the labelled frames do not match the raw frames", path=self.path,
+                             hint="re-run costmap-data label") from err
+
+    def encoded_image(self, row: int) -> np.ndarray:
+        """The encoded frame ``row`` as a uint8 array."""
+        return np.frombuffer(self.image_bytes(row), np.uint8)
+
+    # ---------------------------------------------------------------- per row
     def target_row(self, target: str, row: int) -> np.ndarray:
         """(H, W) target ``row`` as stored (float16)."""
         return np.asarray(self.shard[_target(target)][row])
 
+    def _mask_rows(self, column: str, rows: Any) -> np.ndarray:
+        """Unpacked (…, H, W) uint8 {0, 1} mask ``column`` at ``rows`` (an int or a list)."""
+        from costmap_data.label.masks import unpack_masks
+
+        ds = self.shard[column]
+        width = ds.attrs.get("width")
+        if width is None:
+            raise InputError(f"mask {column!r} has no 'width' attribute", path=self.path,
+                             hint="re-run costmap-data label")
+        return unpack_masks(self.shard.read(column, rows), int(width))
+
     def score_mask_row(self, target: str, row: int) -> np.ndarray:
-        """(H, W) score mask ``row`` as stored (uint8)."""
-        return np.asarray(self.shard[score_mask_column(target)][row])
+        """(H, W) score mask ``row`` (uint8 {0, 1})."""
+        return self._mask_rows(score_mask_column(target), int(row))
 
     def loss_mask_row(self, target: str, row: int) -> np.ndarray:
-        """(H, W) loss mask ``row`` as stored (uint8)."""
-        return np.asarray(self.shard[loss_mask_column(target)][row])
+        """(H, W) loss mask ``row`` (uint8 {0, 1}): the score mask dilated by ``loss_band_px`` (Euclidean)."""
+        from costmap_data.label.masks import loss_mask
+
+        return loss_mask(self.score_mask_row(target, row), self.loss_band_px)
 
     def img_H_map(self, row: int) -> F64:
         """(3, 3) homography map ground (x, y, 1) -> input-size pixels of frame ``row``."""
@@ -232,17 +302,15 @@ class LabeledShard:
 
     def score_masks(self, target: str, rows: Sequence[int]) -> np.ndarray:
         """(N, H, W) bool score masks of ``rows``."""
-        ds = self.shard[score_mask_column(target)]
-        return np.stack([ds[i] for i in rows]).astype(bool)
+        return self._mask_rows(score_mask_column(target), list(rows)).astype(bool)
 
     def known_masks(self, target: str, rows: Sequence[int]) -> np.ndarray:
         """(N, H, W) bool masks of the pixels whose truth is known (seen ground, inside the survey) of ``rows``."""
-        ds = self.shard[known_column(target)]
-        return np.stack([ds[i] for i in rows]).astype(bool)
+        return self._mask_rows(known_column(target), list(rows)).astype(bool)
 
     def encoded_images(self, rows: Sequence[int]) -> list[np.ndarray]:
         """Encoded frames of ``rows`` (uint8 arrays)."""
-        return [self.encoded_image(i) for i in rows]
+        return [np.frombuffer(b, np.uint8) for b in self.images_bytes(rows)]
 
     def velocity_body(self, rows: Sequence[int]) -> F64:
         """(N, 2) body-frame velocity (vx forward, vy left), m/s."""

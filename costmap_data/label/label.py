@@ -148,7 +148,8 @@ def run_setup(plan: RunPlan, inputs: LabelInputs, config: LabelConfig, rig: Any,
 
     survey = survey_of(survey, plan.run)
     survey_path = run_survey_path(inputs.survey, plan.run)
-    records = [InputRecord.of(plan.poses)] + [InputRecord.of(p) for p in list_shards(plan.raw_dir, layout.FRAMES)]
+    raw_shards = list_shards(plan.raw_dir, layout.FRAMES)
+    records = [InputRecord.of(plan.poses)] + [InputRecord.of(p) for p in raw_shards]
     survey_record = [InputRecord.of(survey_path)] if survey_path is not None else []
     input_camera = rig.camera.scaled(*config.input_size)
     attrs = {
@@ -157,10 +158,24 @@ def run_setup(plan: RunPlan, inputs: LabelInputs, config: LabelConfig, rig: Any,
         "camera_K": np.asarray(input_camera.K), "camera_D": np.asarray(rig.camera.D, np.float64),
         "camera_size": [rig.camera.width, rig.camera.height], "base_T_camera": np.asarray(rig.base_T_camera),
         "survey": portable(survey_path, inputs.data_dir) if survey_path is not None else "builtin",
+        # where the images are (images: reference) and which extract of the run they are: checked on every read
+        "raw_frames": Path(os.path.relpath(plan.raw_dir, inputs.data_dir / "labeled" / plan.run)).as_posix(),
+        "raw_set_id": _raw_set_id(raw_shards),
     }
     inputs_all = records + survey_record + [InputRecord.of(inputs.camera), InputRecord.of(inputs.extrinsics)]
     inputs_all = portable_records(inputs_all, inputs.data_dir)  # relative to DATA inside it: DATA travels
     return RunSetup(plan.run, plan.poses, plan.raw_dir, plan.usable, survey, tuple(inputs_all), attrs)
+
+
+def _raw_set_id(raw_shards: Sequence[Path]) -> str:
+    """``set_id`` of a run's raw shard set (``""`` without shards)."""
+    from costmap_data.shards import layout
+    from costmap_data.shards.reader import open_shard
+
+    if not raw_shards:
+        return ""
+    with open_shard(raw_shards[0], layout.RAW_FRAMES) as shard:
+        return str(shard.attrs.get("set_id", ""))
 
 
 def label_run(plan: RunPlan, inputs: LabelInputs, config: LabelConfig, out_dir: Path,
@@ -212,12 +227,12 @@ def _normalization(plans: Sequence[RunPlan], config: LabelConfig, threads: int) 
     input size as training decodes them (:func:`~costmap_data.imaging.decode_image`) on ``threads`` threads.
 
     The frames are those the labelled shards of ``plans`` hold, in order (each run's usable frames), read from
-    the raw shards (the same bytes: label passes them through), so this runs while the runs are labelled."""
+    the raw shards (the images the labelled frames have), so this runs while the runs are labelled."""
     from concurrent.futures import ThreadPoolExecutor
 
     from costmap_data.imaging import decode_image
-    from costmap_data.label.chunks import RawFrames
     from costmap_data.label.manifest import channel_histograms, normalization_from_histograms
+    from costmap_data.label.rawframes import RawFrames
     from costmap_data.shards.reader import open_shard
 
     starts = np.cumsum([0] + [p.usable for p in plans])

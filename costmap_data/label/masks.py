@@ -13,10 +13,15 @@ TRACK_BELOW = 1.0 - 1e-3
 
 def score_mask(target: np.ndarray, known: np.ndarray | None = None) -> np.ndarray:
     """Track pixels of a target, (H, W) uint8: ground truth not white (and known, when given)."""
-    mask = target < TRACK_BELOW
+    return track_mask(target, known).astype(np.uint8)
+
+
+def track_mask(target: np.ndarray, known: np.ndarray | None = None) -> np.ndarray:
+    """:func:`score_mask` as bool (any shape): ``target < TRACK_BELOW`` and, when given, ``known != 0``."""
+    mask = np.less(target, TRACK_BELOW)
     if known is not None:
-        mask &= known.astype(bool)
-    return mask.astype(np.uint8)
+        mask &= np.asarray(known) != 0
+    return mask
 
 
 @lru_cache(maxsize=8)
@@ -86,3 +91,15 @@ def _shifted(x: np.ndarray, k: int) -> np.ndarray:
         out = x >> s
         out[..., :-1] |= x[..., 1:] << back
     return out
+
+
+def pack_masks(masks: np.ndarray) -> np.ndarray:
+    """(N, H, W) {0, 1} masks as (N, H, ceil(W / 8)) uint8 bits, little bit order (pixel ``c`` of a row is bit
+    ``c % 8`` of byte ``c // 8``; the last byte's unused bits are 0): how labelled shards store them."""
+    masks = np.asarray(masks)
+    return np.packbits(masks if masks.dtype == np.bool_ else masks != 0, axis=-1, bitorder="little")
+
+
+def unpack_masks(bits: np.ndarray, width: int) -> np.ndarray:
+    """Inverse of :func:`pack_masks`: (..., H, ceil(W / 8)) uint8 -> (..., H, W) uint8 {0, 1}."""
+    return np.unpackbits(np.asarray(bits, np.uint8), axis=-1, count=int(width), bitorder="little")

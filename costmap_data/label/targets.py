@@ -53,13 +53,6 @@ def raster_affine(costmap: CostMap) -> np.ndarray:
     return np.array([[ppm, 0.0, -xmin * ppm - 0.5], [0.0, ppm, -ymin * ppm - 0.5]])
 
 
-def _compose(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Compose 2x3 affines: (a ∘ b)(p) = a(b(p))."""
-    a3 = np.vstack([a, [0.0, 0.0, 1.0]])
-    b3 = np.vstack([b, [0.0, 0.0, 1.0]])
-    return (a3 @ b3)[:2]
-
-
 class TargetBuilder:
     """Builds :class:`FrameTargets` for poses ``map_T_base``; precomputes everything that is pose-independent."""
 
@@ -78,6 +71,8 @@ class TargetBuilder:
         gw, gh, res = self.grid.width, self.grid.height, self.grid.resolution
         # x_fwd = (H - 1 - r) * res, y_left = ((W - 1) / 2 - c) * res
         self._base_from_td = np.array([[0.0, -res, (gh - 1) * res], [-res, 0.0, (gw - 1) / 2 * res]])
+        self._base_from_td3 = np.vstack([self._base_from_td, [0.0, 0.0, 1.0]])
+        self._map_to_raster3 = np.vstack([self._map_to_raster, [0.0, 0.0, 1.0]])
         cols, rows = np.meshgrid(np.arange(gw, dtype=np.float32), np.arange(gh, dtype=np.float32))
         self._td_pixels = np.ascontiguousarray(np.dstack([cols, rows]))  # (H, W, 2) output (col, row)
         self._td_corners = np.array([[0.0, 0.0], [gw - 1, 0.0], [0.0, gh - 1], [gw - 1, gh - 1]])
@@ -100,21 +95,37 @@ class TargetBuilder:
     # ------------------------------------------------------------------ top-down
     def topdown(self, map_T_base: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Top-down target and known mask for one pose: ((H, W) float32, (H, W) uint8)."""
-        yaw = float(np.arctan2(map_T_base[1, 0], map_T_base[0, 0]))
+        td, known = self.topdown_batch(np.asarray(map_T_base)[None])
+        return td[0], known[0]
+
+    def topdown_batch(self, map_T_base: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Top-down targets and known masks of (N, 4, 4) poses: ((N, H, W) float32, (N, H, W) uint8)."""
+        poses = np.asarray(map_T_base, np.float64).reshape(-1, 4, 4)
+        n, size = len(poses), (self.grid.width, self.grid.height)
+        out = np.empty((n, self.grid.height, self.grid.width), np.float32)
+        known = np.ones(out.shape, np.uint8)
+        # output px -> base -> map -> raster px, one (2, 3) affine per pose, composed as raster @ (map @ base)
+        yaw = np.arctan2(poses[:, 1, 0], poses[:, 0, 0])
         c, s = np.cos(yaw), np.sin(yaw)
-        map_from_base = np.array([[c, -s, map_T_base[0, 3]], [s, c, map_T_base[1, 3]]])
-        m = _compose(self._map_to_raster, _compose(map_from_base, self._base_from_td))
-        size = (self.grid.width, self.grid.height)
-        flags = cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP
-        out = cv2.warpAffine(self._cost, m, size, flags=flags, borderMode=cv2.BORDER_CONSTANT, borderValue=WHITE)
+        map_from_base = np.zeros((n, 3, 3))
+        map_from_base[:, 0, 0], map_from_base[:, 0, 1], map_from_base[:, 0, 2] = c, -s, poses[:, 0, 3]
+        map_from_base[:, 1, 0], map_from_base[:, 1, 1], map_from_base[:, 1, 2] = s, c, poses[:, 1, 3]
+        map_from_base[:, 2, 2] = 1.0
+        m = (self._map_to_raster3 @ (map_from_base @ self._base_from_td3))[:, :2]
         # The grid maps to a parallelogram: inside the (convex) raster when its corners are, with a margin that
-        # covers float32 rounding; otherwise decide per pixel.
-        corners = self._td_corners @ m[:, :2].T + m[:, 2]
+        # covers float32 rounding; otherwise decided per pixel.
+        corners = np.einsum("kj,nij->nki", self._td_corners, m[:, :, :2]) + m[:, None, :, 2]  # (N, 4, 2)
         cmax, rmax = self._raster_max
-        if corners.min() >= 0.01 and corners[:, 0].max() <= cmax - 0.01 and corners[:, 1].max() <= rmax - 0.01:
-            return out, np.ones(out.shape, np.uint8)
-        src = cv2.transform(self._td_pixels, m.astype(np.float32))  # (H, W, 2) raster (col, row) of each pixel
-        return out, self._known(src)
+        inside = ((corners.min(axis=(1, 2)) >= 0.01) & (corners[..., 0].max(axis=1) <= cmax - 0.01)
+                  & (corners[..., 1].max(axis=1) <= rmax - 0.01))
+        flags = cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP
+        for j in range(n):
+            cv2.warpAffine(self._cost, m[j], size, dst=out[j], flags=flags, borderMode=cv2.BORDER_CONSTANT,
+                           borderValue=WHITE)
+            if not inside[j]:
+                src = cv2.transform(self._td_pixels, m[j].astype(np.float32))  # (H, W, 2) raster (col, row)
+                known[j] = self._known(src)
+        return out, known
 
     # --------------------------------------------------------------- image plane
     def ground_points(self, map_T_base: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -132,32 +143,45 @@ class TargetBuilder:
         return pts.reshape(oh, ow, 2), seen.reshape(oh, ow)
 
     def imageplane(self, map_T_base: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Image-plane target and known mask for one pose: ((Ho, Wo) float32, (Ho, Wo) uint8).
+        """Image-plane target and known mask for one pose: ((Ho, Wo) float32, (Ho, Wo) uint8)."""
+        ip, known = self.imageplane_batch(np.asarray(map_T_base)[None])
+        return ip[0], known[0]
+
+    def imageplane_batch(self, map_T_base: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Image-plane targets and known masks of (N, 4, 4) poses: ((N, Ho, Wo) float32, (N, Ho, Wo) uint8).
 
         Same ground points as :meth:`ground_points`, computed in one ``cv2.transform`` of the fixed rays: for a
         map-frame ray d from the camera centre o, ``(col w, row w, w) = M d`` with w = -d_z > 0 on the ground
         and ``M`` holding o and the raster affine, so the raster coordinates are one division away.
         """
-        map_T_cam = map_T_base @ self.rig.base_T_camera
-        rot, o = map_T_cam[:3, :3], map_T_cam[:3, 3]
+        poses = np.asarray(map_T_base, np.float64).reshape(-1, 4, 4)
+        n, (ow, oh) = len(poses), self.config.output_size
+        out = np.empty((n, oh, ow), np.float32)
+        known = np.empty((n, oh, ow), np.uint8)
+        map_T_cam = poses @ self.rig.base_T_camera
+        rot, o = map_T_cam[:, :3, :3], map_T_cam[:, :3, 3]
         a = self._map_to_raster
         ppm = a[0, 0]
-        c0, r0 = ppm * o[0] + a[0, 2], ppm * o[1] + a[1, 2]  # raster (col, row) under the camera
-        m = np.array([[ppm * o[2], 0.0, -c0], [0.0, ppm * o[2], -r0], [0.0, 0.0, -1.0]]) @ rot
-        hom = cv2.transform(self._rays32, m.astype(np.float32))  # (Ho, Wo, 3)
-        oh, ow = hom.shape[:2]
+        scale = np.zeros((n, 3, 3))
+        scale[:, 0, 0] = scale[:, 1, 1] = ppm * o[:, 2]
+        scale[:, 0, 2], scale[:, 1, 2] = -(ppm * o[:, 0] + a[0, 2]), -(ppm * o[:, 1] + a[1, 2])  # raster under o
+        scale[:, 2, 2] = -1.0
+        m = (scale @ rot).astype(np.float32)
         # Unit rays: the ground point's horizontal range is o_z sqrt(1 - w^2) / w, below max_ground_range R
         # exactly when w > o_z / sqrt(R^2 + o_z^2) (and nothing is seen from at or below the ground plane).
         r = self.config.max_ground_range
-        w_min = float(max(o[2] / np.hypot(r, o[2]), 1e-9)) if o[2] > 0 else 1e30
-        seen = cv2.compare(cv2.extractChannel(hom, 2), w_min, cv2.CMP_GT)  # type: ignore[call-overload]  # 255/0
-        unseen = cv2.bitwise_not(seen)
-        coords = cv2.convertPointsFromHomogeneous(hom.reshape(-1, 1, 3)).reshape(oh, ow, 2)
-        cv2.copyTo(self._far, unseen, coords)  # in place: unseen pixels sample nothing
-        target = cv2.remap(self._cost, coords, None, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT,
-                           borderValue=WHITE)
-        cv2.copyTo(self._white, unseen, target)
-        return target, self._known(coords)  # unseen pixels sit at -1e6: not known
+        with np.errstate(divide="ignore", invalid="ignore"):
+            w_min = np.where(o[:, 2] > 0, np.maximum(o[:, 2] / np.hypot(r, o[:, 2]), 1e-9), 1e30)
+        for j in range(n):
+            hom = cv2.transform(self._rays32, m[j])  # (Ho, Wo, 3)
+            unseen = cv2.compare(cv2.extractChannel(hom, 2), float(w_min[j]), cv2.CMP_LE)  # type: ignore[call-overload]
+            coords = cv2.convertPointsFromHomogeneous(hom.reshape(-1, 1, 3)).reshape(oh, ow, 2)
+            cv2.copyTo(self._far, unseen, coords)  # in place: unseen pixels sample nothing
+            cv2.remap(self._cost, coords, None, cv2.INTER_LINEAR, dst=out[j], borderMode=cv2.BORDER_CONSTANT,
+                      borderValue=WHITE)
+            cv2.copyTo(self._white, unseen, out[j])
+            known[j] = self._known(coords)  # unseen pixels sit at -1e6: not known
+        return out, known
 
     # ----------------------------------------------------------------- homography
     def homographies(self, map_T_base: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -171,6 +195,16 @@ class TargetBuilder:
         if self._img_H_base is None:  # the same for every pose: computed once
             self._img_H_base = homography_img_H_map(k, invert_se3(self.rig.base_T_camera))
         return homography_img_H_map(k, camera_T_map), self._img_H_base.copy()
+
+    def homographies_batch(self, map_T_base: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`homographies` of (N, 4, 4) poses at once: ((N, 3, 3) ``img_H_map``, (N, 3, 3) ``img_H_base``)."""
+        poses = np.asarray(map_T_base, np.float64).reshape(-1, 4, 4)
+        k = np.asarray(self.input_camera.K, np.float64)
+        camera_T_map = invert_se3(poses @ self.rig.base_T_camera)
+        h_map = k @ camera_T_map[:, :3][:, :, [0, 1, 3]]
+        if self._img_H_base is None:
+            self._img_H_base = homography_img_H_map(k, invert_se3(self.rig.base_T_camera))
+        return h_map, np.broadcast_to(self._img_H_base, (len(poses), 3, 3)).copy()
 
     def build(self, map_T_base: np.ndarray) -> FrameTargets:
         """All targets of one frame for the pose ``map_T_base`` (4, 4)."""

@@ -48,13 +48,15 @@ LABELED = "costmap-data/labeled"
 TRUTH_SCHEMA = "costmap-data/truth"
 
 LABELED_TARGETS = ("topdown", "imageplane")
-"""The two targets of a labelled frame, each with a loss mask, a score mask and a known mask (the names below
-are the only spelling of those columns: the writer, the reader ``label/dataset.py`` and the schema use them)."""
+"""The two targets of a labelled frame, each with a score mask and a known mask (the names below are the only
+spelling of those columns: the writer, the reader ``label/dataset.py`` and the schema use them). Schema 2: the
+masks are stored bit-packed (``label/masks.py: pack_masks``; dataset attribute ``width``), and the loss mask is
+not stored: it is the score mask dilated by the config's ``loss_band_px`` (the reader derives it)."""
 
 
-def labeled_target_columns(target: str) -> tuple[str, str, str, str]:
-    """(target, loss mask, score mask, known mask) column names of a labelled ``target``."""
-    return target, f"{target}_loss_mask", f"{target}_score_mask", f"{target}_known"
+def labeled_target_columns(target: str) -> tuple[str, str, str]:
+    """(target, score mask, known mask) column names of a labelled ``target``."""
+    return target, f"{target}_score_mask", f"{target}_known"
 
 
 SCHEMAS: dict[str, tuple[int, int]] = {

@@ -200,9 +200,8 @@ _GRID = (None, None)
 LABELED_DATASETS: Spec = {
     "stamp_ns": (I8, ()),
     "frame_index": (INT, ()),
-    "image": ([PACKED_UINT8], ()),
     **{column: (dtypes, _GRID) for target in LABELED_TARGETS
-       for column, dtypes in zip(labeled_target_columns(target), (["float16"], MASK, MASK, MASK), strict=True)},
+       for column, dtypes in zip(labeled_target_columns(target), (["float16"], ["uint8"], ["uint8"]), strict=True)},
     "img_H_map": (F8, (3, 3)),
     "img_H_base": (F8, (3, 3)),
     "position": (FLOAT, (3,)),
@@ -213,6 +212,10 @@ LABELED_DATASETS: Spec = {
     "gap_ns": (INT, ()),
     "gps_status": (["int8"], ()),
 }
+LABELED_OPTIONAL_DATASETS: Spec = {
+    "image": ([PACKED_UINT8], ()),
+}
+"""Only with ``images: copy`` (else the image is the raw shards' frame ``frame_index``)."""
 TRUTH_GROUP: Spec = {
     "stamp_ns": (I8, ()),
     "position": (FLOAT, (3,)),
@@ -235,6 +238,9 @@ LABELED_ATTRS: dict[str, Any] = {
     "input_size": _described(SIZE2, "network input [width, height]: the size img_H_map and camera_K refer to"),
     "output_size": _described(SIZE2, "image-plane target [width, height]"),
     "td_resolution": _described(NUMBER, "top-down grid resolution, m per pixel"),
+    "raw_frames": _described(STR, "the run's raw-frames folder relative to the shard's folder (../../raw/<run>)"),
+    "raw_set_id": _described({"type": "string", "pattern": "^([0-9a-f]{32})?$"},
+                             "set_id of the raw shards the frames were labelled from"),
 }
 """Root attributes every labelled shard has (read by ``costmap_data.label.dataset.LabeledAttrs``)."""
 LABELED_OPTIONAL_ATTRS: dict[str, Any] = {
@@ -352,10 +358,11 @@ def documents() -> dict[str, dict[str, Any]]:
         ),
         LABELED: _document(
             LABELED,
-            "Training frames of one run (shard-NNNNN.h5): encoded image, top-down and image-plane targets and masks,"
-            " per-frame homographies and pose.",
+            "Training frames of one run (shard-NNNNN.h5): top-down and image-plane targets (float16), their score"
+            " and known masks (bit-packed rows, dataset attribute width), per-frame homographies and pose; the image"
+            " is the raw shards' frame frame_index (raw_frames, raw_set_id), or a copy in 'image'.",
             {**SET_ATTRS, **LABELED_ATTRS},
-            _datasets(LABELED_DATASETS),
+            _datasets(LABELED_DATASETS, LABELED_OPTIONAL_DATASETS),
             optional_attrs=LABELED_OPTIONAL_ATTRS,
         ),
         TRUTH_SCHEMA: _document(

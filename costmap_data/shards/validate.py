@@ -109,8 +109,14 @@ def kind_problems(path: Path, schema: str, doc: dict[str, Any], h5: Any) -> list
                 continue
             want = [int(size[1]), int(size[0])]
             for name, d in doc["datasets"].items():
-                if name.startswith(prefix) and len(d["shape"]) == 3 and d["shape"][1:] != want:
+                if not (name.startswith(prefix) and len(d["shape"]) == 3):
+                    continue
+                if name == prefix and d["shape"][1:] != want:
                     out.append(f"{path}: {name}: grid {d['shape'][1:]} (rows, cols) differs from {key} {size}")
+                elif name != prefix and (d["shape"][1:] != [want[0], -(-want[1] // 8)]
+                                         or d["attrs"].get("width") != want[1]):
+                    out.append(f"{path}: {name}: bit-packed mask {d['shape'][1:]} (rows, bytes) with width "
+                               f"{d['attrs'].get('width')} does not fit {key} {size} (rows, ceil(cols / 8) bytes)")
     if schema == RAW_FRAMES and "stamp_ns" in doc["datasets"]:
         try:
             stamps = h5["stamp_ns"][...]

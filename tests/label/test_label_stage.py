@@ -13,6 +13,7 @@ from costmap_data.geometry.camera import save_camera_info_yaml
 from costmap_data.geometry.rig import default_rig, save_extrinsics
 from costmap_data.geometry.rotations import pose_matrix
 from costmap_data.label.config import LabelConfig
+from costmap_data.label.dataset import LabeledShard
 from costmap_data.label.label import LabelInputs, label
 from costmap_data.shards import layout
 from costmap_data.shards.reader import list_shards, open_shard
@@ -83,13 +84,16 @@ def test_label_writes_shards_and_manifest(world) -> None:
         # The vehicle stands on the centreline: the top-down bottom-row centre is low cost, and track.
         td = shard["topdown"][:].astype(np.float32)
         assert np.all(td[:, 127, 79:81] < 0.2)
-        assert shard["topdown_score_mask"][:].sum() > 0
-        loss, score = shard["topdown_loss_mask"][:], shard["topdown_score_mask"][:]
-        assert np.all(loss >= score) and loss.sum() > score.sum()
-        # The image reference is the raw JPEG bytes, unchanged.
+        assert shard["topdown_score_mask"].shape == (5, 128, 20) and "topdown_loss_mask" not in shard
+        assert shard["imageplane_known"].shape == (5, 64, 10) and shard["imageplane_known"].attrs["width"] == 80
+        assert shard.config["input_size"] == [160, 128] and "image" not in shard
+    with LabeledShard.open(shards[0]) as typed:
+        score = typed.score_masks("topdown", range(5))
+        loss = np.stack([typed.loss_mask_row("topdown", i) for i in range(5)]).astype(bool)
+        assert score.sum() > 0 and np.all(loss >= score) and loss.sum() > score.sum()
+        # The image is the raw JPEG bytes, unchanged, read from the raw shards.
         with open_shard(list_shards(data / "raw" / "run-0", layout.FRAMES)[0]) as raw:
-            assert shard.read("image", 0) == raw.read("image", int(shard["frame_index"][0]))
-        assert shard.config["input_size"] == [160, 128]
+            assert typed.image_bytes(0) == raw.read("image", int(typed.shard["frame_index"][0]))
 
 
 def test_repeated_label_is_a_no_op_and_resumes(world) -> None:

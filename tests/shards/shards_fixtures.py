@@ -123,9 +123,14 @@ def synced(folder: Path, n: int = 4) -> Path:
 
 
 def labeled(folder: Path, n: int = 3, h: int = 128, w: int = 160, max_frames: int | None = None) -> list[Path]:
-    attrs = {"run": "run1", "input_size": [640, 512], "output_size": [w, h], "td_resolution": 0.1}
+    from costmap_data.label.chunks import mask_attrs, target_columns
+
+    attrs = {"run": "run1", "input_size": [640, 512], "output_size": [w, h], "td_resolution": 0.1,
+             "raw_frames": "../raw", "raw_set_id": ""}
     rng = np.random.default_rng(0)
-    with ShardSetWriter(folder, SHARD, LABELED, config=CFG, inputs=[], attrs=attrs, max_shard_frames=max_frames) as w_:
+    ones = np.ones((1, h, w), np.uint8)
+    with ShardSetWriter(folder, SHARD, LABELED, config={**CFG, "loss_band_px": 10}, inputs=[], attrs=attrs,
+                        max_shard_frames=max_frames, dataset_attrs=mask_attrs(w, w)) as w_:
         for i in range(n):
             grid = rng.random((h, w)).astype(np.float16)
             mask = (grid < 0.5).astype(np.uint8)
@@ -134,14 +139,8 @@ def labeled(folder: Path, n: int = 3, h: int = 128, w: int = 160, max_frames: in
                     "stamp_ns": np.int64(i),
                     "frame_index": np.int64(i),
                     "image": jpeg_bytes(i),
-                    "topdown": grid,
-                    "topdown_loss_mask": mask,
-                    "topdown_score_mask": mask,
-                    "topdown_known": np.ones((h, w), np.uint8),
-                    "imageplane": grid,
-                    "imageplane_loss_mask": mask,
-                    "imageplane_score_mask": mask,
-                    "imageplane_known": np.ones((h, w), np.uint8),
+                    **{k: v[0] for k, v in target_columns("topdown", grid[None], mask[None], ones).items()},
+                    **{k: v[0] for k, v in target_columns("imageplane", grid[None], mask[None], ones).items()},
                     "img_H_map": np.eye(3),
                     "img_H_base": np.eye(3),
                     "position": np.zeros(3),

@@ -18,7 +18,7 @@ runner = CliRunner()
 def test_inspect_shows_schema_frames_datasets_and_provenance(tmp_path: Path) -> None:
     bag = tmp_path / "run1.bag"
     bag.write_bytes(b"log")
-    from costmap_data.shards.layout import LABELED, SHARD
+    from costmap_data.shards.layout import LABELED, SCHEMAS, SHARD
     from costmap_data.shards.writer import ShardSetWriter
 
     out = tmp_path / "labeled"
@@ -28,7 +28,8 @@ def test_inspect_shows_schema_frames_datasets_and_provenance(tmp_path: Path) -> 
     assert res.exit_code == 0, res.output
     text = res.stdout
     assert f"{out / 'shard-00000.h5'}" in text and f"{out / 'shard-00001.h5'}" in text
-    assert "costmap-data/labeled 2.0   frames 2   (shard 0 of 2: frames 0..1 of 3)" in text
+    version = ".".join(map(str, SCHEMAS[LABELED]))
+    assert f"costmap-data/labeled {version}   frames 2   (shard 0 of 2: frames 0..1 of 3)" in text
     assert "frames 1   (shard 1 of 2: frames 2..2 of 3)" in text
     assert f"{bag}  blake3 " in text and '{"td": 0.1}' in text
     row = next(line for line in text.splitlines() if line.startswith("topdown"))

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from costmap_data.errors import SchemaError, ShardError
-from costmap_data.shards.layout import LABELED, RAW_FRAMES, SHARD
+from costmap_data.shards.layout import LABELED, RAW_FRAMES, SCHEMAS, SHARD
 from costmap_data.shards.reader import list_shards, open_shard
 from costmap_data.shards.writer import ShardSetWriter
 
@@ -29,23 +29,27 @@ def _set_attr(path: Path, key: str, value: object) -> None:
             h5.attrs[key] = value
 
 
+MAJOR = SCHEMAS[LABELED][0]
+"""The labelled schema's major version this package writes (the fixture's kind)."""
+
+
 def test_newer_major_version_says_upgrade(tmp_path: Path) -> None:
     p = _shard(tmp_path)
-    _set_attr(p, "schema_version", "3.0")
+    _set_attr(p, "schema_version", f"{MAJOR + 1}.0")
     with pytest.raises(SchemaError) as info:
         open_shard(p)
     msg = str(info.value)
     assert msg.startswith(f"{p}:")
-    assert "written by a newer costmap-data (schema 3.0); upgrade costmap-data" in msg
+    assert f"written by a newer costmap-data (schema {MAJOR + 1}.0); upgrade costmap-data" in msg
     assert info.value.exit_code == 3
 
 
 def test_newer_minor_version_is_read(tmp_path: Path) -> None:
     p = _shard(tmp_path)
-    _set_attr(p, "schema_version", "2.7")
-    assert open_shard(p).schema_version == (2, 7)
-    _set_attr(p, "schema_version", np.array([2, 0]))
-    assert open_shard(p).schema_version == (2, 0)
+    _set_attr(p, "schema_version", f"{MAJOR}.7")
+    assert open_shard(p).schema_version == (MAJOR, 7)
+    _set_attr(p, "schema_version", np.array([MAJOR, 2]))
+    assert open_shard(p).schema_version == (MAJOR, 2)
 
 
 def test_older_major_version_says_rerun(tmp_path: Path) -> None:
@@ -101,7 +105,7 @@ def test_malformed_version_and_missing_marker(tmp_path: Path) -> None:
     _set_attr(p, "schema_version", "one")
     with pytest.raises(ShardError, match="malformed or missing schema_version 'one'"):
         open_shard(p)
-    _set_attr(p, "schema_version", "2.0")
+    _set_attr(p, "schema_version", f"{MAJOR}.0")
     _set_attr(p, "complete", None)
     with pytest.raises(ShardError, match="incomplete shard \\(no 'complete' marker\\)"):
         open_shard(p)

@@ -14,6 +14,7 @@ import cv2
 import numpy as np
 import pytest
 
+from costmap_data.label.chunks import mask_attrs, target_columns
 from costmap_data.shards.layout import LABELED, SHARD
 from costmap_data.shards.writer import ShardSetWriter
 
@@ -21,10 +22,13 @@ SRC_SIZE = (320, 256)
 """(width, height) of the fixture's JPEGs: 2x the demo input, 4x the tiny input."""
 HALF_WIDTH = 20.0
 """Half width of the cost valley in target pixels."""
+LOSS_BAND = 10
+"""``loss_band_px`` of the fixture's config."""
 
 
 def synthetic_frame(rng: np.random.Generator) -> dict[str, np.ndarray | bytes]:
-    """One frame: JPEG bytes and topdown/imageplane targets with masks (128, 160)."""
+    """One frame: JPEG bytes and topdown/imageplane targets (128, 160) with their stored (bit-packed) masks; the
+    loss mask the reader derives (band ``LOSS_BAND``) covers the valley plus 10 pixels."""
     w, h = SRC_SIZE
     pos = rng.uniform(0.2, 0.8)
     img = rng.normal(60, 12, size=(h, w, 3))
@@ -36,20 +40,12 @@ def synthetic_frame(rng: np.random.Generator) -> dict[str, np.ndarray | bytes]:
     assert ok
     dist = np.abs(np.arange(160)[None, :] - pos * 160 + 0.0 * np.arange(128)[:, None])
     target = np.clip(dist / HALF_WIDTH, 0.0, 1.0)
-    loss_mask = (dist <= HALF_WIDTH + 10).astype(np.uint8)
     score_mask = (target < 1.0).astype(np.uint8)
     ip = np.flipud(target).copy()
-    return {
-        "image": jpg.tobytes(),
-        "topdown": target.astype(np.float16),
-        "topdown_loss_mask": loss_mask,
-        "topdown_score_mask": score_mask,
-        "topdown_known": np.ones((128, 160), np.uint8),
-        "imageplane": ip.astype(np.float16),
-        "imageplane_loss_mask": np.flipud(loss_mask).copy(),
-        "imageplane_score_mask": np.flipud(score_mask).copy(),
-        "imageplane_known": np.ones((128, 160), np.uint8),
-    }
+    known = np.ones((1, 128, 160), np.uint8)
+    columns = {**target_columns("topdown", target[None], score_mask[None], known),
+               **target_columns("imageplane", ip[None], np.flipud(score_mask)[None], known)}
+    return {"image": jpg.tobytes(), **{k: v[0] for k, v in columns.items()}}
 
 
 def make_labeled_data(
@@ -67,7 +63,8 @@ def make_labeled_data(
     pixels = []
     for run, (split, n) in runs.items():
         folder = root / "labeled" / run
-        with ShardSetWriter(folder, SHARD, LABELED, config={"fixture": True}, inputs=[],
+        with ShardSetWriter(folder, SHARD, LABELED, config={"fixture": True, "loss_band_px": LOSS_BAND},
+                            inputs=[], dataset_attrs=mask_attrs(160, 160),
                             max_shard_frames=max_shard_frames,
                             attrs={"run": run, "input_size": [640, 512], "output_size": [160, 128],
                                    "td_resolution": 0.1, **(attrs or {})}) as writer:
