@@ -29,6 +29,8 @@ BATCH = 32
 """Frames handed to the shard writer at once."""
 IN_FLIGHT = 16
 """Image checks queued in the thread pool at most."""
+Payload = bytes | memoryview
+"""A frame's encoded bytes: ``bytes``, or a read-only view of the message inside the log (header check)."""
 MAX_NOTES = 50
 """Frames dropped by the neighbour test that the report names one by one (the rest are counted)."""
 
@@ -83,7 +85,7 @@ def parse_compressed(raw: bytes | memoryview, is_ros1: bool) -> CompressedView:
     return CompressedView(sec * 1_000_000_000 + nsec, frame_id, buf[start:start + n])
 
 
-def process_image(msgtype: str, msg: Any, decode: bool, full: bool = False) -> tuple[bytes, FrameInfo]:
+def process_image(msgtype: str, msg: Any, decode: bool, full: bool = False) -> tuple[Payload, FrameInfo]:
     """Encoded bytes to keep and their info: CompressedImage bytes as logged, raw Image as PNG (``decode`` and
     ``full``: :func:`~costmap_data.bags.images.inspect_compressed`).
 
@@ -92,8 +94,8 @@ def process_image(msgtype: str, msg: Any, decode: bool, full: bool = False) -> t
     import cv2
 
     try:
-        if isinstance(msg, CompressedView):
-            data = msg.data.tobytes()
+        if isinstance(msg, CompressedView):  # header check: the view itself is kept (the writer copies it once)
+            data = msg.data if not decode and msg.data.readonly else msg.data.tobytes()
             return data, inspect_compressed(data, decode=decode, full=full)
         if msgtype == COMPRESSED:
             data = msg.data.tobytes() if isinstance(msg.data, np.ndarray) else bytes(msg.data)
@@ -129,9 +131,9 @@ class FrameSink:
     def __post_init__(self) -> None:
         self.chooser = StampChooser(self.topic, self.use_log_time)
         self.pool = ThreadPoolExecutor(max_workers=max(1, self.threads)) if self.threads > 1 else None
-        self.queue: deque[tuple[Future[tuple[bytes, FrameInfo]] | tuple[bytes, FrameInfo] | FrameError,
+        self.queue: deque[tuple[Future[tuple[Payload, FrameInfo]] | tuple[Payload, FrameInfo] | FrameError,
                                 int, int, int, int]] = deque()
-        self.batch: list[tuple[int, int, int, bytes, FrameInfo]] = []
+        self.batch: list[tuple[int, int, int, Payload, FrameInfo]] = []
         self.buffered = 0
         self.stamps: list[int] = []
         self.writer: Any = None
@@ -149,7 +151,7 @@ class FrameSink:
             return
         if not self.frame_id:
             self.frame_id = msg.frame_id if isinstance(msg, CompressedView) else str(msg.header.frame_id)
-        job: Future[tuple[bytes, FrameInfo]] | tuple[bytes, FrameInfo] | FrameError
+        job: Future[tuple[Payload, FrameInfo]] | tuple[Payload, FrameInfo] | FrameError
         if self.pool is not None:
             job = self.pool.submit(process_image, self.msgtype, msg, self.decode, self.full)
         else:
@@ -181,7 +183,7 @@ class FrameSink:
         self.dropped[reason] += 1
         self.first_error.setdefault(reason, detail)
 
-    def _judged(self, item: tuple[int, int, int, bytes, FrameInfo, int], reason: str | None) -> None:
+    def _judged(self, item: tuple[int, int, int, Payload, FrameInfo, int], reason: str | None) -> None:
         stamp, header, log_ns, data, info, index = item
         if reason is not None:
             self._corrupt(index, stamp, reason)
@@ -194,7 +196,7 @@ class FrameSink:
         if len(self.notes) < MAX_NOTES:
             self.notes.append(f"{self.topic}: frame {index} (stamp {stamp} ns) dropped as corrupt_image: {reason}")
 
-    def _accept(self, stamp: int, header: int, log_ns: int, data: bytes, info: FrameInfo) -> None:
+    def _accept(self, stamp: int, header: int, log_ns: int, data: Payload, info: FrameInfo) -> None:
         if self.sorted and self.last is not None and stamp <= self.last:
             if stamp == self.last:
                 self.duplicates += 1

@@ -166,7 +166,8 @@ def _open_rosbags(source: BagSource, typestore: str, stack: ExitStack) -> BagRea
             return
         if is_ros1:
             owners = {id(c.owner): c.owner for c in conns}
-            its = [iterate_ros1(o, [c for c in conns if c.owner is o], damage) for o in owners.values()]
+            its = [iterate_ros1(o, [c for c in conns if c.owner is o], damage, _mapped(o))
+                   for o in owners.values()]
             stream: Iterator[tuple[Any, int, Any]] = heapq.merge(*its, key=lambda x: x[1])
         else:
             stream = reader.messages(connections=conns)
@@ -200,6 +201,16 @@ def _open_rosbags(source: BagSource, typestore: str, stack: ExitStack) -> BagRea
     if any(p.name.endswith(".zstd") for p in source.paths):
         warnings.append("storage files are zstd-compressed per file: decompressed to a temporary folder to read")
     return BagReader(source, dict(sorted(topics.items())), is_ros1, iterate, decode, warnings, damage)
+
+
+def _mapped(owner: Any) -> memoryview | None:
+    """The bytes of a rosbags ROS1 reader's open file, memory-mapped read-only (``None`` if it cannot be)."""
+    import mmap
+
+    try:
+        return memoryview(mmap.mmap(owner.bio.fileno(), 0, access=mmap.ACCESS_READ))
+    except (OSError, ValueError, AttributeError):  # e.g. an empty file, or a file object without a descriptor
+        return None
 
 
 def _ros2_name(name: str) -> str:

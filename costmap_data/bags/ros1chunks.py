@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import heapq
 import os
+import struct
 from collections import Counter
 from collections.abc import Collection, Iterator
 from dataclasses import dataclass
@@ -57,19 +58,175 @@ def _error_text(err: BaseException) -> str:
     return f"{type(err).__name__}: {text}" if text else type(err).__name__
 
 
-def iterate_ros1(reader: Any, connections: Collection[Any], damage: list[Damage]) -> Iterator[tuple[Any, int, bytes]]:
-    """(connection, log time ns, raw bytes) of ``connections`` in one rosbags ROS1 ``Reader``, in time order.
+_U32 = struct.Struct("<L")
+_TIME = struct.Struct("<LL")
+_MSGDATA, _CONNECTION = b"\x02", b"\x07"
 
-    Damaged chunks and message records are appended to ``damage`` (see the module docstring) instead of raising.
-    """
+
+def _fields(chunk: memoryview, pos: int) -> tuple[dict[bytes, memoryview], int] | None:
+    """The header record at ``pos`` as ``{name: value}`` and the position after it, or ``None`` when it does not
+    parse cleanly (the caller then takes rosbags' path, which raises its own error or agrees)."""
+    end = len(chunk)
+    if pos + 4 > end:
+        return None
+    stop = pos + 4 + _U32.unpack_from(chunk, pos)[0]
+    if stop > end:
+        return None
+    out: dict[bytes, memoryview] = {}
+    pos += 4
+    while pos < stop:
+        if pos + 4 > stop:
+            return None
+        size = _U32.unpack_from(chunk, pos)[0]
+        pos += 4
+        field = chunk[pos:pos + size]
+        if pos + size > stop:
+            return None
+        eq = bytes(field[:8]).find(b"=")  # op / conn / time: short names; a longer one goes the slow way
+        name = bytes(field[:eq])
+        if eq < 0 or not name.isascii():  # rosbags decodes every name: a non-ASCII one goes the slow way
+            return None
+        out[name] = field[eq + 1:]
+        pos += size
+    return out, stop
+
+
+_FIELDS: dict[str, tuple[str, int, tuple[Any, ...]]] = {
+    "op": ("L3sc", 3, (4, b"op=", _MSGDATA)), "conn": ("L5sL", 3, (9, b"conn=")), "time": ("L5sLL", 4, (13, b"time=")),
+}
+"""Header field -> (struct codes of its size, name and value; their item count; the constant items)."""
+
+
+def _layouts() -> dict[bytes, list[tuple[struct.Struct, tuple[int, ...], tuple[Any, ...], tuple[int, ...]]]]:
+    """The message data record headers of exactly ``op``, ``conn`` and ``time`` (length 38) in each of the six
+    field orders (rosbags and rospy write op, conn, time; C++ rosbag conn, op, time; others time, conn, op), as
+    ``{first two name bytes: [(struct of header + data length, indexes of the constant items, their values,
+    indexes of conn, sec, nsec, data length)]}``."""
+    from itertools import permutations
+
+    out: dict[bytes, list[tuple[struct.Struct, tuple[int, ...], tuple[Any, ...], tuple[int, ...]]]] = {}
+    for order in permutations(_FIELDS):
+        fmt, at, where = "<L", 1, {}
+        consts: list[int] = [0]
+        values: list[Any] = [38]
+        for name in order:
+            code, items, fixed = _FIELDS[name]
+            fmt += code
+            consts += range(at, at + len(fixed))
+            values += fixed
+            where[name] = at + len(fixed)
+            at += items
+        layout = struct.Struct(fmt + "L")
+        picks = (where["conn"], where["time"], where["time"] + 1, at)
+        out.setdefault(order[0][:2].encode(), []).append((layout, tuple(consts), tuple(values), picks))
+    return out
+
+
+_LAYOUTS = _layouts()
+_HEAD = 46
+"""Bytes of such a header, its length field and the data length field."""
+
+
+def _fast_record(chunk: memoryview, offset: int) -> tuple[int, int, memoryview] | None:
+    """(conn id, time ns, data) of the message data record at ``offset`` (connection records before it
+    skipped), or ``None`` for anything but a plain layout."""
+    end = len(chunk)
+    if offset + _HEAD > end:
+        return _general_record(chunk, offset)
+    for layout, consts, values, picks in _LAYOUTS.get(bytes(chunk[offset + 8:offset + 10]), ()):
+        v = layout.unpack_from(chunk, offset)
+        if tuple(v[i] for i in consts) == values:
+            conn, sec, nsec, size = (v[i] for i in picks)
+            start = offset + _HEAD
+            if start + size > end:
+                return None
+            return conn, sec * 1_000_000_000 + nsec, chunk[start:start + size]
+    return _general_record(chunk, offset)
+
+
+def _general_record(chunk: memoryview, offset: int) -> tuple[int, int, memoryview] | None:
+    """:func:`_fast_record` for any order of header fields, extra fields and connection records before it."""
+    pos = offset
+    while True:
+        got = _fields(chunk, pos)
+        if got is None:
+            return None
+        head, pos = got
+        op = head.get(b"op")
+        if op is None or len(op) != 1:
+            return None
+        if pos + 4 > len(chunk):
+            return None
+        size = _U32.unpack_from(chunk, pos)[0]
+        pos += 4
+        if op != _CONNECTION:
+            break
+        pos += size
+    if op != _MSGDATA or pos + size > len(chunk):
+        return None
+    conn, when = head.get(b"conn"), head.get(b"time")
+    if conn is None or when is None or len(conn) != 4 or len(when) != 8:
+        return None
+    sec, nsec = _TIME.unpack(when)
+    return _U32.unpack(conn)[0], sec * 1_000_000_000 + nsec, chunk[pos:pos + size]
+
+
+def _record(chunk: memoryview, entry: Any, conn: Any, connmap: dict[int, Any]) -> memoryview:
+    """The bytes of ``entry``'s message record: :func:`_fast_record` when it accepts the record and it matches
+    the index, else :func:`_slow_record` (which raises what rosbags raises, or agrees)."""
+    fast = _fast_record(chunk, entry.offset)
+    if fast is not None and connmap.get(fast[0]) is conn and fast[1] == entry.time:
+        return fast[2]
+    return memoryview(_slow_record(chunk, entry, conn, connmap))
+
+
+def _slow_record(chunk: bytes | memoryview, entry: Any, conn: Any, connmap: dict[int, Any]) -> bytes:
+    """The message data record of ``entry`` read the way rosbags reads it (its errors and checks)."""
     from rosbags.rosbag1.reader import Header, RecordType, read_bytes, read_uint32
 
-    bio = reader.bio
+    bio = BytesIO(chunk)
+    bio.seek(entry.offset)
+    while True:
+        header = Header.read(bio)
+        op = header.get_uint8("op")
+        if op != RecordType.CONNECTION:
+            break
+        bio.seek(read_uint32(bio), os.SEEK_CUR)
+    if op != RecordType.MSGDATA:
+        raise ValueError("expected a message data record at the indexed offset")
+    data = read_bytes(bio, read_uint32(bio))
+    if connmap.get(header.get_uint32("conn")) is not conn or header.get_time("time") != entry.time:
+        raise ValueError("the message record does not match the bag's index (connection or time)")
+    return data
+
+
+def _load_chunk(reader: Any, pos: int, mapped: memoryview | None) -> memoryview:
+    """The decompressed bytes of the chunk at ``pos``: a view of the mapped file for an uncompressed chunk."""
+    from rosbags.rosbag1.reader import Compression, decompressors, read_bytes
+
+    head = reader.chunks[pos]
+    plain = head.decompressor is decompressors[Compression.NONE.value]
+    if mapped is not None and head.datapos + head.datasize <= len(mapped):
+        raw = mapped[head.datapos:head.datapos + head.datasize]
+        return raw if plain else memoryview(head.decompressor(raw.tobytes()))
+    reader.bio.seek(head.datapos)
+    return memoryview(head.decompressor(read_bytes(reader.bio, head.datasize)))
+
+
+def iterate_ros1(reader: Any, connections: Collection[Any], damage: list[Damage],
+                 mapped: memoryview | None = None) -> Iterator[tuple[Any, int, memoryview]]:
+    """(connection, log time ns, raw bytes) of ``connections`` in one rosbags ROS1 ``Reader``, in time order.
+
+    ``mapped`` (the bag's bytes, memory-mapped) lets uncompressed chunks be read without a copy; the message
+    bytes are views of the chunk either way. Each record is parsed by :func:`_fast_record`, and by rosbags'
+    own record reader when that does not accept it, so every check and error message is rosbags'. Damaged
+    chunks and message records are appended to ``damage`` (see the module docstring) instead of raising.
+    """
     connmap = {c.id: c for c in reader.connections}
     wanted = {c.id: c for c in connections}
     bad: dict[int, Damage] = {}
     dead: set[int] = set()  # chunks that do not decompress
-    cache: tuple[int, BytesIO | None] = (-1, None)
+    cache: tuple[int, memoryview | None] = (-1, None)
 
     def lose(entry: Any, conn: Any, err: BaseException | None) -> None:
         pos = entry.chunk_pos
@@ -91,27 +248,14 @@ def iterate_ros1(reader: Any, connections: Collection[Any], damage: list[Damage]
             continue
         try:
             if cache[0] != pos:
-                head = reader.chunks[pos]
-                bio.seek(head.datapos)
                 try:
-                    cache = (pos, BytesIO(head.decompressor(read_bytes(bio, head.datasize))))
+                    cache = (pos, _load_chunk(reader, pos, mapped))
                 except Exception:
                     dead.add(pos)
                     raise
             chunk = cache[1]
             assert chunk is not None
-            chunk.seek(entry.offset)
-            while True:
-                header = Header.read(chunk)
-                op = header.get_uint8("op")
-                if op != RecordType.CONNECTION:
-                    break
-                chunk.seek(read_uint32(chunk), os.SEEK_CUR)
-            if op != RecordType.MSGDATA:
-                raise ValueError("expected a message data record at the indexed offset")
-            data = read_bytes(chunk, read_uint32(chunk))
-            if connmap.get(header.get_uint32("conn")) is not conn or header.get_time("time") != entry.time:
-                raise ValueError("the message record does not match the bag's index (connection or time)")
+            data = _record(chunk, entry, conn, connmap)
         except Exception as err:  # noqa: BLE001 - any failure of one chunk or record is that chunk's damage
             lose(entry, conn, err)
             continue

@@ -36,14 +36,54 @@ class Column:
         return self.dtype
 
 
+def _immutable(v: memoryview) -> bool:
+    """Whether a memoryview is a flat byte view of memory nobody can change through Python: of a ``bytes`` object
+    or of a read-only memory map (e.g. a message's bytes inside a log being read)."""
+    import mmap
+
+    return (v.readonly and v.ndim == 1 and v.format == "B" and v.c_contiguous
+            and isinstance(v.obj, bytes | mmap.mmap))
+
+
 def _frozen(values: Any) -> list[Any]:
     """A list of the values with bytearray/memoryview copied to bytes: the writer hashes and writes them later
-    (on another thread), so a caller reusing its buffer must not change what gets stored."""
-    return [bytes(v) if isinstance(v, bytearray | memoryview) else v for v in values]
+    (on another thread), so a caller reusing its buffer must not change what gets stored. A view of immutable
+    bytes (:func:`_immutable`) is kept as it is: the blob write is then its only copy."""
+    return [bytes(v) if isinstance(v, bytearray) or (isinstance(v, memoryview) and not _immutable(v)) else v
+            for v in values]
+
+
+def value_len(v: Any, kind: str) -> int:
+    """Payload bytes of one bytes/str element (:func:`costmap_data.shards.digest.as_bytes`'s length, no copy)."""
+    if isinstance(v, bytes):
+        return len(v)
+    if isinstance(v, memoryview):
+        return v.nbytes
+    return len(dg.as_bytes(v, kind))
 
 
 def is_bytes(v: Any) -> bool:
     return isinstance(v, bytes | bytearray | memoryview)
+
+
+def update_digest(h: Any, kind: str, values: Any) -> None:
+    """:func:`costmap_data.shards.digest.update_digest` (the same digest) without copying bytes elements that are
+    views: each element's length, then the element's buffer itself."""
+    if kind != dg.BYTES:
+        dg.update_digest(h, kind, values)
+        return
+    for v in values:
+        if not (isinstance(v, bytes) or (isinstance(v, memoryview) and _immutable(v))):
+            v = dg.as_bytes(v, kind)
+        h.update(len(v).to_bytes(8, "little"))  # a flat byte view: len is its byte count
+        h.update(v)
+
+
+def payload_bytes(kind: str, values: Any) -> int:
+    """:func:`costmap_data.shards.digest.payload_bytes` without copying views."""
+    if kind == dg.FIXED:
+        return dg.payload_bytes(kind, values)
+    return sum(value_len(v, kind) for v in values)
 
 
 def kind_of_value(name: str, value: Any) -> tuple[str, np.ndarray | None]:
@@ -119,7 +159,7 @@ def row_bytes_of(cols: Mapping[str, Column], batch: Mapping[str, Any], n: int) -
     per_row = np.full(n, sum(c.row_bytes for c in cols.values()), dtype=np.int64)
     for name, col in cols.items():
         if col.kind != dg.FIXED:
-            per_row += np.fromiter((len(dg.as_bytes(v, col.kind)) for v in batch[name]), np.int64, count=n)
+            per_row += np.fromiter((value_len(v, col.kind) for v in batch[name]), np.int64, count=n)
     return per_row
 
 

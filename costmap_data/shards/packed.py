@@ -100,6 +100,7 @@ class PackedWriter:
         self.blob: Any = None  # created by the first write of rows (the writers never leave a column without rows):
         # a shard smaller than a chunk gets a smaller chunk
         self.end = 0  # bytes in the blob so far
+        self.tail = b""  # the bytes of the blob's last chunk when it is partial (stored padded, see _write_chunks)
 
     def _create_blob(self, first_bytes: int) -> Any:
         chunk = min(int(self.policy.blob_chunk_bytes), max(1, -(-first_bytes // BLOB_ALIGN)) * BLOB_ALIGN)
@@ -130,10 +131,24 @@ class PackedWriter:
         if self.blob is None:
             self.blob = self._create_blob(total)
         if total > self.end:
-            joined = b"".join(values)
             self.blob.resize(total, axis=0)
-            self.blob[self.end : total] = np.frombuffer(joined, np.uint8)
+            self._write_chunks(b"".join([self.tail, *values]))
         self.end = total
+
+    def _write_chunks(self, data: bytes) -> None:
+        """Store ``data``, the blob's bytes from the start of its last partial chunk on, as whole chunks
+        written straight to the file (``write_direct_chunk``: no copy through HDF5's chunk cache; the blob is
+        unfiltered, so a stored chunk is its bytes). The last chunk goes out zero-padded and its bytes stay in
+        ``tail``: the next write stores that chunk again, filled further."""
+        chunk = int(self.blob.chunks[0])
+        base = self.end - len(self.tail)  # a chunk boundary
+        view = memoryview(data)
+        full = len(data) - len(data) % chunk
+        for k in range(0, full, chunk):
+            self.blob.id.write_direct_chunk((base + k,), view[k : k + chunk])
+        self.tail = data[full:]
+        if self.tail:
+            self.blob.id.write_direct_chunk((base + full,), self.tail + bytes(chunk - len(self.tail)))
 
 
 # --------------------------------------------------------------------------------------------------- reading

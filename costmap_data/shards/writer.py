@@ -39,7 +39,9 @@ from costmap_data.shards.columns import (
     create_dataset,
     kind_of_value,
     normalise,
+    payload_bytes,
     row_bytes_of,
+    update_digest,
     write_rows,
 )
 from costmap_data.shards.layout import DEFAULT_POLICY, TMP_SUFFIX, StoragePolicy, pattern_regex
@@ -337,12 +339,12 @@ class ShardSetWriter:
             values = np.concatenate(parts) if col.kind == dg.FIXED else [v for p in parts for v in p]
             write_rows(cur.datasets[name], a, col, values)
             if self.digest_algorithm == dg.BLAKE3:  # ~5 GB/s: inline costs less than a thread hand-off
-                dg.update_digest(cur.digests[name], col.kind, values)
+                update_digest(cur.digests[name], col.kind, values)
             else:  # sha256 releases the GIL: a helper thread overlaps the HDF5 write (one thread: blocks in order)
                 cur.hashing = (cur.hashing or []) + [
-                    self._hasher().submit(dg.update_digest, cur.digests[name], col.kind, values)
+                    self._hasher().submit(update_digest, cur.digests[name], col.kind, values)
                 ]
-            cur.nbytes[name] += dg.payload_bytes(col.kind, values)
+            cur.nbytes[name] += payload_bytes(col.kind, values)
         cur.written = b
         self._pending, self._pending_bytes = [], 0
 
