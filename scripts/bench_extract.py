@@ -12,7 +12,9 @@ Writes a synthetic ROS1 bag (rosbags' writer) with ``--frames`` camera frames of
 
 Single-process figures are CPU time of this process and its threads (``time.process_time``), so load from other
 jobs on a shared machine slows the floor and extract alike; the 2-worker speed-up is wall time.
-Prints ratios (extract / floor; 2 workers / 1 worker). Usage: ``python scripts/bench_extract.py [--frames N]``.
+Prints ratios (extract / floor; 2 workers / 1 worker). Usage: ``python scripts/bench_extract.py [--frames N]
+[--format ros1|ros2|mcap] [--only floor,header]`` (``--format``: the same messages as a rosbag2 folder, sqlite3 or
+MCAP storage; ``--only``: just those measurements, e.g. for a same-run comparison of two trees on PYTHONPATH).
 """
 
 from __future__ import annotations
@@ -43,37 +45,57 @@ def realistic_jpegs(n: int, rng: np.random.Generator) -> list[bytes]:
     return out
 
 
-def write_bag(path: Path, frames: int, jpegs: list[bytes]) -> int:
-    """Write the bag; returns the camera payload bytes."""
-    from rosbags.rosbag1 import Writer
-
+def write_bag(path: Path, frames: int, jpegs: list[bytes], fmt: str = "ros1") -> int:
+    """Write the log (``ros1``: a .bag; ``ros2`` / ``mcap``: a rosbag2 folder with sqlite3 / MCAP storage, CDR);
+    returns the camera payload bytes."""
     from costmap_data.bags.reader import make_typestore
 
-    store = make_typestore("ros1_noetic")
+    store = make_typestore("ros1_noetic" if fmt == "ros1" else "ros2_humble")
     cim, imu_t = store.types["sensor_msgs/msg/CompressedImage"], store.types["sensor_msgs/msg/Imu"]
     header_t, time_t = store.types["std_msgs/msg/Header"], store.types["builtin_interfaces/msg/Time"]
     vec, quat = store.types["geometry_msgs/msg/Vector3"], store.types["geometry_msgs/msg/Quaternion"]
+    ros1 = fmt == "ros1"
+
+    def header(seq: int, t: int, frame: str) -> Any:
+        stamp = time_t(sec=t // 10**9, nanosec=t % 10**9)
+        return header_t(seq=seq, stamp=stamp, frame_id=frame) if ros1 else header_t(stamp=stamp, frame_id=frame)
+
+    def serialize(msg: Any) -> Any:
+        return store.serialize_ros1(msg, msg.__msgtype__) if ros1 else store.serialize_cdr(msg, msg.__msgtype__)
+
     t0 = 1_700_000_000_000_000_000
     payload = 0
-    with Writer(path) as w:
+    if ros1:
+        from rosbags.rosbag1 import Writer as Ros1Writer
+
+        writer: Any = Ros1Writer(path)
+    else:
+        from rosbags.rosbag2 import StoragePlugin, Writer
+
+        plugin = StoragePlugin.MCAP if fmt == "mcap" else StoragePlugin.SQLITE3
+        writer = Writer(path, version=9, storage_plugin=plugin)
+    with writer as w:
         cam = w.add_connection("/left_camera/image_color/compressed", cim.__msgtype__, typestore=store)
         imu = w.add_connection("/imu/imu", imu_t.__msgtype__, typestore=store)
         for i in range(frames):
             t = t0 + i * 25_000_000
             data = jpegs[i % len(jpegs)]
             payload += len(data)
-            hdr = header_t(seq=i, stamp=time_t(sec=t // 10**9, nanosec=t % 10**9), frame_id="left_camera")
-            msg = cim(header=hdr, format="jpeg", data=np.frombuffer(data, np.uint8))
-            w.write(cam, t + 1_000_000, store.serialize_ros1(msg, cim.__msgtype__))
+            msg = cim(header=header(i, t, "left_camera"), format="jpeg", data=np.frombuffer(data, np.uint8))
+            w.write(cam, t + 1_000_000, serialize(msg))
             for k in range(4):
                 ti = t + k * 6_250_000
-                hdr = header_t(seq=i, stamp=time_t(sec=ti // 10**9, nanosec=ti % 10**9), frame_id="imu")
-                m = imu_t(header=hdr, orientation=quat(x=0.0, y=0.0, z=0.0, w=1.0),
+                m = imu_t(header=header(i, ti, "imu"), orientation=quat(x=0.0, y=0.0, z=0.0, w=1.0),
                           orientation_covariance=np.zeros(9), angular_velocity=vec(x=0.0, y=0.0, z=0.1),
                           angular_velocity_covariance=np.zeros(9), linear_acceleration=vec(x=0.0, y=0.0, z=9.8),
                           linear_acceleration_covariance=np.zeros(9))
-                w.write(imu, ti + 500_000, store.serialize_ros1(m, imu_t.__msgtype__))
+                w.write(imu, ti + 500_000, serialize(m))
     return payload
+
+
+def log_size(path: Path) -> int:
+    """Bytes of a .bag, or of a rosbag2 folder's files."""
+    return path.stat().st_size if path.is_file() else sum(f.stat().st_size for f in path.rglob("*") if f.is_file())
 
 
 def floor(path: Path) -> float:
@@ -116,11 +138,11 @@ def write_floor(path: Path, out: Path) -> float:
 
 
 def hash_floor(path: Path) -> float:
-    """Seconds to sha256 the bag once (every shard records its inputs' sha256)."""
-    from costmap_data.io import sha256_file
+    """Seconds to sha256 the log once (what the shards' input records cost before they were BLAKE3)."""
+    from costmap_data.io import sha256_tree
 
     t = time.process_time()
-    sha256_file(path)
+    sha256_tree(path)
     return time.process_time() - t
 
 
@@ -130,7 +152,8 @@ def run_extract(bags: list[Path], out: Path, check: str, workers: int) -> float:
 
     shutil.rmtree(out, ignore_errors=True)
     for bag in bags:  # a new mtime: no cached input hash from an earlier timing in this process
-        os.utime(bag, ns=(time.time_ns(), time.time_ns()))
+        for f in [bag] if bag.is_file() else [f for f in bag.rglob("*") if f.is_file()]:
+            os.utime(f, ns=(time.time_ns(), time.time_ns()))
     t = time.process_time()
     result = extract(bags, out, ExtractConfig(image_check=check), workers=workers)
     took = time.process_time() - t
@@ -150,35 +173,40 @@ def main() -> None:
     ap.add_argument("--frames", type=int, default=2000, help="camera frames in the bag (>= 2000 for the record)")
     ap.add_argument("--distinct", type=int, default=8, help="distinct JPEGs cycled through the frames")
     ap.add_argument("--repeat", type=int, default=2, help="timings per measurement (the best is kept)")
+    ap.add_argument("--format", choices=["ros1", "ros2", "mcap"], default="ros1",
+                    help="ros1: a .bag (the record); ros2 / mcap: a rosbag2 folder, sqlite3 / MCAP storage")
+    ap.add_argument("--only", default="", help="comma-separated measurements to run (e.g. floor,header; "
+                    "default: all, and the 2-worker run)")
     args = ap.parse_args()
     rng = np.random.default_rng(0)
     with tempfile.TemporaryDirectory(prefix="bench-extract-") as tmp_name:
         tmp = Path(tmp_name)
         jpegs = realistic_jpegs(args.distinct, rng)
-        bag = tmp / "bags" / "a.bag"
+        bag = tmp / "bags" / ("a.bag" if args.format == "ros1" else "a")
         bag.parent.mkdir()
-        payload = write_bag(bag, args.frames, jpegs)
+        payload = write_bag(bag, args.frames, jpegs, args.format)
         mb = payload / 1e6
-        print(f"bag: {args.frames} frames, JPEG {np.mean([len(j) for j in jpegs]) / 1e3:.0f} KB mean, "
-              f"{bag.stat().st_size / 1e6:.0f} MB on disk")
-        best = {}
-        for name, fn in [
+        print(f"{args.format} log: {args.frames} frames, JPEG {np.mean([len(j) for j in jpegs]) / 1e3:.0f} KB mean, "
+              f"{log_size(bag) / 1e6:.0f} MB on disk")
+        only = [n for n in args.only.split(",") if n]
+        runs = [
             ("floor", lambda: floor(bag)),
             ("decoded", lambda: deserialize_floor(bag)),
             ("write", lambda: write_floor(bag, tmp / "copy.bin")),
             ("sha256", lambda: hash_floor(bag)),
             ("header", lambda: run_extract([bag], tmp / "out", "header", 1)),
             ("decode", lambda: run_extract([bag], tmp / "out", "decode", 1)),
-        ]:
-            best[name] = min(fn() for _ in range(args.repeat))
-        for name in ("floor", "decoded", "write", "sha256", "header", "decode"):
-            s = best[name]
-            ratio = "" if name == "floor" else f"  ratio to floor {best['floor'] / s:.2f}"
-            if name in ("header", "decode"):
+        ]
+        best = {name: min(fn() for _ in range(args.repeat)) for name, fn in runs if not only or name in only}
+        for name, s in best.items():
+            ratio = "" if name == "floor" or "floor" not in best else f"  ratio to floor {best['floor'] / s:.2f}"
+            if name in ("header", "decode") and "decoded" in best:
                 ratio += f", to floor+deserialise {best['decoded'] / s:.2f}"
             print(f"{name:8s} {s:6.2f} s  {args.frames / s:7.0f} frames/s  {mb / s:7.0f} MB/s{ratio}")
-        second = tmp / "bags" / "b.bag"
-        shutil.copyfile(bag, second)
+        if only:
+            return
+        second = tmp / "bags" / ("b.bag" if args.format == "ros1" else "b")
+        (shutil.copyfile if bag.is_file() else shutil.copytree)(bag, second)
         one = _wall(lambda: run_extract([bag, second], tmp / "out2", "header", 1))
         two = _wall(lambda: run_extract([bag, second], tmp / "out2", "header", 2))
         print(f"2 bags, header check: 1 worker {one:.2f} s, 2 workers {two:.2f} s, speed-up {one / two:.2f}x")

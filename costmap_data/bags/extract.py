@@ -253,12 +253,14 @@ def _read(reader: Any, run_id: str, sinks: dict[str, Any], collectors: dict[str,
     total = sum(reader.topics[t].count for t in wanted)
     done = 0
     window: tuple[int, int] | None = None
+    windowed = config is not None and (config.start is not None or config.end is not None)
+    is_ros1, read = reader.is_ros1, tally.read
     for msg in reader.messages(wanted) if wanted else ():
-        tally.read[msg.topic] += 1
+        read[msg.topic] += 1
         done += 1
         if progress is not None and done % 256 == 0:
             progress(run_id, done, total)
-        if config is not None and (config.start is not None or config.end is not None):
+        if windowed and config is not None:
             window = window or config.window_ns(msg.log_time_ns)  # relative bounds count from the first message
             if window is not None and not window[0] <= msg.log_time_ns <= window[1]:
                 tally.outside[msg.topic] += 1
@@ -266,17 +268,23 @@ def _read(reader: Any, run_id: str, sinks: dict[str, Any], collectors: dict[str,
         sink = sinks.get(msg.topic)
         to_sink = sink is not None
         if sink is not None and sink.msgtype == COMPRESSED:
-            view = _try(parse_compressed, msg.data, reader.is_ros1)
-            if view is not None:
+            try:
+                view = parse_compressed(msg.data, is_ros1)
+            except ValueError:  # not the standard layout: decoded below
+                pass
+            else:
                 sink.add(view, msg.log_time_ns)
                 continue
         elif not to_sink and msg.msgtype == IMU_TYPE:
-            imu = _try(imu_payload, msg.data, reader.is_ros1)
-            if imu is not None:
+            try:
+                imu = imu_payload(msg.data, is_ros1)
+            except ValueError:
+                pass
+            else:
                 collectors[msg.topic].add_packed(imu[2], imu[0], imu[1], msg.log_time_ns)
                 continue
         elif not to_sink and (fast := _fast_row(msg.msgtype, collectors[msg.topic].role)) is not None:
-            parsed = _try(fast, msg.data, reader.is_ros1)
+            parsed = _try(fast, msg.data, is_ros1)
             if parsed is not None:
                 collectors[msg.topic].add_row(parsed[3], parsed[0], parsed[1], parsed[2], msg.log_time_ns)
                 continue

@@ -176,6 +176,9 @@ class FrameSink:
             else:
                 self._drop(err.reason, err.detail)
             return
+        if not self.decode:  # nothing decoded, no DC planes: the neighbour test has nothing to judge
+            self._judged((stamp, header, log_ns, data, info, index), None)
+            return
         for item, reason in self.offsets.push(info.dc, (stamp, header, log_ns, data, info, index)):
             self._judged(item, reason)
 
@@ -188,7 +191,7 @@ class FrameSink:
         if reason is not None:
             self._corrupt(index, stamp, reason)
             return
-        self._accept(stamp, header, log_ns, data, replace(info, dc=None))
+        self._accept(stamp, header, log_ns, data, info if info.dc is None else replace(info, dc=None))
 
     def _corrupt(self, index: int, stamp: int, reason: str) -> None:
         """Drop a frame that decoded but is corrupt (neighbour or garbage-block test), with a warning."""

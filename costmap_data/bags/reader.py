@@ -165,12 +165,9 @@ def _open_rosbags(source: BagSource, typestore: str, stack: ExitStack) -> BagRea
         if not conns:
             return
         if is_ros1:
-            owners = {id(c.owner): c.owner for c in conns}
-            its = [iterate_ros1(o, [c for c in conns if c.owner is o], damage, _mapped(o))
-                   for o in owners.values()]
-            stream: Iterator[tuple[Any, int, Any]] = heapq.merge(*its, key=lambda x: x[1])
-        else:
-            stream = reader.messages(connections=conns)
+            yield from _ros1_messages(conns, damage)
+            return
+        stream = reader.messages(connections=conns)
         last, at_last = -1, Counter[str]()
         try:
             for conn, stamp, data in stream:
@@ -185,8 +182,6 @@ def _open_rosbags(source: BagSource, typestore: str, stack: ExitStack) -> BagRea
         except Exception as err:  # noqa: BLE001 - a damaged rosbag2 file: go on with a salvaging reader
             from costmap_data.bags.salvage import continue_salvaged
 
-            if is_ros1:
-                raise
             yield from continue_salvaged(source, default, err, wanted, (last, at_last), warnings, damage)
 
     own = reader.typestore
@@ -201,6 +196,16 @@ def _open_rosbags(source: BagSource, typestore: str, stack: ExitStack) -> BagRea
     if any(p.name.endswith(".zstd") for p in source.paths):
         warnings.append("storage files are zstd-compressed per file: decompressed to a temporary folder to read")
     return BagReader(source, dict(sorted(topics.items())), is_ros1, iterate, decode, warnings, damage)
+
+
+def _ros1_messages(conns: list[Any], damage: list[Damage]) -> Iterator[RawMessage]:
+    """Messages of ``conns`` (rosbags ROS1 connections, of one or more files) in log-time order, read chunk by
+    chunk (:func:`~costmap_data.bags.ros1chunks.iterate_ros1`; its damage recorded in ``damage``)."""
+    owners = {id(c.owner): c.owner for c in conns}
+    its = [iterate_ros1(o, [c for c in conns if c.owner is o], damage, _mapped(o)) for o in owners.values()]
+    stream: Iterator[tuple[Any, int, Any]] = its[0] if len(its) == 1 else heapq.merge(*its, key=lambda x: x[1])
+    for conn, stamp, data in stream:
+        yield RawMessage(conn.topic, conn.msgtype, stamp, data)
 
 
 def _mapped(owner: Any) -> memoryview | None:

@@ -11,11 +11,10 @@ damage of that chunk. Damaged chunks are recorded once each (merged per chunk), 
 
 from __future__ import annotations
 
-import heapq
 import os
 import struct
 from collections import Counter
-from collections.abc import Collection, Iterator
+from collections.abc import Callable, Collection, Iterator
 from dataclasses import dataclass
 from io import BytesIO
 from typing import Any
@@ -97,14 +96,16 @@ _FIELDS: dict[str, tuple[str, int, tuple[Any, ...]]] = {
 """Header field -> (struct codes of its size, name and value; their item count; the constant items)."""
 
 
-def _layouts() -> dict[bytes, list[tuple[struct.Struct, tuple[int, ...], tuple[Any, ...], tuple[int, ...]]]]:
+def _layouts() -> dict[bytes, list[tuple[struct.Struct, Callable[[tuple[Any, ...]], Any], tuple[Any, ...],
+                                          Callable[[tuple[Any, ...]], Any]]]]:
     """The message data record headers of exactly ``op``, ``conn`` and ``time`` (length 38) in each of the six
     field orders (rosbags and rospy write op, conn, time; C++ rosbag conn, op, time; others time, conn, op), as
-    ``{first two name bytes: [(struct of header + data length, indexes of the constant items, their values,
-    indexes of conn, sec, nsec, data length)]}``."""
+    ``{first two name bytes: [(struct of header + data length, getter of the constant items, their values,
+    getter of conn, sec, nsec, data length)]}``."""
     from itertools import permutations
+    from operator import itemgetter
 
-    out: dict[bytes, list[tuple[struct.Struct, tuple[int, ...], tuple[Any, ...], tuple[int, ...]]]] = {}
+    out: dict[bytes, list[Any]] = {}
     for order in permutations(_FIELDS):
         fmt, at, where = "<L", 1, {}
         consts: list[int] = [0]
@@ -116,9 +117,9 @@ def _layouts() -> dict[bytes, list[tuple[struct.Struct, tuple[int, ...], tuple[A
             values += fixed
             where[name] = at + len(fixed)
             at += items
-        layout = struct.Struct(fmt + "L")
-        picks = (where["conn"], where["time"], where["time"] + 1, at)
-        out.setdefault(order[0][:2].encode(), []).append((layout, tuple(consts), tuple(values), picks))
+        picks = itemgetter(where["conn"], where["time"], where["time"] + 1, at)
+        out.setdefault(order[0][:2].encode(), []).append(
+            (struct.Struct(fmt + "L"), itemgetter(*consts), tuple(values), picks))
     return out
 
 
@@ -133,10 +134,10 @@ def _fast_record(chunk: memoryview, offset: int) -> tuple[int, int, memoryview] 
     end = len(chunk)
     if offset + _HEAD > end:
         return _general_record(chunk, offset)
-    for layout, consts, values, picks in _LAYOUTS.get(bytes(chunk[offset + 8:offset + 10]), ()):
+    for layout, consts, values, picks in _LAYOUTS.get(chunk[offset + 8:offset + 10].tobytes(), ()):
         v = layout.unpack_from(chunk, offset)
-        if tuple(v[i] for i in consts) == values:
-            conn, sec, nsec, size = (v[i] for i in picks)
+        if consts(v) == values:
+            conn, sec, nsec, size = picks(v)
             start = offset + _HEAD
             if start + size > end:
                 return None
@@ -200,33 +201,36 @@ def _slow_record(chunk: bytes | memoryview, entry: Any, conn: Any, connmap: dict
     return data
 
 
-def _load_chunk(reader: Any, pos: int, mapped: memoryview | None) -> memoryview:
-    """The decompressed bytes of the chunk at ``pos``: a view of the mapped file for an uncompressed chunk."""
+def _load_chunk(reader: Any, pos: int, mapped: memoryview | None) -> tuple[memoryview, bool]:
+    """The decompressed bytes of the chunk at ``pos``, and whether they are a view of the mapped file (an
+    uncompressed chunk of a mapped bag)."""
     from rosbags.rosbag1.reader import Compression, decompressors, read_bytes
 
     head = reader.chunks[pos]
     plain = head.decompressor is decompressors[Compression.NONE.value]
     if mapped is not None and head.datapos + head.datasize <= len(mapped):
         raw = mapped[head.datapos:head.datapos + head.datasize]
-        return raw if plain else memoryview(head.decompressor(raw.tobytes()))
+        return (raw, True) if plain else (memoryview(head.decompressor(raw.tobytes())), False)
     reader.bio.seek(head.datapos)
-    return memoryview(head.decompressor(read_bytes(reader.bio, head.datasize)))
+    return memoryview(head.decompressor(read_bytes(reader.bio, head.datasize))), False
 
 
 def iterate_ros1(reader: Any, connections: Collection[Any], damage: list[Damage],
-                 mapped: memoryview | None = None) -> Iterator[tuple[Any, int, memoryview]]:
+                 mapped: memoryview | None = None) -> Iterator[tuple[Any, int, bytes | memoryview]]:
     """(connection, log time ns, raw bytes) of ``connections`` in one rosbags ROS1 ``Reader``, in time order.
 
-    ``mapped`` (the bag's bytes, memory-mapped) lets uncompressed chunks be read without a copy; the message
-    bytes are views of the chunk either way. Each record is parsed by :func:`_fast_record`, and by rosbags'
-    own record reader when that does not accept it, so every check and error message is rosbags'. Damaged
-    chunks and message records are appended to ``damage`` (see the module docstring) instead of raising.
+    ``mapped`` (the bag's bytes, memory-mapped read-only) lets the messages of uncompressed chunks be passed
+    on as views of the file, without a copy; a message of a decompressed chunk is copied out as ``bytes``, so
+    that what a caller keeps does not hold on to whole chunks in memory. Each record is parsed by
+    :func:`_fast_record`, and by rosbags' own record reader when that does not accept it, so every check and
+    error message is rosbags'. Damaged chunks and message records are appended to ``damage`` (see the module
+    docstring) instead of raising.
     """
     connmap = {c.id: c for c in reader.connections}
     wanted = {c.id: c for c in connections}
     bad: dict[int, Damage] = {}
     dead: set[int] = set()  # chunks that do not decompress
-    cache: tuple[int, memoryview | None] = (-1, None)
+    cache: tuple[int, memoryview | None, bool] = (-1, None, False)
 
     def lose(entry: Any, conn: Any, err: BaseException | None) -> None:
         pos = entry.chunk_pos
@@ -239,7 +243,9 @@ def iterate_ros1(reader: Any, connections: Collection[Any], damage: list[Damage]
         hit.messages[conn.topic] += 1
         hit.time_range_ns = (min(hit.time_range_ns[0], entry.time), max(hit.time_range_ns[1], entry.time))
 
-    merged = heapq.merge(*[[(e, cid) for e in reader.indexes[cid]] for cid in wanted], key=lambda x: x[0].time)
+    # rosbags keeps each connection's index sorted by time: a stable sort of them all is their merge (equal
+    # times in connection order), and cheaper than heapq.merge item by item
+    merged = sorted([(e, cid) for cid in wanted for e in reader.indexes[cid]], key=lambda x: x[0].time)
     for entry, cid in merged:
         conn = wanted[cid]
         pos = entry.chunk_pos
@@ -249,7 +255,7 @@ def iterate_ros1(reader: Any, connections: Collection[Any], damage: list[Damage]
         try:
             if cache[0] != pos:
                 try:
-                    cache = (pos, _load_chunk(reader, pos, mapped))
+                    cache = (pos, *_load_chunk(reader, pos, mapped))
                 except Exception:
                     dead.add(pos)
                     raise
@@ -259,4 +265,4 @@ def iterate_ros1(reader: Any, connections: Collection[Any], damage: list[Damage]
         except Exception as err:  # noqa: BLE001 - any failure of one chunk or record is that chunk's damage
             lose(entry, conn, err)
             continue
-        yield conn, entry.time, data
+        yield conn, entry.time, data if cache[2] else data.tobytes()

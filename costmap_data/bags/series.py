@@ -8,6 +8,7 @@ plus the counts for the report. Field names follow ``docs/ARCHITECTURE.md`` (raw
 
 from __future__ import annotations
 
+import struct
 from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -121,6 +122,12 @@ IMU_SLICES = {
 """Where each raw-series imu field sits among the 37 float64 after an Imu message's header."""
 
 
+_ROS1_HEAD = struct.Struct("<4xLLL")
+"""ROS1 header: seq (skipped), stamp sec, nsec, then the frame_id's length."""
+_CDR_HEAD = struct.Struct("<4xlLL")
+"""CDR: the encapsulation header (skipped), stamp sec (signed), nanosec, then the frame_id's length."""
+
+
 def imu_payload(raw: bytes | memoryview, is_ros1: bool) -> tuple[int, str, bytes]:
     """(header stamp ns, frame_id, the 37 little-endian float64 as bytes) of a serialised ``sensor_msgs/Imu``.
 
@@ -129,24 +136,21 @@ def imu_payload(raw: bytes | memoryview, is_ros1: bool) -> tuple[int, str, bytes
     not add up (big-endian CDR, an unexpected definition): the caller then deserialises normally.
     """
     buf = memoryview(raw).cast("B")
+    if len(buf) < 16:
+        raise ValueError("too short")
     if is_ros1:
-        if len(buf) < 16:
-            raise ValueError("too short")
-        sec, nsec = int.from_bytes(buf[4:8], "little"), int.from_bytes(buf[8:12], "little")
-        n = int.from_bytes(buf[12:16], "little")
-        frame_id = bytes(buf[16:16 + n])
+        sec, nsec, n = _ROS1_HEAD.unpack_from(buf)
+        frame_id = buf[16:16 + n].tobytes()
         pos = 16 + n
     else:
-        if len(buf) < 16 or bytes(buf[:2]) != b"\x00\x01":
+        if buf[:2] != b"\x00\x01":
             raise ValueError("not little-endian CDR")
-        buf = buf[4:]
-        sec, nsec = int.from_bytes(buf[0:4], "little", signed=True), int.from_bytes(buf[4:8], "little")
-        n = int.from_bytes(buf[8:12], "little")
-        frame_id = bytes(buf[12:12 + n]).rstrip(b"\0")
-        pos = (12 + n + 7) & ~7
+        sec, nsec, n = _CDR_HEAD.unpack_from(buf)
+        frame_id = buf[16:16 + n].tobytes().rstrip(b"\0")
+        pos = 4 + ((12 + n + 7) & ~7)
     if len(buf) - pos != 8 * _IMU_DOUBLES:
         raise ValueError("size does not match sensor_msgs/Imu")
-    return sec * 1_000_000_000 + nsec, frame_id.decode("utf-8"), bytes(buf[pos:])
+    return sec * 1_000_000_000 + nsec, frame_id.decode("utf-8"), buf[pos:].tobytes()
 
 
 def parse_imu(raw: bytes | memoryview, is_ros1: bool) -> tuple[int, str, dict[str, Any]]:

@@ -101,6 +101,7 @@ class PackedWriter:
         # a shard smaller than a chunk gets a smaller chunk
         self.end = 0  # bytes in the blob so far
         self.tail = b""  # the bytes of the blob's last chunk when it is partial (stored padded, see _write_chunks)
+        self._buf = bytearray()  # where each write's chunks are assembled
 
     def _create_blob(self, first_bytes: int) -> Any:
         chunk = min(int(self.policy.blob_chunk_bytes), max(1, -(-first_bytes // BLOB_ALIGN)) * BLOB_ALIGN)
@@ -112,8 +113,12 @@ class PackedWriter:
     def attrs(self) -> Any:
         return self.extents.attrs
 
-    def write(self, a: int, values: Sequence[Any]) -> None:
-        """Write rows ``a : a + len(values)``, which must follow the rows written so far (frames stay in order)."""
+    def write(self, a: int, values: Sequence[Any], digest: Any = None) -> None:
+        """Write rows ``a : a + len(values)``, which must follow the rows written so far (frames stay in order).
+
+        ``values`` are ``bytes`` or flat read-only byte views. ``digest`` (a hash object), when given, is fed
+        the rows' logical digest (:mod:`costmap_data.shards.digest`: each row's 8-byte length, then its bytes),
+        each row hashed right after it is copied, while it is in the CPU cache."""
         n = len(values)
         if a != self.extents.shape[0]:
             raise ShardError(f"packed column {self.extents.name!r}: rows must be appended in order (at {a})")
@@ -132,23 +137,42 @@ class PackedWriter:
             self.blob = self._create_blob(total)
         if total > self.end:
             self.blob.resize(total, axis=0)
-            self._write_chunks(b"".join([self.tail, *values]))
+            self._write_chunks(values, total - self.end, digest)
+        elif digest is not None:  # rows that are all empty
+            for v in values:
+                digest.update(len(v).to_bytes(8, "little"))
         self.end = total
 
-    def _write_chunks(self, data: bytes) -> None:
-        """Store ``data``, the blob's bytes from the start of its last partial chunk on, as whole chunks
-        written straight to the file (``write_direct_chunk``: no copy through HDF5's chunk cache; the blob is
-        unfiltered, so a stored chunk is its bytes). The last chunk goes out zero-padded and its bytes stay in
-        ``tail``: the next write stores that chunk again, filled further."""
+    def _write_chunks(self, values: Sequence[Any], nbytes: int, digest: Any) -> None:
+        """Store the blob from the start of its last partial chunk on (``tail``, then ``values``) as whole
+        chunks written straight to the file (``write_direct_chunk``: no copy through HDF5's chunk cache; the blob
+        is unfiltered, so a stored chunk is its bytes), assembled in one buffer reused from write to write. The
+        last chunk goes out zero-padded and its bytes stay in ``tail``: the next write stores it again, filled
+        further."""
         chunk = int(self.blob.chunks[0])
-        base = self.end - len(self.tail)  # a chunk boundary
-        view = memoryview(data)
-        full = len(data) - len(data) % chunk
+        keep = len(self.tail)
+        used = keep + nbytes
+        room = used - used % chunk + chunk
+        if len(self._buf) < room:
+            self._buf = bytearray(max(room, 2 * len(self._buf)))
+        buf = memoryview(self._buf)
+        buf[:keep] = self.tail
+        pos = keep
+        for v in values:
+            size = len(v)
+            buf[pos : pos + size] = v
+            if digest is not None:
+                digest.update(size.to_bytes(8, "little"))
+                digest.update(buf[pos : pos + size])
+            pos += size
+        base = self.end - keep  # a chunk boundary
+        full = used - used % chunk
         for k in range(0, full, chunk):
-            self.blob.id.write_direct_chunk((base + k,), view[k : k + chunk])
-        self.tail = data[full:]
-        if self.tail:
-            self.blob.id.write_direct_chunk((base + full,), self.tail + bytes(chunk - len(self.tail)))
+            self.blob.id.write_direct_chunk((base + k,), buf[k : k + chunk])
+        self.tail = bytes(buf[full:used])
+        if used > full:
+            buf[used : full + chunk] = bytes(full + chunk - used)
+            self.blob.id.write_direct_chunk((base + full,), buf[full : full + chunk])
 
 
 # --------------------------------------------------------------------------------------------------- reading

@@ -337,10 +337,13 @@ class ShardSetWriter:
         for name, col in cols.items():
             parts = [piece[name] for piece, _ in self._pending]
             values = np.concatenate(parts) if col.kind == dg.FIXED else [v for p in parts for v in p]
-            write_rows(cur.datasets[name], a, col, values)
-            if self.digest_algorithm == dg.BLAKE3:  # ~5 GB/s: inline costs less than a thread hand-off
+            if col.kind == dg.BYTES and self.digest_algorithm == dg.BLAKE3:  # hashed as the blob is assembled
+                cur.datasets[name].write(a, values, cur.digests[name])
+            elif self.digest_algorithm == dg.BLAKE3:  # ~5 GB/s: inline costs less than a thread hand-off
+                write_rows(cur.datasets[name], a, col, values)
                 update_digest(cur.digests[name], col.kind, values)
             else:  # sha256 releases the GIL: a helper thread overlaps the HDF5 write (one thread: blocks in order)
+                write_rows(cur.datasets[name], a, col, values)
                 cur.hashing = (cur.hashing or []) + [
                     self._hasher().submit(update_digest, cur.digests[name], col.kind, values)
                 ]
