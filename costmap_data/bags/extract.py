@@ -33,7 +33,7 @@ from typing import Any
 
 from costmap_data.bags.config import ExtractConfig, ImageCheck
 from costmap_data.bags.detect import RoleChoice, choose_roles, extra_cameras
-from costmap_data.bags.discover import BagSource, discover
+from costmap_data.bags.discover import BagKind, BagSource, discover
 from costmap_data.errors import CostmapDataError
 
 REPORT = "extract_report.json"
@@ -160,18 +160,20 @@ class _Summary:
 
 def _extract_into(source: BagSource, out: Path, config: ExtractConfig, progress: ProgressFn | None) -> RunResult:
     """Read ``source`` and write frames-*.h5, series.h5 and the report into ``out`` (a fresh folder)."""
-    from costmap_data.bags.reader import open_bag
+    from costmap_data.bags.reader import map_file, open_bag
     from costmap_data.bags.series import Collector
     from costmap_data.io import atomic_write_json
     from costmap_data.shards.layout import RAW_SERIES, SERIES
-    from costmap_data.shards.writer import InputRecord, write_file
+    from costmap_data.shards.writer import write_file
 
-    # The inputs' sha256 (recorded in every shard) is computed in a thread while the log is read; frames are
-    # buffered (up to FrameSink.max_buffer_bytes) until it is known, because the frame writer records it.
+    # The inputs' digests (recorded in every shard) are computed in a thread while the log is read; frames are
+    # buffered (up to FrameSink.max_buffer_bytes) until they are known, because the frame writer records them.
+    # A ROS1 bag is memory-mapped once, for its digest and for the reader.
+    maps = {str(p): m for p in source.paths if source.kind is BagKind.ros1 and (m := map_file(p)) is not None}
     hasher = ThreadPoolExecutor(max_workers=1, thread_name_prefix="hash-inputs")
-    hashing = hasher.submit(lambda: [InputRecord.of(p) for p in source.paths])
+    hashing = hasher.submit(_input_records, source.paths, maps)
     hasher.shutdown(wait=False)
-    with open_bag(source, config.typestore) as reader:
+    with open_bag(source, config.typestore, maps) as reader:
         roles = choose_roles(reader.topics, config.topics, label=source.label, include=config.include_topics,
                              exclude=config.exclude_topics)
         sink = _frame_sink(roles["camera"], out, config, hashing)
@@ -216,6 +218,24 @@ def _extract_into(source: BagSource, out: Path, config: ExtractConfig, progress:
                      series={g: int(a["stamp_ns"].size) for g, a in summary.groups.items()}, warnings=warnings)
 
 
+def _input_records(paths: Sequence[Path], maps: dict[str, memoryview]) -> list[Any]:
+    """The :class:`~costmap_data.shards.meta.InputRecord` of each input; a file in ``maps`` is hashed from its
+    mapping (the same BLAKE3 digest of its bytes as ``InputRecord.of``, whose mapping it saves)."""
+    from costmap_data.shards import digest as dg
+    from costmap_data.shards.meta import InputRecord
+
+    out = []
+    for p in paths:
+        view = maps.get(str(p))
+        if view is None or dg.default_algorithm() != dg.BLAKE3:
+            out.append(InputRecord.of(p))
+            continue
+        h = dg.new_hash(dg.BLAKE3)
+        h.update(view)
+        out.append(InputRecord(Path(p).absolute().as_posix(), str(h.hexdigest()), view.nbytes, dg.BLAKE3))
+    return out
+
+
 def _frame_sink(cam: Any, out: Path, config: ExtractConfig, hashing: Future[Any]) -> Any:
     """The camera topic's :class:`~costmap_data.bags.frames.FrameSink`, or ``None`` without a camera."""
     from costmap_data.bags.frames import COMPRESSED, FrameSink
@@ -245,10 +265,10 @@ def _read(reader: Any, run_id: str, sinks: dict[str, Any], collectors: dict[str,
     not add up, goes through rosbags' decoder.
     """
     from costmap_data.bags.frames import COMPRESSED, parse_compressed
-    from costmap_data.bags.series import imu_payload
 
     decode_errors = _decode_errors()
     tally = _Tally()
+    imus = _ImuQueue(reader, collectors, tally, decode_errors)
     wanted = set(collectors) | set(sinks)
     total = sum(reader.topics[t].count for t in wanted)
     done = 0
@@ -276,14 +296,11 @@ def _read(reader: Any, run_id: str, sinks: dict[str, Any], collectors: dict[str,
                 sink.add(view, msg.log_time_ns)
                 continue
         elif not to_sink and msg.msgtype == IMU_TYPE:
-            try:
-                imu = imu_payload(msg.data, is_ros1)
-            except ValueError:
-                pass
-            else:
-                collectors[msg.topic].add_packed(imu[2], imu[0], imu[1], msg.log_time_ns)
-                continue
-        elif not to_sink and (fast := _fast_row(msg.msgtype, collectors[msg.topic].role)) is not None:
+            imus.add(msg)
+            continue
+        elif not to_sink and msg.topic in imus.pending:  # this topic's IMU messages go first (arrival order)
+            imus.flush(msg.topic)
+        if not to_sink and (fast := _fast_row(msg.msgtype, collectors[msg.topic].role)) is not None:
             parsed = _try(fast, msg.data, is_ros1)
             if parsed is not None:
                 collectors[msg.topic].add_row(parsed[3], parsed[0], parsed[1], parsed[2], msg.log_time_ns)
@@ -298,9 +315,67 @@ def _read(reader: Any, run_id: str, sinks: dict[str, Any], collectors: dict[str,
             continue
         if sink is not None:
             sink.add(decoded, msg.log_time_ns)
+    imus.flush()
     if progress is not None:
         progress(run_id, done, max(total, done))
     return tally
+
+
+IMU_BLOCK = 4096
+"""IMU messages of a topic parsed at once (:func:`~costmap_data.bags.series.imu_block`)."""
+
+
+class _ImuQueue:
+    """Imu messages of each series topic, held and parsed in blocks (one numpy pass instead of per-message
+    Python); a block whose messages differ in size or layout goes message by message, as :func:`_read` did:
+    :func:`~costmap_data.bags.series.imu_payload`, else rosbags' decoder, else counted undecodable."""
+
+    def __init__(self, reader: Any, collectors: dict[str, Any], tally: _Tally,
+                 decode_errors: tuple[type[BaseException], ...]) -> None:
+        self.reader, self.collectors, self.tally, self.decode_errors = reader, collectors, tally, decode_errors
+        self.pending: dict[str, tuple[list[Any], list[int]]] = {}
+
+    def add(self, msg: Any) -> None:
+        datas, logs = self.pending.setdefault(msg.topic, ([], []))
+        datas.append(msg.data)
+        logs.append(msg.log_time_ns)
+        if len(datas) >= IMU_BLOCK:
+            self.flush(msg.topic)
+
+    def flush(self, topic: str | None = None) -> None:
+        """Parse the held messages of ``topic`` (of every topic when None) into their collectors."""
+        import numpy as np
+
+        from costmap_data.bags.series import imu_block
+
+        for name in [topic] if topic is not None else list(self.pending):
+            datas, logs = self.pending.pop(name, ([], []))
+            if not datas:
+                continue
+            try:
+                header_ns, frame_id, payload = imu_block(datas, self.reader.is_ros1)
+            except ValueError:
+                self._one_by_one(name, datas, logs)
+                continue
+            self.collectors[name].add_packed_block(header_ns, frame_id, payload, np.asarray(logs, np.int64))
+
+    def _one_by_one(self, topic: str, datas: list[Any], logs: list[int]) -> None:
+        from costmap_data.bags.series import imu_payload
+
+        col = self.collectors[topic]
+        for data, log_ns in zip(datas, logs, strict=True):
+            try:
+                imu = imu_payload(data, self.reader.is_ros1)
+            except ValueError:
+                pass
+            else:
+                col.add_packed(imu[2], imu[0], imu[1], log_ns)
+                continue
+            try:
+                col.add(self.reader.deserialize(data, IMU_TYPE), log_ns)
+            except self.decode_errors as err:
+                self.tally.undecodable[topic] += 1
+                self.tally.first_error.setdefault(topic, f"{type(err).__name__}: {err}")
 
 
 def _count_unused(reader: Any, sinks: dict[str, Any], collectors: dict[str, Any], tally: _Tally) -> None:

@@ -10,7 +10,7 @@ from __future__ import annotations
 import struct
 from collections.abc import Callable, Collection, Iterator
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, NamedTuple
 
 from costmap_data.bags.discover import BagKind, BagSource
 from costmap_data.bags.ros1chunks import Damage
@@ -30,9 +30,9 @@ class TopicMeta:
     count: int
 
 
-@dataclass(frozen=True)
-class RawMessage:
-    """One serialised message: ``log_time_ns`` is the recorder's receive time (int ns since the epoch)."""
+class RawMessage(NamedTuple):
+    """One serialised message: ``log_time_ns`` is the recorder's receive time (int ns since the epoch). A named
+    tuple: one is made per message read, and a frozen dataclass costs twice as much to make."""
 
     topic: str
     msgtype: str

@@ -21,7 +21,7 @@ import heapq
 import shutil
 import tempfile
 from collections import Counter
-from collections.abc import Collection, Iterator
+from collections.abc import Collection, Iterator, Mapping
 from contextlib import ExitStack, contextmanager
 from pathlib import Path
 from typing import Any, BinaryIO
@@ -97,8 +97,12 @@ def _not_ros(source: BagSource) -> BagReadError:
 
 
 @contextmanager
-def open_bag(source: BagSource, typestore: str = "auto") -> Iterator[BagReader]:
-    """Open ``source`` for reading; raise :class:`BagReadError` when it cannot be read."""
+def open_bag(source: BagSource, typestore: str = "auto",
+             maps: Mapping[str, memoryview] | None = None) -> Iterator[BagReader]:
+    """Open ``source`` for reading; raise :class:`BagReadError` when it cannot be read.
+
+    ``maps`` (path -> :func:`map_file`) lends the reader files the caller has already memory-mapped (a ROS1 bag
+    maps its file itself otherwise)."""
     if source.kind is BagKind.not_ros:
         raise _not_ros(source)
     with ExitStack() as stack:
@@ -106,7 +110,7 @@ def open_bag(source: BagSource, typestore: str = "auto") -> Iterator[BagReader]:
             if source.kind is BagKind.mcap_ros1:
                 reader = _open_mcap_ros1(source, typestore, stack)
             else:
-                reader = _open_rosbags(source, typestore, stack)
+                reader = _open_rosbags(source, typestore, stack, maps or {})
         except BagError:
             raise
         except Exception as err:  # noqa: BLE001 - a library failure on damaged input (AssertionError too)
@@ -133,7 +137,7 @@ def _storage_paths(source: BagSource, stack: ExitStack) -> list[Path]:
     return out
 
 
-def _open_rosbags(source: BagSource, typestore: str, stack: ExitStack) -> BagReader:
+def _open_rosbags(source: BagSource, typestore: str, stack: ExitStack, maps: Mapping[str, memoryview]) -> BagReader:
     from rosbags.highlevel import AnyReader
 
     is_ros1 = source.kind is BagKind.ros1
@@ -165,10 +169,10 @@ def _open_rosbags(source: BagSource, typestore: str, stack: ExitStack) -> BagRea
         if not conns:
             return
         if is_ros1:
-            yield from _ros1_messages(conns, damage)
+            yield from _ros1_messages(conns, damage, maps)
             return
         stream = reader.messages(connections=conns)
-        last, at_last = -1, Counter[str]()
+        last, at_last = -1, list[str]()  # the last log time yielded and the topics of its messages
         try:
             for conn, stamp, data in stream:
                 if bare and data[:4] == ZSTD_MAGIC:
@@ -176,13 +180,14 @@ def _open_rosbags(source: BagSource, typestore: str, stack: ExitStack) -> BagRea
 
                     data = zstd.decompress(data)
                 if stamp != last:
-                    last, at_last = int(stamp), Counter()
-                at_last[conn.topic] += 1
-                yield RawMessage(conn.topic, conn.msgtype, int(stamp), data)
+                    last, at_last = int(stamp), [conn.topic]
+                else:
+                    at_last.append(conn.topic)
+                yield RawMessage(conn.topic, conn.msgtype, last, data)
         except Exception as err:  # noqa: BLE001 - a damaged rosbag2 file: go on with a salvaging reader
             from costmap_data.bags.salvage import continue_salvaged
 
-            yield from continue_salvaged(source, default, err, wanted, (last, at_last), warnings, damage)
+            yield from continue_salvaged(source, default, err, wanted, (last, Counter(at_last)), warnings, damage)
 
     own = reader.typestore
 
@@ -198,14 +203,26 @@ def _open_rosbags(source: BagSource, typestore: str, stack: ExitStack) -> BagRea
     return BagReader(source, dict(sorted(topics.items())), is_ros1, iterate, decode, warnings, damage)
 
 
-def _ros1_messages(conns: list[Any], damage: list[Damage]) -> Iterator[RawMessage]:
+def _ros1_messages(conns: list[Any], damage: list[Damage], maps: Mapping[str, memoryview]) -> Iterator[RawMessage]:
     """Messages of ``conns`` (rosbags ROS1 connections, of one or more files) in log-time order, read chunk by
     chunk (:func:`~costmap_data.bags.ros1chunks.iterate_ros1`; its damage recorded in ``damage``)."""
     owners = {id(c.owner): c.owner for c in conns}
-    its = [iterate_ros1(o, [c for c in conns if c.owner is o], damage, _mapped(o)) for o in owners.values()]
+    its = [iterate_ros1(o, [c for c in conns if c.owner is o], damage, maps.get(str(o.path)) or _mapped(o))
+           for o in owners.values()]
     stream: Iterator[tuple[Any, int, Any]] = its[0] if len(its) == 1 else heapq.merge(*its, key=lambda x: x[1])
     for conn, stamp, data in stream:
         yield RawMessage(conn.topic, conn.msgtype, stamp, data)
+
+
+def map_file(path: Path) -> memoryview | None:
+    """A file's bytes, memory-mapped read-only (``None`` when it cannot be: empty, not a regular file)."""
+    import mmap
+
+    try:
+        with open(path, "rb") as fh:
+            return memoryview(mmap.mmap(fh.fileno(), 0, access=mmap.ACCESS_READ))
+    except (OSError, ValueError):
+        return None
 
 
 def _mapped(owner: Any) -> memoryview | None:

@@ -128,21 +128,33 @@ _HEAD = 46
 """Bytes of such a header, its length field and the data length field."""
 
 
-def _fast_record(chunk: memoryview, offset: int) -> tuple[int, int, memoryview] | None:
+def _fast_record(chunk: memoryview, offset: int, hint: list[Any]) -> tuple[int, int, memoryview] | None:
     """(conn id, time ns, data) of the message data record at ``offset`` (connection records before it
-    skipped), or ``None`` for anything but a plain layout."""
+    skipped), or ``None`` for anything but a plain layout. ``hint`` holds the layout that matched last (a bag's
+    records share one): it is tried first."""
     end = len(chunk)
     if offset + _HEAD > end:
         return _general_record(chunk, offset)
-    for layout, consts, values, picks in _LAYOUTS.get(chunk[offset + 8:offset + 10].tobytes(), ()):
+    if hint:
+        layout, consts, values, picks = hint[0]
         v = layout.unpack_from(chunk, offset)
-        if consts(v) == values:
-            conn, sec, nsec, size = picks(v)
-            start = offset + _HEAD
-            if start + size > end:
-                return None
-            return conn, sec * 1_000_000_000 + nsec, chunk[start:start + size]
-    return _general_record(chunk, offset)
+        if consts(v) != values:
+            v = None
+    else:
+        v = None
+    if v is None:
+        for layout, consts, values, picks in _LAYOUTS.get(chunk[offset + 8:offset + 10].tobytes(), ()):
+            v = layout.unpack_from(chunk, offset)
+            if consts(v) == values:
+                hint[:] = [(layout, consts, values, picks)]
+                break
+        else:
+            return _general_record(chunk, offset)
+    conn, sec, nsec, size = picks(v)
+    start = offset + _HEAD
+    if start + size > end:
+        return None
+    return conn, sec * 1_000_000_000 + nsec, chunk[start:start + size]
 
 
 def _general_record(chunk: memoryview, offset: int) -> tuple[int, int, memoryview] | None:
@@ -172,10 +184,10 @@ def _general_record(chunk: memoryview, offset: int) -> tuple[int, int, memoryvie
     return _U32.unpack(conn)[0], sec * 1_000_000_000 + nsec, chunk[pos:pos + size]
 
 
-def _record(chunk: memoryview, entry: Any, conn: Any, connmap: dict[int, Any]) -> memoryview:
+def _record(chunk: memoryview, entry: Any, conn: Any, connmap: dict[int, Any], hint: list[Any]) -> memoryview:
     """The bytes of ``entry``'s message record: :func:`_fast_record` when it accepts the record and it matches
     the index, else :func:`_slow_record` (which raises what rosbags raises, or agrees)."""
-    fast = _fast_record(chunk, entry.offset)
+    fast = _fast_record(chunk, entry.offset, hint)
     if fast is not None and connmap.get(fast[0]) is conn and fast[1] == entry.time:
         return fast[2]
     return memoryview(_slow_record(chunk, entry, conn, connmap))
@@ -231,6 +243,7 @@ def iterate_ros1(reader: Any, connections: Collection[Any], damage: list[Damage]
     bad: dict[int, Damage] = {}
     dead: set[int] = set()  # chunks that do not decompress
     cache: tuple[int, memoryview | None, bool] = (-1, None, False)
+    hint: list[Any] = []  # the record layout that matched last
 
     def lose(entry: Any, conn: Any, err: BaseException | None) -> None:
         pos = entry.chunk_pos
@@ -261,7 +274,7 @@ def iterate_ros1(reader: Any, connections: Collection[Any], damage: list[Damage]
                     raise
             chunk = cache[1]
             assert chunk is not None
-            data = _record(chunk, entry, conn, connmap)
+            data = _record(chunk, entry, conn, connmap, hint)
         except Exception as err:  # noqa: BLE001 - any failure of one chunk or record is that chunk's damage
             lose(entry, conn, err)
             continue

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import struct
 from collections import Counter
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -151,6 +151,27 @@ def imu_payload(raw: bytes | memoryview, is_ros1: bool) -> tuple[int, str, bytes
     if len(buf) - pos != 8 * _IMU_DOUBLES:
         raise ValueError("size does not match sensor_msgs/Imu")
     return sec * 1_000_000_000 + nsec, frame_id.decode("utf-8"), buf[pos:].tobytes()
+
+
+def imu_block(raws: Sequence[bytes | memoryview], is_ros1: bool) -> tuple[np.ndarray, str, np.ndarray]:
+    """:func:`imu_payload` of many messages at once: (header stamps ns, int64; the frame_id; the payloads, one
+    uint8 row of 37 float64 each), when every message has the first one's size, frame_id and layout (a recorder
+    writes them so); raises ValueError otherwise (the caller then takes them one by one)."""
+    _, frame_id, _ = imu_payload(raws[0], is_ros1)
+    size = len(raws[0])
+    if any(len(r) != size for r in raws):
+        raise ValueError("messages of different sizes")
+    rows = np.frombuffer(b"".join(raws), np.uint8).reshape(len(raws), size)
+    n = int.from_bytes(rows[0, 12:16].tobytes(), "little")
+    pos = 16 + n if is_ros1 else 4 + ((12 + n + 7) & ~7)
+    same = rows[:, 12:16 + n] == rows[0, 12:16 + n]  # frame_id length and text
+    if not is_ros1:
+        same = np.concatenate([same, rows[:, 0:2] == np.array([0, 1], np.uint8)], axis=1)  # little-endian CDR
+    if not same.all():
+        raise ValueError("messages of different layouts")
+    sec = rows[:, 4:8].copy().view("<u4" if is_ros1 else "<i4").astype(np.int64)
+    nsec = rows[:, 8:12].copy().view("<u4").astype(np.int64)
+    return (sec * 1_000_000_000 + nsec).reshape(-1), frame_id, rows[:, pos:]
 
 
 def parse_imu(raw: bytes | memoryview, is_ros1: bool) -> tuple[int, str, dict[str, Any]]:
@@ -298,10 +319,31 @@ class Collector:
         self.packed.append(payload)
         self.stamps.append(stamp)
 
+    def add_packed_block(self, header_ns: np.ndarray, frame_id: str, payload: np.ndarray, log_ns: np.ndarray) -> None:
+        """:meth:`add_packed` of many IMU messages at once (:func:`imu_block`): the same stamps, drops and rows."""
+        if not header_ns.size:
+            return
+        chooser = self.chooser
+        if not chooser.decided:  # the first message decides between header and log time
+            chooser.choose(int(header_ns[0]), int(log_ns[0]))
+        if chooser.use_log:
+            keep, stamps = None, log_ns
+        else:
+            keep = header_ns != 0
+            stamps = header_ns[keep]
+            if stamps.size < header_ns.size:
+                self.dropped["zero_header_stamp"] += int(header_ns.size - stamps.size)
+        if not stamps.size:
+            return
+        if not self.stamps:
+            self.frame_id = frame_id
+        self.packed.append((payload if keep is None else payload[keep]).tobytes())
+        self.stamps.extend(stamps.tolist())
+
     def _unpack(self) -> None:
         if not self.packed:
             return
-        v = np.frombuffer(b"".join(self.packed), "<f8").reshape(len(self.packed), _IMU_DOUBLES)
+        v = np.frombuffer(b"".join(self.packed), "<f8").reshape(-1, _IMU_DOUBLES)
         self.packed = []
         for row in v:
             self.columns.append({name: row[sl] for name, sl in IMU_SLICES.items()})
@@ -329,7 +371,7 @@ class Collector:
     def finish(self) -> tuple[dict[str, np.ndarray], dict[str, Any], StampOrder]:
         """Arrays (``stamp_ns`` first) in stamp order without duplicates, group attrs, and the stamp order."""
         if self.packed and not self.columns.n:  # only fast-path rows: build the columns in one go
-            v = np.frombuffer(b"".join(self.packed), "<f8").reshape(len(self.packed), _IMU_DOUBLES)
+            v = np.frombuffer(b"".join(self.packed), "<f8").reshape(-1, _IMU_DOUBLES)
             self.packed = []
             self.columns.n = v.shape[0]
             self.columns.fixed = {name: v[:, sl] for name, sl in IMU_SLICES.items()}

@@ -22,7 +22,7 @@ def _read(path: Path, fast: bool, monkeypatch: pytest.MonkeyPatch) -> tuple[list
 
     with monkeypatch.context() as m:
         if not fast:
-            m.setattr(ros1chunks, "_fast_record", lambda chunk, offset: None)
+            m.setattr(ros1chunks, "_fast_record", lambda chunk, offset, hint: None)
         damage: list[ros1chunks.Damage] = []
         with Reader(path) as reader, open(path, "rb") as fh:
             mapped = memoryview(mmap.mmap(fh.fileno(), 0, access=mmap.ACCESS_READ)) if fast else None
