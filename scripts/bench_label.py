@@ -5,10 +5,12 @@ Floor: the bare OpenCV calls that any labeller of these targets must make per fr
 (top-down 160x128 from the survey raster) and one ``cv2.warpPerspective`` (image-plane 160x128 through the
 frame's flat-ground homography, the paper's method without lens distortion) of the 1-channel raster, at the
 benchmark's own poses. Also shown: the same with ``cv2.remap`` for the image plane (what exact distortion needs).
-Measured: (a) the target builder (both targets, known masks, homographies), (b) the score + loss masks of both
-targets, (c) the whole ``label_run`` as the stage calls it (rig and survey loaded once by the stage; targets,
-masks, JPEG bytes passed through from the raw shards, HDF5 labelled shards written and hashed), all frames/s and
-as ratios to the floor. Every rate is CPU time of this process (``time.process_time``, all its threads), so a
+Measured: (a) the target builder as the stage calls it (both targets, known masks, homographies, 64 poses a
+call), (b) what the stage stores of them (float16 targets, bit-packed score and known masks), (c) the whole
+``label_run`` as the stage calls it (rig and survey loaded once by the stage; targets, masks, HDF5 labelled shards
+written and hashed; the images referenced in the raw shards, the default, and copied, ``--images copy``), and
+(d) what moved to the reader (the loss masks, dilated per frame read), all frames/s and as ratios to the floor.
+Every rate is CPU time of this process (``time.process_time``, all its threads), so a
 shared machine slows the floor and the measured steps alike. Prints a Markdown table for BENCHMARKS.md.
 
     .venv/bin/python scripts/bench_label.py [--frames 400] [--repeat 3]
@@ -37,9 +39,10 @@ def main() -> None:
 
     from costmap_data.geometry.camera import save_camera_info_yaml
     from costmap_data.geometry.rig import default_rig, save_extrinsics
-    from costmap_data.label.config import LabelConfig
+    from costmap_data.label.chunks import target_columns
+    from costmap_data.label.config import ImageStorage, LabelConfig
     from costmap_data.label.label import LabelInputs, RunPlan, label_run
-    from costmap_data.label.masks import loss_mask, score_mask
+    from costmap_data.label.masks import loss_mask, score_mask, track_mask
     from costmap_data.label.targets import TargetBuilder, raster_affine
     from costmap_data.track import builtin_track, load_survey
     from tests.label.fixtures import write_run  # the test fixture writer: raw frames + synced poses
@@ -92,25 +95,40 @@ def main() -> None:
             cv2.remap(raster, mapx, mapy, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=1.0)
 
     built = [builder.build(p) for p in poses]
+    stack = np.stack(poses)
 
-    def targets_run() -> None:
-        for p in poses:
-            builder.build(p)
+    def targets_run() -> None:  # as label_chunk calls them: batches of 64 poses
+        for a in range(0, len(stack), 64):
+            builder.topdown_batch(stack[a:a + 64])
+            builder.imageplane_batch(stack[a:a + 64])
+            builder.homographies_batch(stack[a:a + 64])
 
-    def masks_run() -> None:
+    td = np.stack([b.topdown for b in built])
+    td_known = np.stack([b.topdown_known for b in built])
+    ip = np.stack([b.imageplane for b in built])
+    ip_known = np.stack([b.imageplane_known for b in built])
+
+    def masks_run() -> None:  # what label stores: float16 targets, bit-packed score and known masks
+        for a in range(0, len(stack), 64):
+            target_columns("topdown", td[a:a + 64], track_mask(td[a:a + 64], td_known[a:a + 64]), td_known[a:a + 64])
+            target_columns("imageplane", ip[a:a + 64], track_mask(ip[a:a + 64], ip_known[a:a + 64]),
+                           ip_known[a:a + 64])
+
+    def loss_run() -> None:  # what the reader adds per frame read: the loss masks dilated from the score masks
         for b in built:
             for tgt, known in ((b.topdown, b.topdown_known), (b.imageplane, b.imageplane_known)):
                 loss_mask(score_mask(tgt, known), cfg.loss_band_px)
 
     # best of --repeat, the steps interleaved so that a burst of load on the shared machine hits them alike
-    steps = {"floor": floor_run, "floor_remap": floor_remap_run, "targets": targets_run, "masks": masks_run}
+    steps = {"floor": floor_run, "floor_remap": floor_remap_run, "targets": targets_run, "masks": masks_run,
+             "loss": loss_run}
     fps = dict.fromkeys(steps, 0.0)
     for _ in range(args.repeat):
         for name, fn in steps.items():
             t0 = time.process_time()
             fn()
             fps[name] = max(fps[name], len(poses) / (time.process_time() - t0))
-    floor, floor_remap, targets, masks_only = fps["floor"], fps["floor_remap"], fps["targets"], fps["masks"]
+    floor = fps["floor"]
 
     with tempfile.TemporaryDirectory() as tmp:
         root = Path(tmp)
@@ -121,25 +139,31 @@ def main() -> None:
         write_run(data, "bench", poses, rig.camera, jpeg_kb=150)
         plan = RunPlan("bench", data / "synced" / "bench" / "poses.h5", data / "raw" / "bench", len(poses),
                        len(poses), None)
-        whole = 0.0
+        whole = {ImageStorage.reference: 0.0, ImageStorage.copy: 0.0}
+        size = {}
         for r in range(max(1, args.repeat - 1)):
-            out = root / f"out{r}"
-            t0 = time.process_time()
-            label_run(plan, LabelInputs(data, None, cam_yaml, ext_yaml), cfg, out, rig=rig, survey=survey)
-            whole = max(whole, len(poses) / (time.process_time() - t0))
-        size = sum(p.stat().st_size for p in out.glob("*.h5"))
+            for mode in whole:
+                out = root / f"out{r}{mode.value}"
+                t0 = time.process_time()
+                label_run(plan, LabelInputs(data, None, cam_yaml, ext_yaml), cfg.model_copy(update={"images": mode}),
+                          out, rig=rig, survey=survey)
+                whole[mode] = max(whole[mode], len(poses) / (time.process_time() - t0))
+                size[mode] = sum(p.stat().st_size for p in out.glob("*.h5"))
 
     print(f"machine: {platform.processor() or platform.machine()}, {platform.python_version()}, "
           f"OpenCV {cv2.__version__}, 1 OpenCV thread, {len(poses)} frames on the built-in track, best of "
           f"{args.repeat} (label_run: {max(1, args.repeat - 1)})")
     print("| step | frames/s | ratio to the bare warps |\n|---|---|---|")
     for name, rate in (("bare cv2.warpAffine + cv2.warpPerspective (floor)", floor),
-                       ("bare cv2.warpAffine + cv2.remap", floor_remap), ("targets (TargetBuilder.build)", targets),
-                       ("score + loss masks (both targets)", masks_only),
-                       ("whole label_run (incl. HDF5, JPEG)", whole)):
+                       ("bare cv2.warpAffine + cv2.remap", fps["floor_remap"]),
+                       ("targets (topdown/imageplane/homographies_batch, 64 poses a call)", fps["targets"]),
+                       ("stored masks: float16 targets, bit-packed score + known masks", fps["masks"]),
+                       ("whole label_run, images referenced (default)", whole[ImageStorage.reference]),
+                       ("whole label_run, `--images copy`", whole[ImageStorage.copy]),
+                       ("reader side: loss masks dilated from the score masks, per frame read", fps["loss"])):
         print(f"| {name} | {rate:,.0f} | {rate / floor:.2f} |")
-    print(f"labelled shard bytes per frame: {size / len(poses) / 1024:.1f} KiB")
-
+    for mode, nbytes in size.items():
+        print(f"labelled shard bytes per frame, images {mode.value}: {nbytes / len(poses) / 1024:.1f} KiB")
 
 if __name__ == "__main__":
     main()

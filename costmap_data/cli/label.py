@@ -43,6 +43,9 @@ def label_command(
                                             help="Fraction of runs (or days) that choose the checkpoint."),
     workers: int | None = cfg_option(M, "workers", "0", "--workers", help="Parallel processes across runs "
                                      "(0: cores)."),
+    images: str | None = cfg_option(M, "images", "reference", "--images",
+                                    help="reference: read each frame's image from DATA/raw (nothing copied; keep "
+                                    "raw/ beside labeled/); copy: store the image bytes in the labelled shards too."),
     config: Path | None = typer.Option(None, help="YAML/TOML file with label settings."),
     allow_missing: bool = typer.Option(False, "--allow-missing",
                                        help="Label the synced runs even if some extracted runs have no complete "
@@ -67,7 +70,7 @@ def label_command(
         sizes = {"input_size": (w, h), "output_size": (w // 4, h // 4)}
     cfg = build_config(LabelConfig, config, **sizes,
                        td_resolution=td_resolution, split_by=split_by, test_fraction=test_fraction,
-                       val_fraction=val_fraction,
+                       val_fraction=val_fraction, images=images,
                        workers=workers)
     for path, what in ((camera, "--camera"), (extrinsics, "--extrinsics")):
         if not path.is_file():

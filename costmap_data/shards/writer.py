@@ -336,18 +336,26 @@ class ShardSetWriter:
         a, b = cur.written, cur.written + n
         for name, col in cols.items():
             parts = [piece[name] for piece, _ in self._pending]
-            values = np.concatenate(parts) if col.kind == dg.FIXED else [v for p in parts for v in p]
-            if col.kind == dg.BYTES and self.digest_algorithm == dg.BLAKE3:  # hashed as the blob is assembled
-                cur.datasets[name].write(a, values, cur.digests[name])
-            elif self.digest_algorithm == dg.BLAKE3:  # ~5 GB/s: inline costs less than a thread hand-off
-                write_rows(cur.datasets[name], a, col, values)
-                update_digest(cur.digests[name], col.kind, values)
-            else:  # sha256 releases the GIL: a helper thread overlaps the HDF5 write (one thread: blocks in order)
-                write_rows(cur.datasets[name], a, col, values)
-                cur.hashing = (cur.hashing or []) + [
-                    self._hasher().submit(update_digest, cur.digests[name], col.kind, values)
-                ]
-            cur.nbytes[name] += payload_bytes(col.kind, values)
+            ds = cur.datasets[name]
+            if col.kind == dg.FIXED:  # piece by piece at its rows: no concatenated copy (same bytes, same digest)
+                if ds.shape[0] < b:
+                    ds.resize(b, axis=0)
+            else:
+                parts = [[v for p in parts for v in p]]
+            at = a
+            for values in parts:
+                if col.kind == dg.BYTES and self.digest_algorithm == dg.BLAKE3:  # hashed as the blob is assembled
+                    ds.write(at, values, cur.digests[name])
+                elif self.digest_algorithm == dg.BLAKE3:  # ~5 GB/s: inline costs less than a thread hand-off
+                    write_rows(ds, at, col, values)
+                    update_digest(cur.digests[name], col.kind, values)
+                else:  # sha256 releases the GIL: a helper thread overlaps the HDF5 write (one thread: in order)
+                    write_rows(ds, at, col, values)
+                    cur.hashing = (cur.hashing or []) + [
+                        self._hasher().submit(update_digest, cur.digests[name], col.kind, values)
+                    ]
+                at += len(values)
+                cur.nbytes[name] += payload_bytes(col.kind, values)
         cur.written = b
         self._pending, self._pending_bytes = [], 0
 

@@ -147,3 +147,11 @@ def test_cli_label_and_show(world, tmp_path: Path) -> None:
     res = runner.invoke(app, ["label", str(data), "--camera", str(cam_yaml), "--extrinsics", str(ext_yaml),
                               "--input-size", "640by512"])
     assert res.exit_code == 2 and "WIDTHxHEIGHT" in res.output
+    res = runner.invoke(app, ["label", str(data), "--camera", str(cam_yaml), "--extrinsics", str(ext_yaml),
+                              "--input-size", "160x128", "--workers", "1", "--images", "copy"])
+    assert res.exit_code == 0 and "15 frames in 3 run(s)" in res.output  # a changed config relabels
+    with open_shard(list_shards(data / "labeled" / "run-1", layout.SHARD)[0]) as shard:
+        assert shard.config["images"] == "copy" and shard.read("image", 0)[:2] == b"\xff\xd8"
+    res = runner.invoke(app, ["label", str(data), "--camera", str(cam_yaml), "--extrinsics", str(ext_yaml),
+                              "--images", "link"])
+    assert res.exit_code == 2 and "images" in res.output and "reference" in res.output
