@@ -94,11 +94,11 @@ def frame_problems(path: Path, doc: dict[str, Any]) -> list[str]:
 
 
 def kind_problems(path: Path, schema: str, doc: dict[str, Any], h5: Any) -> list[str]:
-    """Checks beyond JSON Schema: target grids against ``output_size``/``td_size`` ([width, height]), raw frames
-    sorted by ``stamp_ns``."""
+    """Checks beyond JSON Schema: target grids against ``output_size``/``td_size`` ([width, height]), the raw
+    frames a labelled shard's images are read from, raw frames sorted by ``stamp_ns``."""
     out = []
+    attrs = doc["attrs"]
     if schema == LABELED:
-        attrs = doc["attrs"]
         # image-plane targets have the network's output_size; top-down ones td_size when recorded, else the same
         for prefix, key in (
             ("imageplane", "output_size"),
@@ -117,6 +117,8 @@ def kind_problems(path: Path, schema: str, doc: dict[str, Any], h5: Any) -> list
                                          or d["attrs"].get("width") != want[1]):
                     out.append(f"{path}: {name}: bit-packed mask {d['shape'][1:]} (rows, bytes) with width "
                                f"{d['attrs'].get('width')} does not fit {key} {size} (rows, ceil(cols / 8) bytes)")
+    if schema == LABELED and "image" not in doc["datasets"] and "raw_frames" in attrs:
+        out += _raw_reference_problems(path, attrs, h5)
     if schema == RAW_FRAMES and "stamp_ns" in doc["datasets"]:
         try:
             stamps = h5["stamp_ns"][...]
@@ -125,6 +127,31 @@ def kind_problems(path: Path, schema: str, doc: dict[str, Any], h5: Any) -> list
         if stamps.size > 1 and np.any(np.diff(stamps.astype(np.int64)) < 0):
             out.append(f"{path}: stamp_ns: not sorted (raw frames must be sorted by stamp_ns)")
     return out
+
+
+def _raw_reference_problems(path: Path, attrs: dict[str, Any], h5: Any) -> list[str]:
+    """A labelled shard that references its images (schema 2, ``images: reference``): the raw shard set it names
+    exists beside it, is the one it was labelled from (``raw_set_id``) and holds every ``frame_index``."""
+    from costmap_data.shards.reader import list_shards
+
+    raw_dir = (path.parent / str(attrs["raw_frames"])).resolve()
+    fix = "keep DATA/raw beside DATA/labeled, or re-run costmap-data label (after a new extract)"
+    raw = list_shards(raw_dir, FRAMES)
+    if not raw:
+        return [f"{path}: raw_frames: no raw frames in {raw_dir} (its images are read there); {fix}"]
+    set_ids, frames = set(), 0
+    for p in raw:
+        with open_shard(p, RAW_FRAMES) as shard:
+            set_ids.add(str(shard.attrs.get("set_id", "")))
+            frames += shard.frames
+    want = str(attrs.get("raw_set_id", ""))
+    if set_ids != {want}:
+        return [f"{path}: raw_set_id: {raw_dir} holds raw set {', '.join(sorted(set_ids))}, not {want}; {fix}"]
+    index = h5["frame_index"][...] if "frame_index" in h5 else np.zeros(0, np.int64)
+    if index.size and (int(index.min()) < 0 or int(index.max()) >= frames):
+        return [f"{path}: frame_index: {int(index.min())}..{int(index.max())} outside the {frames} raw frames of "
+                f"{raw_dir}; {fix}"]
+    return []
 
 
 def _walk(group: Any, prefix: str = "") -> Iterable[tuple[str, Any]]:

@@ -97,20 +97,26 @@ def test_referenced_images_of_another_extract_are_refused(tiny_labelled: Path, t
 
     import h5py
 
+    from costmap_data.shards.validate import validate_shard
+
     ref = split_frames(read_manifest(tiny_labelled), "train")[0]
     data = tmp_path / "DATA"
     shutil.copytree(tiny_labelled, data)
     path = data / ref.path.relative_to(tiny_labelled)
     raw = sorted((data / "raw" / ref.run).glob("frames-*.h5"))[0]
+    assert validate_shard(path) == []
     with h5py.File(raw, "r+") as h5:
         h5.attrs["set_id"] = "0" * 32  # as if the run was extracted again
     with open_labeled(path) as shard:
         with pytest.raises(InputError, match="not the raw set .* it was labelled from") as err:
             shard.image_bytes(0)
         assert "--images copy" in str(err.value.hint) and shard.target_row("topdown", 0).shape == (128, 160)
+    (problem,) = [p for p in validate_shard(path) if "raw_set_id" in p]
+    assert problem.startswith(f"{path}: raw_set_id: ") and f"not {'0' * 32}" not in problem and "0" * 32 in problem
     shutil.rmtree(data / "raw")
     with open_labeled(path) as shard, pytest.raises(InputError, match="no raw frames"):
         shard.require("topdown")
+    assert any("raw_frames: no raw frames in" in p for p in validate_shard(path))
 
 
 def test_images_copy_gives_the_same_frames(tiny_labelled: Path, tmp_path: Path) -> None:
