@@ -10,7 +10,7 @@
 
 Frames are synthetic 1280x1024 JPEGs (the Flea3's size, ~q90, textured so they compress like camera frames)
 written with the project's shard writer. Usage: ``.venv/bin/python scripts/bench_train.py [--frames 60]
-[--steps 30] [--workers 1] [--threads 1] [--preset demo]``.
+[--steps 30] [--workers 1] [--threads 1] [--preset demo] [--images reference|copy]``.
 """
 
 from __future__ import annotations
@@ -34,35 +34,51 @@ from costmap_data.train.loop import ProgressEvent, StepBatchSampler, masked_l1, 
 from costmap_data.train.models import Preset, Target, build_model, net_config
 
 
-def make_data(root: Path, frames: int, size: tuple[int, int] = (1280, 1024)) -> Path:
-    """A DATA folder with one train run and one small test run of textured JPEGs and band targets."""
+def make_data(root: Path, frames: int, size: tuple[int, int] = (1280, 1024), copy: bool = False) -> Path:
+    """A DATA folder with one train run and small val and test runs of textured JPEGs and band targets, laid out as
+    the label stage writes it: the JPEGs in raw-frames shards, the labelled shards referencing them by
+    ``frame_index`` (or holding a copy, ``copy``)."""
+    from costmap_data.label.chunks import mask_attrs, target_columns
+    from costmap_data.shards.layout import FRAMES, RAW_FRAMES
+    from costmap_data.shards.reader import open_shard
+
     rng = np.random.default_rng(0)
     w, h = size
     base = cv2.resize(rng.integers(0, 255, (h // 16, w // 16, 3), dtype=np.uint8), (w, h),
                       interpolation=cv2.INTER_CUBIC)
-    runs = {"train_run": ("train", frames), "test_run": ("test", 10)}
+    runs = {"train_run": ("train", frames), "val_run": ("val", 10), "test_run": ("test", 10)}
     entries = {}
     for run, (split, n) in runs.items():
-        with ShardSetWriter(root / "labeled" / run, SHARD, LABELED, config={"bench": True}, inputs=[],
-                            attrs={"run": run, "input_size": [640, 512], "output_size": [160, 128]}) as wr:
-            for i in range(n):
-                pos = rng.uniform(0.2, 0.8)
-                img = base.astype(np.int16) + rng.integers(-6, 7, (h, w, 3), dtype=np.int16)
-                img[:, int(pos * w) - 60 : int(pos * w) + 60] += 80
-                ok, jpg = cv2.imencode(".jpg", np.clip(img, 0, 255).astype(np.uint8), [cv2.IMWRITE_JPEG_QUALITY, 90])
-                dist = np.abs(np.arange(160)[None, :] - pos * 160) * np.ones((128, 1))
-                tgt = np.clip(dist / 20, 0, 1)
-                frame = {"image": jpg.tobytes(), "frame_index": np.int64(i)}
-                for t in ("topdown", "imageplane"):
-                    frame[t] = tgt.astype(np.float16)
-                    frame[f"{t}_loss_mask"] = (dist <= 30).astype(np.uint8)
-                    frame[f"{t}_score_mask"] = (tgt < 1).astype(np.uint8)
-                wr.append(frame)
+        jpegs, targets = [], []
+        for _ in range(n):
+            pos = rng.uniform(0.2, 0.8)
+            img = base.astype(np.int16) + rng.integers(-6, 7, (h, w, 3), dtype=np.int16)
+            img[:, int(pos * w) - 60 : int(pos * w) + 60] += 80
+            ok, jpg = cv2.imencode(".jpg", np.clip(img, 0, 255).astype(np.uint8), [cv2.IMWRITE_JPEG_QUALITY, 90])
+            jpegs.append(jpg.tobytes())
+            dist = np.abs(np.arange(160)[None, :] - pos * 160) * np.ones((128, 1))
+            targets.append(np.clip(dist / 20, 0, 1))
+        with ShardSetWriter(root / "raw" / run, FRAMES, RAW_FRAMES, config={"bench": True}, inputs=[]) as wr:
+            wr.append_batch({"stamp_ns": np.arange(n, dtype=np.int64), "image": jpegs})
+            (raw,) = wr.close()
+        with open_shard(raw) as shard:
+            set_id = str(shard.attrs["set_id"])
+        tgt = np.stack(targets)
+        known = np.ones(tgt.shape, np.uint8)
+        columns = {"frame_index": np.arange(n, dtype=np.int64),
+                   **({"image": jpegs} if copy else {}),
+                   **target_columns("topdown", tgt, tgt < 1, known),
+                   **target_columns("imageplane", tgt, tgt < 1, known)}
+        with ShardSetWriter(root / "labeled" / run, SHARD, LABELED, config={"bench": True, "loss_band_px": 10},
+                            inputs=[], dataset_attrs=mask_attrs(160, 160),
+                            attrs={"run": run, "input_size": [640, 512], "output_size": [160, 128],
+                                   "raw_frames": f"../../raw/{run}", "raw_set_id": set_id}) as wr:
+            wr.append_batch(columns)
             paths = wr.close()
         entries[run] = {"shards": [str(p.relative_to(root)) for p in paths], "frames": n, "split": split}
     (root / "manifest.json").write_text(json.dumps({
-        "schema": "costmap-data/manifest", "schema_version": "1.0", "runs": entries,
-        "splits": {"train": ["train_run"], "test": ["test_run"]},
+        "schema": "costmap-data/manifest", "schema_version": "1.1", "runs": entries,
+        "splits": {"train": ["train_run"], "val": ["val_run"], "test": ["test_run"]},
         "normalization": {"mean": [110.0, 110.0, 110.0], "std": [60.0, 60.0, 60.0], "channel_order": "bgr",
                           "input_size": [640, 512], "scale": "0-255"}}))
     return root
@@ -152,12 +168,15 @@ def main() -> None:
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--preset", default="demo")
     ap.add_argument("--skip-inference", action="store_true")
+    ap.add_argument("--images", choices=("reference", "copy"), default="reference",
+                    help="labelled shards reference the raw shards' JPEGs (label's default) or hold a copy")
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
-        data = make_data(Path(tmp), args.frames)
-        print(f"data: {args.frames} frames of 1280x1024 JPEG in {time.perf_counter() - t0:.1f} s")
+        data = make_data(Path(tmp), args.frames, copy=args.images == "copy")
+        print(f"data: {args.frames} frames of 1280x1024 JPEG (images {args.images}) in "
+              f"{time.perf_counter() - t0:.1f} s")
         rounds = []
         for _ in range(args.rounds):  # interleaved, so a busy shared machine slows all three alike
             floor, floor_cpu = in_memory_rate(args.preset, args.steps, args.batch, args.warm, data)
