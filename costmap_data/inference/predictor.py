@@ -115,10 +115,12 @@ class Predictor:
         return np.concatenate(out) if out else np.zeros((0, *self.output_size[::-1]), np.float32)
 
     def decode(self, encoded: Sequence[Any]) -> list[np.ndarray]:
-        """BGR uint8 images at the network input size from encoded frames (reduced JPEG decode where exact)."""
+        """BGR uint8 images at the network input size from encoded frames (bytes or uint8 arrays; reduced JPEG
+        decode where exact)."""
         from costmap_data.imaging import decode_image
 
-        return [decode_image(np.asarray(e, np.uint8).tobytes(), self.input_size) for e in encoded]
+        return [decode_image(bytes(e) if isinstance(e, bytes | bytearray | memoryview)
+                             else np.asarray(e, np.uint8).tobytes(), self.input_size) for e in encoded]
 
     def normalise_encoded(self, encoded: Sequence[Any]) -> np.ndarray:
         """(N, 3, H, W) float32 network inputs from encoded frames."""

@@ -59,19 +59,27 @@ def _read_image(path: Path, size: tuple[int, int]) -> np.ndarray:
 
 
 def _shard_items(path: Path, prefix: str, size: tuple[int, int]) -> Iterator[tuple[str, np.ndarray]]:
+    from costmap_data.label.dataset import LabeledShard
+    from costmap_data.shards.layout import LABELED
     from costmap_data.shards.reader import open_shard
 
     with open_shard(path) as shard:
-        if "image" not in shard:
+        labelled = LabeledShard(shard) if shard.schema == LABELED else None
+        if labelled is None and "image" not in shard:
             raise InputError(f"shard ({shard.schema}) has no 'image' dataset", path=path,
                              hint="pass a labelled or raw-frames shard")
         index = shard.read("frame_index") if "frame_index" in shard else np.arange(shard.frames)
-        for row in range(shard.frames):
-            try:
-                img = decode_image(shard.read("image", row), size)
-            except ValueError as err:
-                raise InputError(f"frame {row}: cannot decode image: {err}", path=path) from err
-            yield f"{prefix}_{int(index[row]):06d}", img
+        try:
+            for row in range(shard.frames):  # a labelled shard's images may live in the run's raw shards
+                data = labelled.image_bytes(row) if labelled is not None else shard.read("image", row)
+                try:
+                    img = decode_image(data, size)
+                except ValueError as err:
+                    raise InputError(f"frame {row}: cannot decode image: {err}", path=path) from err
+                yield f"{prefix}_{int(index[row]):06d}", img
+        finally:
+            if labelled is not None:
+                labelled.close()
 
 
 def predict(run_dir: Path, source: Path, out_dir: Path, *, device: str = "cpu", which: str = "best",

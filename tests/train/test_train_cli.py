@@ -99,3 +99,20 @@ def test_cli_resume_continues_the_run(trained_run: Path, labeled_data: Path) -> 
     assert res.exit_code == 0, res.output
     assert "trained 8 steps (from 6)" in res.output
     assert json.loads((trained_run / "train_result.json").read_text())["start_step"] == 6
+
+
+def test_predict_reads_the_images_a_labelled_shard_references(tiny_runs: dict[str, Path], tiny_labelled: Path,
+                                                               tmp_path: Path) -> None:
+    """Labelled shards of ``images: reference`` hold no image: predict reads each frame from the raw shards."""
+    from costmap_data.label.dataset import LabeledShard
+    from costmap_data.train.predict import predict
+
+    shard_path = sorted((tiny_labelled / "labeled").glob("*/shard-00000.h5"))[0]
+    with LabeledShard.open(shard_path) as shard:
+        assert "image" not in shard.shard
+        first, index = shard.image_bytes(0), int(shard.shard["frame_index"][0])
+    result = predict(tiny_runs["topdown"], shard_path, tmp_path / "p", device="cpu")
+    assert result.count == 8
+    got = np.load(tmp_path / "p" / f"shard-00000_{index:06d}.npy")
+    predictor = Predictor.load(tiny_runs["topdown"], device="cpu")
+    assert np.allclose(got, predictor.predict_encoded([first])[0], atol=1e-6)
