@@ -53,6 +53,24 @@ def raster_affine(costmap: CostMap) -> np.ndarray:
     return np.array([[ppm, 0.0, -xmin * ppm - 0.5], [0.0, ppm, -ymin * ppm - 0.5]])
 
 
+_RAYS: dict[tuple[object, ...], np.ndarray] = {}
+"""Pixel rays of output cameras already computed in this process (the same calibration for every chunk a worker
+labels; a few entries at most)."""
+
+
+def _output_rays(camera: CameraModel) -> np.ndarray:
+    """``camera.pixel_rays()`` (H, W, 3), computed once per calibration and process (``undistort`` is iterative:
+    ~8 ms at 160x128, as much as labelling 15 frames)."""
+    key = (camera.width, camera.height, camera.distortion_model, np.asarray(camera.K, np.float64).tobytes(),
+           np.asarray(camera.D, np.float64).tobytes())
+    rays = _RAYS.get(key)
+    if rays is None:
+        if len(_RAYS) >= 8:
+            _RAYS.clear()
+        rays = _RAYS[key] = camera.pixel_rays()
+    return rays
+
+
 class TargetBuilder:
     """Builds :class:`FrameTargets` for poses ``map_T_base``; precomputes everything that is pose-independent."""
 
@@ -80,7 +98,7 @@ class TargetBuilder:
         ow, oh = config.output_size
         self.output_camera: CameraModel = rig.camera.scaled(ow, oh)
         self.input_camera: CameraModel = rig.camera.scaled(*config.input_size)
-        self._rays_cam = self.output_camera.pixel_rays().reshape(-1, 3).astype(np.float64)
+        self._rays_cam = _output_rays(self.output_camera).reshape(-1, 3).astype(np.float64)
         self._rays32 = np.ascontiguousarray(self._rays_cam.reshape(oh, ow, 3).astype(np.float32))
         self._far = np.full((oh, ow, 2), -1e6, np.float32)  # sample point of unseen pixels (outside the raster)
         self._white = np.full((oh, ow), WHITE, np.float32)

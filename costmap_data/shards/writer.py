@@ -87,6 +87,7 @@ class _Open:
     hashing: list[Future[None]] | None = None
     nbytes: dict[str, int] | None = None
     datasets: dict[str, Any] | None = None  # open handles (PackedWriter for bytes): a lookup costs ~0.5 ms
+    complete: bool = False  # set attrs and the complete marker written (the last shard, before its close)
 
 
 class ShardSetWriter:
@@ -196,16 +197,17 @@ class ShardSetWriter:
         try:
             self._flush()
             if self._cur is not None and self._cur.frames:
-                self._finish_current()
+                self._finish_current(last=True)  # marked complete before it is closed: no reopening
             self._stop_hasher()
             count = len(self._done)
             for shard in self._done:
                 import h5py
 
-                with h5py.File(shard.tmp, "r+") as h5:
-                    h5.attrs["shard_count"] = count
-                    h5.attrs["set_frames"] = self._frames
-                    h5.attrs["complete"] = True
+                if not shard.complete:
+                    with h5py.File(shard.tmp, "r+") as h5:
+                        h5.attrs["shard_count"] = count
+                        h5.attrs["set_frames"] = self._frames
+                        h5.attrs["complete"] = True
                 _fsync(shard.tmp)
         except OSError as err:
             self._abort()
@@ -359,7 +361,8 @@ class ShardSetWriter:
         cur.written = b
         self._pending, self._pending_bytes = [], 0
 
-    def _finish_current(self) -> None:
+    def _finish_current(self, last: bool = False) -> None:
+        """Close the current shard; the ``last`` of the set also gets the set's final count and ``complete``."""
         cur = self._cur
         if cur is None or cur.h5 is None or self._cols is None:
             return
@@ -371,6 +374,11 @@ class ShardSetWriter:
             _finish_datasets(cur.h5, self._cols, cur.digests, cur.nbytes)
             _set_dataset_attrs(cur.h5, self._dataset_attrs)
             cur.h5.attrs["frames"] = cur.written
+            if last:
+                cur.h5.attrs["shard_count"] = len(self._done) + 1
+                cur.h5.attrs["set_frames"] = self._frames
+                cur.h5.attrs["complete"] = True  # still a temporary: renamed only when every shard is complete
+                cur.complete = True
             cur.h5.close()
         except OSError as err:
             raise _write_error(cur.final, err) from err
