@@ -90,6 +90,12 @@ class _Open:
     complete: bool = False  # set attrs and the complete marker written (the last shard, before its close)
 
 
+CONCAT_BYTES = 1 << 20
+"""A fixed column's buffered pieces holding at most this many bytes are written as one concatenated block (an
+HDF5 write costs ~50 us: extract's per-frame stamps and sizes); larger ones piece by piece at their rows (no copy
+of e.g. label's images)."""
+
+
 class ShardSetWriter:
     """Write per-frame datasets (first axis = frame) into numbered shards ``folder/pattern``.
 
@@ -339,6 +345,8 @@ class ShardSetWriter:
         for name, col in cols.items():
             parts = [piece[name] for piece, _ in self._pending]
             ds = cur.datasets[name]
+            if col.kind == dg.FIXED and sum(p.nbytes for p in parts) <= CONCAT_BYTES:
+                parts = [np.concatenate(parts)]  # small columns (stamps, sizes): one HDF5 write costs less
             if col.kind == dg.FIXED:  # piece by piece at its rows: no concatenated copy (same bytes, same digest)
                 if ds.shape[0] < b:
                     ds.resize(b, axis=0)
