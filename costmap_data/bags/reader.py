@@ -215,14 +215,33 @@ def _ros1_messages(conns: list[Any], damage: list[Damage], maps: Mapping[str, me
 
 
 def map_file(path: Path) -> memoryview | None:
-    """A file's bytes, memory-mapped read-only (``None`` when it cannot be: empty, not a regular file)."""
+    """A file's bytes, memory-mapped read-only (``None`` when it cannot be: empty, not a regular file).
+
+    A file of at most a quarter of the machine's memory is mapped with ``MAP_POPULATE`` (Linux): its page table
+    is filled in one call instead of one page fault per 64 KiB as it is read (5 % of header-mode extract on
+    the bench's bag); the whole file is read anyway, for its digest."""
     import mmap
+    import os
 
     try:
         with open(path, "rb") as fh:
+            size = os.fstat(fh.fileno()).st_size
+            populate = getattr(mmap, "MAP_POPULATE", 0)
+            if populate and size <= _memory_bytes() // 4:
+                return memoryview(mmap.mmap(fh.fileno(), 0, flags=mmap.MAP_SHARED | populate, prot=mmap.PROT_READ))
             return memoryview(mmap.mmap(fh.fileno(), 0, access=mmap.ACCESS_READ))
     except (OSError, ValueError):
         return None
+
+
+def _memory_bytes() -> int:
+    """Physical memory in bytes (0 when unknown)."""
+    import os
+
+    try:
+        return os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (OSError, ValueError, AttributeError):
+        return 0
 
 
 def _mapped(owner: Any) -> memoryview | None:
