@@ -32,7 +32,7 @@ import numpy as np
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--frames", type=int, default=400)
-    ap.add_argument("--repeat", type=int, default=3, help="best of this many timings (label_run: one fewer)")
+    ap.add_argument("--repeat", type=int, default=3, help="best of this many timings (each step, label_run too)")
     args = ap.parse_args()
     cv2.setNumThreads(1)
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # for tests.label.fixtures
@@ -141,7 +141,7 @@ def main() -> None:
                        len(poses), None)
         whole = {ImageStorage.reference: 0.0, ImageStorage.copy: 0.0}
         size = {}
-        for r in range(max(1, args.repeat - 1)):
+        for r in range(args.repeat):
             for mode in whole:
                 out = root / f"out{r}{mode.value}"
                 t0 = time.process_time()
@@ -152,7 +152,7 @@ def main() -> None:
 
     print(f"machine: {platform.processor() or platform.machine()}, {platform.python_version()}, "
           f"OpenCV {cv2.__version__}, 1 OpenCV thread, {len(poses)} frames on the built-in track, best of "
-          f"{args.repeat} (label_run: {max(1, args.repeat - 1)})")
+          f"{args.repeat}")
     print("| step | frames/s | ratio to the bare warps |\n|---|---|---|")
     for name, rate in (("bare cv2.warpAffine + cv2.warpPerspective (floor)", floor),
                        ("bare cv2.warpAffine + cv2.remap", fps["floor_remap"]),

@@ -141,3 +141,34 @@ def test_loss_mask_band_sizes(band: int) -> None:
     s = np.zeros((20, 20), np.uint8)
     s[10, 10] = 1
     assert loss_mask(s, band).sum() == (1 if band == 0 else 29)
+
+
+def test_topdown_known_mask_equals_the_per_pixel_test_at_the_raster_edge() -> None:
+    """Grids that leave the survey's raster: the batch builder's known mask (corner shortcut, else per pixel) is
+    the per-pixel test's mask exactly, for grids wholly outside, partly outside and just inside."""
+    import cv2
+
+    from costmap_data.track import load_survey
+
+    builder = TargetBuilder(default_rig(), load_survey(None).costmap, LabelConfig())
+    xb, yb = builder.costmap.x_bounds, builder.costmap.y_bounds
+    rng = np.random.default_rng(3)
+    poses, partial = [], 0
+    for _ in range(120):
+        p = np.eye(4)
+        yaw = rng.uniform(-np.pi, np.pi)
+        p[:2, :2] = [[np.cos(yaw), -np.sin(yaw)], [np.sin(yaw), np.cos(yaw)]]
+        p[0, 3] = rng.choice([xb[0], xb[1]]) + rng.normal(0, 8)
+        p[1, 3] = rng.uniform(yb[0] - 5, yb[1] + 5)
+        poses.append(p)
+    td, known = builder.topdown_batch(np.stack(poses))
+    for p, k in zip(poses, known, strict=True):
+        yaw = np.arctan2(p[1, 0], p[0, 0])
+        mb = np.array([[np.cos(yaw), -np.sin(yaw), p[0, 3]], [np.sin(yaw), np.cos(yaw), p[1, 3]], [0, 0, 1.0]])
+        m = (builder._map_to_raster3 @ (mb @ builder._base_from_td3))[:2]
+        src = cv2.transform(builder._td_pixels, m.astype(np.float32))
+        cmax, rmax = builder._raster_max
+        want = ((src[..., 0] >= 0) & (src[..., 0] <= cmax) & (src[..., 1] >= 0) & (src[..., 1] <= rmax))
+        assert np.array_equal(k.astype(bool), want)
+        partial += bool(0 < want.sum() < want.size)
+    assert partial > 20  # the edge cases were exercised
