@@ -34,12 +34,12 @@ from typing import Any
 from costmap_data.bags.config import ExtractConfig, ImageCheck
 from costmap_data.bags.detect import RoleChoice, choose_roles, extra_cameras
 from costmap_data.bags.discover import BagKind, BagSource, discover
+from costmap_data.bags.imuqueue import IMU_TYPE, ImuQueue
 from costmap_data.errors import CostmapDataError
 
 REPORT = "extract_report.json"
 STAGE = "extract"
 SERIES_ROLES = ("imu", "gps", "odom", "chassis", "camera_info")
-IMU_TYPE = "sensor_msgs/msg/Imu"
 
 ProgressFn = Callable[[str, int, int], None]
 """``progress(run_id, done, total)``: messages of the role topics read so far, of ``total``."""
@@ -268,7 +268,7 @@ def _read(reader: Any, run_id: str, sinks: dict[str, Any], collectors: dict[str,
 
     decode_errors = _decode_errors()
     tally = _Tally()
-    imus = _ImuQueue(reader, collectors, tally, decode_errors)
+    imus = ImuQueue(reader, collectors, tally, decode_errors)
     wanted = set(collectors) | set(sinks)
     total = sum(reader.topics[t].count for t in wanted)
     done = 0
@@ -319,63 +319,6 @@ def _read(reader: Any, run_id: str, sinks: dict[str, Any], collectors: dict[str,
     if progress is not None:
         progress(run_id, done, max(total, done))
     return tally
-
-
-IMU_BLOCK = 4096
-"""IMU messages of a topic parsed at once (:func:`~costmap_data.bags.series.imu_block`)."""
-
-
-class _ImuQueue:
-    """Imu messages of each series topic, held and parsed in blocks (one numpy pass instead of per-message
-    Python); a block whose messages differ in size or layout goes message by message, as :func:`_read` did:
-    :func:`~costmap_data.bags.series.imu_payload`, else rosbags' decoder, else counted undecodable."""
-
-    def __init__(self, reader: Any, collectors: dict[str, Any], tally: _Tally,
-                 decode_errors: tuple[type[BaseException], ...]) -> None:
-        self.reader, self.collectors, self.tally, self.decode_errors = reader, collectors, tally, decode_errors
-        self.pending: dict[str, tuple[list[Any], list[int]]] = {}
-
-    def add(self, msg: Any) -> None:
-        datas, logs = self.pending.setdefault(msg.topic, ([], []))
-        datas.append(msg.data)
-        logs.append(msg.log_time_ns)
-        if len(datas) >= IMU_BLOCK:
-            self.flush(msg.topic)
-
-    def flush(self, topic: str | None = None) -> None:
-        """Parse the held messages of ``topic`` (of every topic when None) into their collectors."""
-        import numpy as np
-
-        from costmap_data.bags.series import imu_block
-
-        for name in [topic] if topic is not None else list(self.pending):
-            datas, logs = self.pending.pop(name, ([], []))
-            if not datas:
-                continue
-            try:
-                header_ns, frame_id, payload = imu_block(datas, self.reader.is_ros1)
-            except ValueError:
-                self._one_by_one(name, datas, logs)
-                continue
-            self.collectors[name].add_packed_block(header_ns, frame_id, payload, np.asarray(logs, np.int64))
-
-    def _one_by_one(self, topic: str, datas: list[Any], logs: list[int]) -> None:
-        from costmap_data.bags.series import imu_payload
-
-        col = self.collectors[topic]
-        for data, log_ns in zip(datas, logs, strict=True):
-            try:
-                imu = imu_payload(data, self.reader.is_ros1)
-            except ValueError:
-                pass
-            else:
-                col.add_packed(imu[2], imu[0], imu[1], log_ns)
-                continue
-            try:
-                col.add(self.reader.deserialize(data, IMU_TYPE), log_ns)
-            except self.decode_errors as err:
-                self.tally.undecodable[topic] += 1
-                self.tally.first_error.setdefault(topic, f"{type(err).__name__}: {err}")
 
 
 def _count_unused(reader: Any, sinks: dict[str, Any], collectors: dict[str, Any], tally: _Tally) -> None:

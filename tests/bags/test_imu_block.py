@@ -1,4 +1,4 @@
-"""IMU messages parsed in blocks (``series.imu_block`` + ``Collector.add_packed_block``, extract's ``_ImuQueue``)
+"""IMU messages parsed in blocks (``series.imu_block`` + ``Collector.add_packed_block``, ``bags/imuqueue.py``)
 give exactly what the message-by-message path gives: stamps, drops, rows, frame_id, undecodable counts."""
 
 from __future__ import annotations
@@ -93,6 +93,7 @@ def test_extract_series_same_with_and_without_blocks(tmp_path: Path, fmt: str,
     import h5py
 
     from costmap_data.bags import extract as ex
+    from costmap_data.bags import imuqueue
     from costmap_data.bags.config import ExtractConfig
 
     ros1 = fmt == "ros1"
@@ -108,7 +109,7 @@ def test_extract_series_same_with_and_without_blocks(tmp_path: Path, fmt: str,
         _write_raw_ros1(path, raws, store)
     else:
         write_ros2(path, msgs, store, "sqlite3")
-    monkeypatch.setattr(ex, "IMU_BLOCK", 4)
+    monkeypatch.setattr(imuqueue, "IMU_BLOCK", 4)
 
     def run(out: Path) -> tuple[dict[str, Any], dict[str, Any], dict[str, Any]]:
         result = ex.extract([path], out, ExtractConfig())
