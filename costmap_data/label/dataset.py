@@ -170,6 +170,7 @@ class LabeledShard:
         self.loss_band_px = band
         self._raw: RawFrames | None = None
         self._frame_index: np.ndarray | None = None
+        self._widths: dict[str, int] = {}  # mask column -> unpacked width (its dataset attribute), read once
 
     @classmethod
     def open(cls, path: Path | str) -> LabeledShard:
@@ -242,8 +243,7 @@ class LabeledShard:
     def images_bytes(self, rows: Sequence[int]) -> list[bytes]:
         """Encoded frames of ``rows`` as bytes (one read per raw shard and batch)."""
         if IMAGE in self.shard:
-            got = self.shard.read(IMAGE, list(rows))
-            return [bytes(g) for g in got]
+            return list(self.shard.read(IMAGE, list(rows)))
         try:
             return self._raw_frames().images(self._raw_index(rows))
         except IndexError as err:
@@ -263,12 +263,14 @@ class LabeledShard:
         """Unpacked (…, H, W) uint8 {0, 1} mask ``column`` at ``rows`` (an int or a list)."""
         from costmap_data.label.masks import unpack_masks
 
-        ds = self.shard[column]
-        width = ds.attrs.get("width")
+        width = self._widths.get(column)
         if width is None:
-            raise InputError(f"mask {column!r} has no 'width' attribute", path=self.path,
-                             hint="re-run costmap-data label")
-        return unpack_masks(self.shard.read(column, rows), int(width))
+            found = self.shard[column].attrs.get("width")
+            if found is None:
+                raise InputError(f"mask {column!r} has no 'width' attribute", path=self.path,
+                                 hint="re-run costmap-data label")
+            width = self._widths[column] = int(found)
+        return unpack_masks(self.shard.read(column, rows), width)
 
     def score_mask_row(self, target: str, row: int) -> np.ndarray:
         """(H, W) score mask ``row`` (uint8 {0, 1})."""
@@ -276,9 +278,14 @@ class LabeledShard:
 
     def loss_mask_row(self, target: str, row: int) -> np.ndarray:
         """(H, W) loss mask ``row`` (uint8 {0, 1}): the score mask dilated by ``loss_band_px`` (Euclidean)."""
+        return self.masks_row(target, row)[0]
+
+    def masks_row(self, target: str, row: int) -> tuple[np.ndarray, np.ndarray]:
+        """(loss mask, score mask) of ``row``, each (H, W) uint8 {0, 1}, the score mask read once."""
         from costmap_data.label.masks import loss_mask
 
-        return loss_mask(self.score_mask_row(target, row), self.loss_band_px)
+        score = self.score_mask_row(target, row)
+        return loss_mask(score, self.loss_band_px), score
 
     def img_H_map(self, row: int) -> F64:
         """(3, 3) homography map ground (x, y, 1) -> input-size pixels of frame ``row``."""

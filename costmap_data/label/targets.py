@@ -208,11 +208,8 @@ class TargetBuilder:
         Kept unnormalised (``K [r1 r2 t]`` with metric t), so the projective w of a ground point is its depth
         along the optical axis: w <= 0 means behind the camera. (Dividing by H[2,2] could flip that sign.)
         """
-        k = self.input_camera.K
-        camera_T_map = invert_se3(map_T_base @ self.rig.base_T_camera)
-        if self._img_H_base is None:  # the same for every pose: computed once
-            self._img_H_base = homography_img_H_map(k, invert_se3(self.rig.base_T_camera))
-        return homography_img_H_map(k, camera_T_map), self._img_H_base.copy()
+        h_map, h_base = self.homographies_batch(np.asarray(map_T_base)[None])
+        return h_map[0], h_base[0]
 
     def homographies_batch(self, map_T_base: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """:meth:`homographies` of (N, 4, 4) poses at once: ((N, 3, 3) ``img_H_map``, (N, 3, 3) ``img_H_base``)."""

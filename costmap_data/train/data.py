@@ -206,11 +206,12 @@ class LabeledDataset(Dataset[dict[str, torch.Tensor]]):
         row = int(index - self.offsets[k])
         shard = self._shard(k)
         t = self.target.value
+        loss_mask, score_mask = shard.masks_row(t, row)
         return {
             "image": shard.image_bytes(row),
             "target": np.asarray(shard.target_row(t, row), dtype=np.float32),
-            "loss_mask": shard.loss_mask_row(t, row),
-            "score_mask": shard.score_mask_row(t, row),
+            "loss_mask": loss_mask,
+            "score_mask": score_mask,
             "path": self.paths[k],
             "row": row,
         }

@@ -84,6 +84,8 @@ def test_masks_and_images_read_back_as_labelled(tiny_labelled: Path) -> None:
             assert np.array_equal(shard.known_masks(name, [ref.index])[0], known.astype(bool))
             lm = shard.loss_mask_row(name, ref.index)
             assert np.array_equal(lm, loss_mask(score, 10)) and lm.sum() > score.sum() > 0
+            pair = shard.masks_row(name, ref.index)
+            assert np.array_equal(pair[0], lm) and np.array_equal(pair[1], score)
         assert "image" not in shard.shard and "topdown_loss_mask" not in shard.shard
         assert shard.shard.attrs["raw_frames"] == f"../../raw/{ref.run}"
         frame_index = int(shard.shard["frame_index"][ref.index])
